@@ -1,0 +1,219 @@
+//! One deployment = one iceoryx2 prefix: two runs (or two tests) never see each other.
+
+use std::path::PathBuf;
+
+use iceoryx2::prelude::*;
+
+use crate::ports::{PortError, Receiver, Sender};
+use crate::topic::Topic;
+
+/// Environment variable through which the supervisor hands the deployment name to children.
+pub const DEPLOYMENT_ENV: &str = "COI_DEPLOYMENT";
+
+/// Where iceoryx2 keeps the files of its services and nodes besides `/dev/shm`.
+const ICEORYX2_ROOT: &str = "/tmp/iceoryx2";
+
+/// Why a deployment or its node could not be opened.
+#[derive(Debug, thiserror::Error)]
+pub enum DeploymentError {
+    /// The name has characters outside `[A-Za-z0-9_-]` or is not 1..=40 long.
+    #[error("deployment name {0:?} must be 1 to 40 characters of A-Z, a-z, 0-9, '_' or '-'")]
+    BadName(String),
+    /// `COI_DEPLOYMENT` is not set.
+    #[error("environment variable {DEPLOYMENT_ENV} is not set (the coi supervisor sets it)")]
+    Unset,
+    /// iceoryx2 refused to create the node.
+    #[error("creating iceoryx2 node {node:?}: {detail}")]
+    Node {
+        /// Node name.
+        node: String,
+        /// iceoryx2's error.
+        detail: String,
+    },
+    /// A port could not be opened.
+    #[error(transparent)]
+    Port(#[from] PortError),
+}
+
+/// The role a node plays, which names the node.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Role {
+    /// One of the three worker processes.
+    Process(crate::payload::ProcessKind),
+    /// The `coi` supervisor.
+    Supervisor,
+    /// A test or benchmark probe.
+    Probe,
+}
+
+impl Role {
+    fn node_name(self) -> &'static str {
+        match self {
+            Role::Process(kind) => kind.name(),
+            Role::Supervisor => "coi",
+            Role::Probe => "probe",
+        }
+    }
+}
+
+/// A named deployment: its iceoryx2 configuration and the way every process opens ports.
+#[derive(Debug, Clone)]
+pub struct Deployment {
+    name: String,
+    config: Config,
+}
+
+impl Deployment {
+    /// A deployment whose iceoryx2 files all start with `coi_<name>_`.
+    pub fn new(name: &str) -> Result<Self, DeploymentError> {
+        let valid = (1..=40).contains(&name.len())
+            && name
+                .bytes()
+                .all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
+        if !valid {
+            return Err(DeploymentError::BadName(name.to_string()));
+        }
+        let mut config = Config::default();
+        config.global.prefix = FileName::new(Self::prefix_of(name).as_bytes())
+            .map_err(|_| DeploymentError::BadName(name.to_string()))?;
+        Ok(Self {
+            name: name.to_string(),
+            config,
+        })
+    }
+
+    /// The deployment named by `COI_DEPLOYMENT`.
+    pub fn from_env() -> Result<Self, DeploymentError> {
+        let name = std::env::var(DEPLOYMENT_ENV).map_err(|_| DeploymentError::Unset)?;
+        Self::new(&name)
+    }
+
+    fn prefix_of(name: &str) -> String {
+        format!("coi_{name}_")
+    }
+
+    /// The deployment's name.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+
+    /// The iceoryx2 configuration (for `Node::list` and cleanup).
+    pub fn config(&self) -> &Config {
+        &self.config
+    }
+
+    /// Creates this process's node. Node creation also removes the resources of dead nodes.
+    pub fn node(&self, role: Role) -> Result<Node<ipc::Service>, DeploymentError> {
+        let node_name = role.node_name();
+        let fail = |e: &dyn core::fmt::Debug| DeploymentError::Node {
+            node: node_name.to_string(),
+            detail: format!("{e:?}"),
+        };
+        let name = NodeName::new(node_name).map_err(|e| fail(&e))?;
+        NodeBuilder::new()
+            .name(&name)
+            .config(&self.config)
+            .create::<ipc::Service>()
+            .map_err(|e| fail(&e))
+    }
+
+    /// Opens (or creates) `T`'s service and a sender on it.
+    pub fn sender<T: Topic>(&self, node: &Node<ipc::Service>) -> Result<Sender<T>, PortError> {
+        let name = service_name::<T>()?;
+        let pubsub = open_pubsub::<T>(node, &name)?;
+        let event = open_event::<T>(node, &name)?;
+        let publisher = pubsub
+            .publisher_builder()
+            .create()
+            .map_err(|e| PortError::new("create publisher", T::SERVICE, e))?;
+        let notifier = event
+            .notifier_builder()
+            .create()
+            .map_err(|e| PortError::new("create notifier", T::SERVICE, e))?;
+        Ok(Sender::new(publisher, notifier))
+    }
+
+    /// Opens (or creates) `T`'s service and a receiver that buffers up to `buffer` samples
+    /// (at most `T::MAX_BUFFER`; the oldest is overwritten).
+    pub fn receiver<T: Topic>(
+        &self,
+        node: &Node<ipc::Service>,
+        buffer: usize,
+    ) -> Result<Receiver<T>, PortError> {
+        let name = service_name::<T>()?;
+        let pubsub = open_pubsub::<T>(node, &name)?;
+        let event = open_event::<T>(node, &name)?;
+        let subscriber = pubsub
+            .subscriber_builder()
+            .buffer_size(buffer.clamp(1, T::MAX_BUFFER))
+            .create()
+            .map_err(|e| PortError::new("create subscriber", T::SERVICE, e))?;
+        let listener = event
+            .listener_builder()
+            .create()
+            .map_err(|e| PortError::new("create listener", T::SERVICE, e))?;
+        Ok(Receiver::new(subscriber, listener))
+    }
+
+    /// Files of this deployment still present in `/dev/shm` and iceoryx2's root folder:
+    /// after a clean run, none.
+    pub fn leftover_files(&self) -> Vec<PathBuf> {
+        let prefix = Self::prefix_of(&self.name);
+        let mut found = Vec::new();
+        for dir in ["/dev/shm", ICEORYX2_ROOT] {
+            collect_prefixed(PathBuf::from(dir), &prefix, &mut found);
+        }
+        found
+    }
+}
+
+fn collect_prefixed(dir: PathBuf, prefix: &str, found: &mut Vec<PathBuf>) {
+    let Ok(entries) = std::fs::read_dir(&dir) else {
+        return;
+    };
+    for entry in entries.flatten() {
+        let path = entry.path();
+        if entry.file_name().to_string_lossy().starts_with(prefix) {
+            found.push(path);
+        } else if entry.file_type().is_ok_and(|t| t.is_dir()) {
+            collect_prefixed(path, prefix, found);
+        }
+    }
+}
+
+fn service_name<T: Topic>() -> Result<ServiceName, PortError> {
+    ServiceName::new(&format!("coi/{}", T::SERVICE))
+        .map_err(|e| PortError::new("name service", T::SERVICE, e))
+}
+
+/// Nodes per service: the three workers, a restarted overlap of each, the supervisor, probes.
+const MAX_NODES: usize = 12;
+
+fn open_pubsub<T: Topic>(
+    node: &Node<ipc::Service>,
+    name: &ServiceName,
+) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>, PortError>
+{
+    node.service_builder(name)
+        .publish_subscribe::<T>()
+        .history_size(T::HISTORY)
+        .subscriber_max_buffer_size(T::MAX_BUFFER)
+        .max_publishers(T::MAX_PUBLISHERS)
+        .max_subscribers(T::MAX_SUBSCRIBERS)
+        .max_nodes(MAX_NODES)
+        .open_or_create()
+        .map_err(|e| PortError::new("open publish-subscribe service", T::SERVICE, e))
+}
+
+fn open_event<T: Topic>(
+    node: &Node<ipc::Service>,
+    name: &ServiceName,
+) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, PortError> {
+    node.service_builder(name)
+        .event()
+        .max_notifiers(T::MAX_PUBLISHERS)
+        .max_listeners(T::MAX_SUBSCRIBERS)
+        .max_nodes(MAX_NODES)
+        .open_or_create()
+        .map_err(|e| PortError::new("open event service", T::SERVICE, e))
+}

@@ -1,0 +1,20 @@
+//! The shared-memory contract of coi.
+//!
+//! Every process of a deployment (`env-bridge`, `policy-proc`, `imaginator-proc`, the `coi`
+//! supervisor) exchanges the fixed-size `#[repr(C)]` payloads of [`payload`] over iceoryx2
+//! publish-subscribe services, each paired with an event service of the same name so that
+//! receivers sleep in a WaitSet instead of polling. [`Deployment`] is the one way every process
+//! opens its node and ports, so that all services of one run live under one iceoryx2 prefix.
+
+pub mod clock;
+mod deployment;
+pub mod payload;
+mod ports;
+mod topic;
+
+pub use deployment::{Deployment, DeploymentError, Role};
+pub use ports::{PortError, Receiver, Sender};
+pub use topic::Topic;
+
+/// Re-exported so that processes use the same iceoryx2 as the contract.
+pub use iceoryx2;

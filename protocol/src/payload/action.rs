@@ -1,0 +1,45 @@
+use iceoryx2::prelude::*;
+
+/// Number of Crafter actions; valid action indices are `0..NUM_ACTIONS`.
+pub const NUM_ACTIONS: usize = 17;
+
+/// [`Action::goal_seq`] when the policy acted without any goal.
+pub const NO_GOAL: u64 = u64::MAX;
+
+/// Which policy produced an action.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u8)]
+pub enum ActionSource {
+    /// The scripted expert (reads `WorldState`).
+    Expert = 1,
+    /// Uniformly random actions.
+    Random = 2,
+    /// A learned policy network.
+    Learned = 3,
+}
+
+/// The policy's answer to one frame, published by `policy-proc` on service `action`.
+///
+/// Size 40 bytes, alignment 8.
+#[derive(Debug, Clone, Copy, ZeroCopySend, PlacementDefault)]
+#[type_name("coi::Action")]
+#[repr(C)]
+pub struct Action {
+    /// Episode of the frame this action answers.
+    pub episode: u64,
+    /// Step of the frame this action answers; env-bridge applies it to that frame only.
+    pub step: u64,
+    /// Sequence number of the goal the policy acted on, [`NO_GOAL`] if none.
+    pub goal_seq: u64,
+    /// Time from receiving the frame to sending this action, ns.
+    pub decide_ns: u64,
+    /// Crafter action index, `0..17`: noop, move_left, move_right, move_up, move_down, do,
+    /// sleep, place_stone, place_table, place_furnace, place_plant, make_wood_pickaxe,
+    /// make_stone_pickaxe, make_iron_pickaxe, make_wood_sword, make_stone_sword,
+    /// make_iron_sword. env-bridge treats anything else as noop.
+    pub action: u8,
+    /// [`ActionSource`] as its `u8` value.
+    pub source: u8,
+    /// Padding, always 0.
+    pub reserved: [u8; 6],
+}

@@ -1,0 +1,75 @@
+use iceoryx2::prelude::*;
+
+/// Largest goal embedding dimension the contract carries.
+pub const GOAL_MAX_DIM: usize = 1024;
+
+/// Which kind of goal producer made a goal.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u32)]
+pub enum GoalProducer {
+    /// The learned Imaginator + Goal Generator.
+    Imaginator = 1,
+    /// Stand-in for tests and benchmarks: burns CPU for a fixed time, then republishes the
+    /// frame it was given as the "imagination" (its goal embedding is empty).
+    Delay = 2,
+    /// Text-only goal prior (STEVE-1 text CVAE).
+    TextPrior = 3,
+    /// Retrieval from multi-modal memory.
+    Memory = 4,
+    /// Random noise goals.
+    Noise = 5,
+    /// Privileged oracle: the frame the expert reaches k steps ahead.
+    Oracle = 6,
+}
+
+impl GoalProducer {
+    /// Decodes the `u32` stored in [`Goal::producer`].
+    pub fn from_u32(value: u32) -> Option<Self> {
+        Some(match value {
+            1 => Self::Imaginator,
+            2 => Self::Delay,
+            3 => Self::TextPrior,
+            4 => Self::Memory,
+            5 => Self::Noise,
+            6 => Self::Oracle,
+            _ => return None,
+        })
+    }
+}
+
+/// A goal embedding for the policy, published by `imaginator-proc` on service `goal`
+/// (history 1, so a restarted policy gets the newest goal at once).
+///
+/// Size 4,136 bytes, alignment 8.
+#[derive(Debug, Clone, Copy, ZeroCopySend, PlacementDefault)]
+#[type_name("coi::Goal")]
+#[repr(C)]
+pub struct Goal {
+    /// Sequence number, increasing across restarts of the producer (it starts from the
+    /// newest sequence it can still see), never 0 and never [`crate::payload::NO_GOAL`].
+    pub seq: u64,
+    /// Episode of the frame the goal was made from.
+    pub source_episode: u64,
+    /// Step of the frame the goal was made from.
+    pub source_step: u64,
+    /// When the producer published it, monotonic ns.
+    pub published_ns: u64,
+    /// Instruction id the goal was made for.
+    pub instruction_id: u32,
+    /// [`GoalProducer`] as its `u32` value.
+    pub producer: u32,
+    /// Number of valid entries in `embedding`, `0..=1024`; 0 means "no embedding" (the
+    /// policy then acts unconditionally).
+    pub dim: u32,
+    /// Padding, always 0.
+    pub reserved: u32,
+    /// The embedding; entries at `dim..` are 0. Finite f32 values.
+    pub embedding: [f32; GOAL_MAX_DIM],
+}
+
+impl Goal {
+    /// The valid part of the embedding (clamped to the maximum if `dim` is corrupt).
+    pub fn embedding(&self) -> &[f32] {
+        &self.embedding[..(self.dim as usize).min(GOAL_MAX_DIM)]
+    }
+}

@@ -1,0 +1,100 @@
+use iceoryx2::prelude::*;
+
+/// Bytes of the free-text message in a [`Status`].
+pub const STATUS_MESSAGE_BYTES: usize = 128;
+
+/// Which process sent a status.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+#[repr(u32)]
+pub enum ProcessKind {
+    /// env-bridge: Crafter and the recorder.
+    EnvBridge = 1,
+    /// policy-proc: acts on every frame.
+    Policy = 2,
+    /// imaginator-proc: produces goals.
+    Imaginator = 3,
+}
+
+impl ProcessKind {
+    /// All kinds, in start order.
+    pub const ALL: [ProcessKind; 3] = [Self::EnvBridge, Self::Policy, Self::Imaginator];
+
+    /// Decodes the `u32` stored in [`Status::process`].
+    pub fn from_u32(value: u32) -> Option<Self> {
+        Self::ALL.into_iter().find(|k| *k as u32 == value)
+    }
+
+    /// The binary and node name of this process.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::EnvBridge => "env-bridge",
+            Self::Policy => "policy-proc",
+            Self::Imaginator => "imaginator-proc",
+        }
+    }
+}
+
+/// Lifecycle state of a process.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u32)]
+pub enum ProcessState {
+    /// Ports open, work not started (e.g. loading a model).
+    Starting = 1,
+    /// Working.
+    Running = 2,
+    /// Finished its work (env-bridge: all episodes done) and about to exit.
+    Finished = 3,
+    /// Refused its input or failed; `message` says why.
+    Failed = 4,
+}
+
+/// Heartbeat of one process, on service `status`; sent about every 250 ms and whenever
+/// something noteworthy happens (an episode ends, an input is refused).
+///
+/// Size 200 bytes, alignment 8.
+#[derive(Debug, Clone, Copy, ZeroCopySend, PlacementDefault)]
+#[type_name("coi::Status")]
+#[repr(C)]
+pub struct Status {
+    /// When sent, monotonic ns.
+    pub sent_ns: u64,
+    /// Current episode (env-bridge) or episode of the newest frame seen (others).
+    pub episode: u64,
+    /// Newest frame step handled.
+    pub step: u64,
+    /// Frames handled since the process started.
+    pub frames: u64,
+    /// Outputs since start: frames sent, actions sent or goals published.
+    pub outputs: u64,
+    /// env-bridge: frames whose action missed its deadline (noop applied); others: inputs
+    /// refused.
+    pub misses: u64,
+    /// [`ProcessKind`] as `u32`.
+    pub process: u32,
+    /// [`ProcessState`] as `u32`.
+    pub state: u32,
+    /// Operating-system process id.
+    pub pid: u32,
+    /// Number of valid bytes in `message`.
+    pub message_len: u32,
+    /// UTF-8 message (e.g. why an instruction was refused); may be cut at a byte boundary
+    /// that is not a char boundary, so decode lossily.
+    pub message: [u8; STATUS_MESSAGE_BYTES],
+}
+
+impl Status {
+    /// Sets the message, cut to [`STATUS_MESSAGE_BYTES`].
+    pub fn set_message(&mut self, text: &str) {
+        let bytes = text.as_bytes();
+        let len = bytes.len().min(STATUS_MESSAGE_BYTES);
+        self.message = [0; STATUS_MESSAGE_BYTES];
+        self.message[..len].copy_from_slice(&bytes[..len]);
+        self.message_len = len as u32;
+    }
+
+    /// The message, lossily decoded.
+    pub fn message(&self) -> String {
+        let len = (self.message_len as usize).min(STATUS_MESSAGE_BYTES);
+        String::from_utf8_lossy(&self.message[..len]).into_owned()
+    }
+}

@@ -1,0 +1,134 @@
+//! A publisher paired with a notifier, and a subscriber paired with a listener.
+//!
+//! iceoryx2 subscribers cannot sit in a WaitSet themselves, so every send is followed by a
+//! notification on the event service of the same name, and every receiver is attached to a
+//! WaitSet through its listener.
+
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::port::update_connections::UpdateConnections;
+use iceoryx2::prelude::*;
+use iceoryx2::sample::Sample;
+use iceoryx2::sample_mut::SampleMut;
+
+use crate::topic::Topic;
+
+/// A failure of an iceoryx2 port, with what was being done.
+#[derive(Debug, thiserror::Error)]
+#[error("{action} on service \"{service}\": {detail}")]
+pub struct PortError {
+    action: &'static str,
+    service: &'static str,
+    detail: String,
+}
+
+impl PortError {
+    pub(crate) fn new(action: &'static str, service: &'static str, e: impl core::fmt::Debug) -> Self {
+        Self {
+            action,
+            service,
+            detail: format!("{e:?}"),
+        }
+    }
+}
+
+/// Sends samples of `T`, written in place in shared memory, and wakes the receivers.
+#[derive(Debug)]
+pub struct Sender<T: Topic> {
+    publisher: Publisher<ipc::Service, T, ()>,
+    notifier: Notifier<ipc::Service>,
+}
+
+impl<T: Topic> Sender<T> {
+    pub(crate) fn new(publisher: Publisher<ipc::Service, T, ()>, notifier: Notifier<ipc::Service>) -> Self {
+        Self { publisher, notifier }
+    }
+
+    /// Loans a zero-initialised sample to be filled in place.
+    pub fn loan(&self) -> Result<SampleMut<ipc::Service, T, ()>, PortError> {
+        let mut sample = self
+            .publisher
+            .loan_uninit()
+            .map_err(|e| PortError::new("loan", T::SERVICE, e))?;
+        // SAFETY: placement_default initialises every field of the payload in place, after
+        // which the payload is a valid `T`.
+        Ok(unsafe {
+            T::placement_default(sample.payload_mut().as_mut_ptr());
+            sample.assume_init()
+        })
+    }
+
+    /// Publishes a filled sample and notifies the listeners.
+    pub fn send(&self, sample: SampleMut<ipc::Service, T, ()>) -> Result<(), PortError> {
+        sample.send().map_err(|e| PortError::new("send", T::SERVICE, e))?;
+        self.notifier
+            .notify()
+            .map_err(|e| PortError::new("notify", T::SERVICE, e))?;
+        Ok(())
+    }
+
+    /// Loans, fills with `fill`, sends.
+    pub fn send_with(&self, fill: impl FnOnce(&mut T)) -> Result<(), PortError> {
+        let mut sample = self.loan()?;
+        fill(sample.payload_mut());
+        self.send(sample)
+    }
+
+    /// Connects subscribers that appeared since the last send, delivering the history to them.
+    pub fn update_connections(&self) -> Result<(), PortError> {
+        self.publisher
+            .update_connections()
+            .map_err(|e| PortError::new("update connections", T::SERVICE, e))
+    }
+}
+
+/// Receives samples of `T`; attach it to a WaitSet to sleep until a sender notifies.
+#[derive(Debug)]
+pub struct Receiver<T: Topic> {
+    subscriber: Subscriber<ipc::Service, T, ()>,
+    listener: Listener<ipc::Service>,
+}
+
+impl<T: Topic> Receiver<T> {
+    pub(crate) fn new(subscriber: Subscriber<ipc::Service, T, ()>, listener: Listener<ipc::Service>) -> Self {
+        Self {
+            subscriber,
+            listener,
+        }
+    }
+
+    /// Consumes pending wake-ups; call it whenever the WaitSet reports this receiver, or the
+    /// WaitSet fires again at once.
+    pub fn drain_events(&self) -> Result<(), PortError> {
+        self.listener
+            .try_wait(|_| {})
+            .map(|_| ())
+            .map_err(|e| PortError::new("drain events", T::SERVICE, e))
+    }
+
+    /// The oldest unread sample, if any.
+    pub fn receive(&self) -> Result<Option<Sample<ipc::Service, T, ()>>, PortError> {
+        self.subscriber
+            .receive()
+            .map_err(|e| PortError::new("receive", T::SERVICE, e))
+    }
+
+    /// The newest unread sample, dropping older unread ones.
+    pub fn latest(&self) -> Result<Option<Sample<ipc::Service, T, ()>>, PortError> {
+        let mut newest = None;
+        while let Some(sample) = self.receive()? {
+            newest = Some(sample);
+        }
+        Ok(newest)
+    }
+}
+
+impl<T: Topic> FileDescriptorBased for Receiver<T> {
+    fn file_descriptor(&self) -> &FileDescriptor {
+        self.listener.file_descriptor()
+    }
+}
+
+impl<T: Topic> SynchronousMultiplexing for Receiver<T> {}

@@ -1,0 +1,64 @@
+//! How each payload's service is named and sized.
+//!
+//! Every process opens a service with the constants of its payload type, so the settings can
+//! never disagree between processes. Sizes are what the deployment needs, no more: each
+//! publisher reserves roughly `(max_subscribers × buffer + history + loans)` payloads of shared
+//! memory.
+
+use core::fmt::Debug;
+
+use iceoryx2::prelude::*;
+
+use crate::payload::{Action, Frame, Goal, Imagination, Instruction, Status, WorldState};
+
+/// A payload type with its service name and sizing.
+pub trait Topic: Debug + ZeroCopySend + PlacementDefault + 'static {
+    /// Service name within the deployment.
+    const SERVICE: &'static str;
+    /// Samples a late subscriber receives on connecting.
+    const HISTORY: usize = 0;
+    /// Largest receive buffer a subscriber may ask for; the oldest sample is overwritten.
+    const MAX_BUFFER: usize = 2;
+    /// Publishers at once (a restarted process may overlap its dead predecessor until the
+    /// dead node is cleaned up).
+    const MAX_PUBLISHERS: usize = 2;
+    /// Subscribers at once.
+    const MAX_SUBSCRIBERS: usize = 4;
+}
+
+impl Topic for Frame {
+    const SERVICE: &'static str = "frame";
+    const MAX_BUFFER: usize = 4;
+}
+
+impl Topic for WorldState {
+    const SERVICE: &'static str = "world_state";
+    const MAX_BUFFER: usize = 4;
+}
+
+impl Topic for Instruction {
+    const SERVICE: &'static str = "instruction";
+    const HISTORY: usize = 1;
+    const MAX_BUFFER: usize = 4;
+}
+
+impl Topic for Imagination {
+    const SERVICE: &'static str = "imagination";
+    const HISTORY: usize = 1;
+}
+
+impl Topic for Goal {
+    const SERVICE: &'static str = "goal";
+    const HISTORY: usize = 1;
+}
+
+impl Topic for Action {
+    const SERVICE: &'static str = "action";
+    const MAX_BUFFER: usize = 8;
+}
+
+impl Topic for Status {
+    const SERVICE: &'static str = "status";
+    const MAX_BUFFER: usize = 16;
+    const MAX_PUBLISHERS: usize = 8;
+}
