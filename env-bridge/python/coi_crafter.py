@@ -1,0 +1,128 @@
+"""Crafter behind coi's env-bridge: determinism fix, evaluation rules, compact state.
+
+Embedded into the env-bridge binary and run by its Python interpreter. It only imports
+`crafter` and `numpy`; everything it returns is a numpy array or a plain number so that the
+Rust side can copy it straight into shared memory.
+"""
+
+import numpy as np
+
+import crafter
+from crafter import constants, objects
+
+ITEMS = list(constants.items.keys())
+ACHIEVEMENTS = list(constants.achievements)
+WINDOW = 64
+HOSTILE = (objects.Zombie, objects.Skeleton, objects.Arrow)
+
+
+def _object_key(obj):
+    return (int(obj.pos[0]), int(obj.pos[1]), type(obj).__name__)
+
+
+class Bridge:
+    """One Crafter world with coi's rules. `reset(seed)` makes the same world as a fresh
+    `crafter.Env(seed=seed)` would; seed + actions reproduce identical frames."""
+
+    def __init__(self, area, length, peaceful, survival_loss, constant_daylight,
+                 start_inventory):
+        self.env = crafter.Env(area=tuple(area), length=length or None, seed=0)
+        self.peaceful = bool(peaceful)
+        self.survival_loss = bool(survival_loss)
+        self.constant_daylight = bool(constant_daylight)
+        unknown = [k for k in start_inventory if k not in ITEMS]
+        if unknown:
+            raise ValueError(f"unknown start inventory items {unknown}; known: {ITEMS}")
+        self.start_inventory = dict(start_inventory)
+        self._install_rules()
+
+    def _install_rules(self):
+        env = self.env
+        stock_balance = env._balance_chunk
+        stock_update_time = env._update_time
+
+        def balance_chunk(chunk, objs):
+            # Crafter keeps a chunk's objects in a set whose order depends on memory addresses;
+            # the despawn choice indexes into it. Sorting by position makes it reproducible.
+            ordered = sorted(objs, key=_object_key)
+            if self.peaceful:
+                env._balance_object(
+                    chunk, ordered, objects.Cow, 'grass', 5, 5, 0.01, 0.1,
+                    lambda pos: objects.Cow(env._world, pos),
+                    lambda num, space: (0 if space < 30 else 1,
+                                        1.5 + env._world.daylight))
+            else:
+                stock_balance(chunk, ordered)
+
+        def update_time():
+            if self.constant_daylight:
+                env._world.daylight = 1.0
+            else:
+                stock_update_time()
+
+        env._balance_chunk = balance_chunk
+        env._update_time = update_time
+
+    def _apply_player_rules(self):
+        player = self.env._player
+        if not self.survival_loss:
+            # Hunger, thirst and fatigue never accumulate, so food, drink and energy stay full.
+            player._update_life_stats = lambda: None
+        for name, count in self.start_inventory.items():
+            player.inventory[name] = int(count)
+
+    def _remove_hostiles(self):
+        world = self.env._world
+        for obj in world.objects:
+            if isinstance(obj, HOSTILE):
+                world.remove(obj)
+
+    def reset(self, seed):
+        env = self.env
+        env._seed = int(seed)
+        env._episode = 0
+        env.reset()
+        self._apply_player_rules()
+        if self.peaceful:
+            self._remove_hostiles()
+        # Re-render: the rules may have changed the inventory or removed creatures in view.
+        return env.render()
+
+    def step(self, action):
+        if self.peaceful:
+            self._remove_hostiles()
+        obs, _reward, done, _info = self.env.step(int(action))
+        if self.peaceful:
+            # Arrows or zombies can only appear through chunk balancing, which is patched;
+            # this is a second guard for worldgen tunnels reached later.
+            self._remove_hostiles()
+        dead = self.env._player.health <= 0
+        return obs, bool(done), bool(dead)
+
+    def state(self):
+        """(pos_x, pos_y, facing_x, facing_y, sleeping, daylight, inventory u8[16],
+        achievements u32[22], semantic u8[64, 64] indexed [x, y] around the player)."""
+        env = self.env
+        world = env._world
+        player = env._player
+        px, py = int(player.pos[0]), int(player.pos[1])
+        half = WINDOW // 2
+        window = np.zeros((WINDOW, WINDOW), np.uint8)
+        x0, y0 = px - half, py - half
+        wx0, wy0 = max(x0, 0), max(y0, 0)
+        wx1 = min(x0 + WINDOW, world.area[0])
+        wy1 = min(y0 + WINDOW, world.area[1])
+        window[wx0 - x0:wx1 - x0, wy0 - y0:wy1 - y0] = world._mat_map[wx0:wx1, wy0:wy1]
+        obj_ids = env._sem_view._obj_ids
+        for obj in world.objects:
+            ox, oy = int(obj.pos[0]) - x0, int(obj.pos[1]) - y0
+            if 0 <= ox < WINDOW and 0 <= oy < WINDOW:
+                window[ox, oy] = obj_ids[type(obj)]
+        inventory = np.array([player.inventory[k] for k in ITEMS], np.uint8)
+        achievements = np.array([player.achievements[k] for k in ACHIEVEMENTS], np.uint32)
+        return (px, py, int(player.facing[0]), int(player.facing[1]),
+                int(bool(player.sleeping)), float(world.daylight), inventory, achievements,
+                window)
+
+    def world_size(self):
+        return tuple(int(v) for v in self.env._world.area)

@@ -1,0 +1,400 @@
+//! The env loop.
+
+use std::path::PathBuf;
+use std::time::{Duration, Instant};
+
+use coi_protocol::clock::monotonic_ns;
+use coi_protocol::iceoryx2::prelude::*;
+use coi_protocol::iceoryx2::sample_mut::SampleMut;
+use coi_protocol::iceoryx2::waitset::WaitSetRunResult;
+use coi_protocol::payload::{
+    Action, FRAME_BYTES, Frame, Instruction, NUM_ACTIONS, ProcessKind, ProcessState, Status,
+    WorldState,
+};
+use coi_protocol::{Deployment, PortError, Receiver, Role, Sender};
+use coi_recording::{EpisodeMeta, EpisodeWriter, StepRow, WriteError};
+use serde::{Deserialize, Serialize};
+
+use crate::crafter::{Crafter, CrafterError};
+use crate::pacing::Pacing;
+use crate::rules::Rules;
+
+const HEARTBEAT: Duration = Duration::from_millis(250);
+const NOOP: u8 = 0;
+
+/// Everything the loop needs to know.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+pub struct BridgeConfig {
+    /// Seed of the first episode; episode `e` uses `seed + e`.
+    pub seed: u64,
+    /// Episodes to run before exiting.
+    pub episodes: u64,
+    /// World rules.
+    pub rules: Rules,
+    /// Pacing.
+    pub pacing: Pacing,
+    /// Where episodes are recorded (one folder each); `None` records nothing.
+    pub record_dir: Option<PathBuf>,
+    /// Steps per chunk file.
+    pub chunk_steps: usize,
+}
+
+/// Why the loop stopped early.
+#[derive(Debug, thiserror::Error)]
+pub enum BridgeError {
+    /// Crafter failed.
+    #[error(transparent)]
+    Crafter(#[from] CrafterError),
+    /// A port failed.
+    #[error(transparent)]
+    Port(#[from] PortError),
+    /// The recorder failed.
+    #[error(transparent)]
+    Record(#[from] WriteError),
+    /// The WaitSet failed.
+    #[error("waitset: {0}")]
+    WaitSet(String),
+}
+
+/// What a finished (or stopped) run did.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
+pub struct RunSummary {
+    /// Episodes completed.
+    pub episodes: u64,
+    /// Frames sent.
+    pub frames: u64,
+    /// Frames whose action missed the deadline.
+    pub misses: u64,
+    /// True if a termination signal stopped the run.
+    pub interrupted: bool,
+}
+
+/// The bridge's ports.
+#[derive(Debug)]
+pub struct BridgePorts {
+    _node: Node<ipc::Service>,
+    frames: Sender<Frame>,
+    states: Sender<WorldState>,
+    actions: Receiver<Action>,
+    instructions: Receiver<Instruction>,
+    status: Sender<Status>,
+}
+
+impl BridgePorts {
+    /// Opens the bridge's node and ports in `deployment`.
+    pub fn open(deployment: &Deployment) -> Result<Self, coi_protocol::DeploymentError> {
+        let node = deployment.node(Role::Process(ProcessKind::EnvBridge))?;
+        Ok(Self {
+            frames: deployment.sender(&node)?,
+            states: deployment.sender(&node)?,
+            actions: deployment.receiver(&node, 8)?,
+            instructions: deployment.receiver(&node, 4)?,
+            status: deployment.sender(&node)?,
+            _node: node,
+        })
+    }
+}
+
+struct Loop<'a> {
+    ports: &'a BridgePorts,
+    config: &'a BridgeConfig,
+    crafter: &'a Crafter,
+    summary: RunSummary,
+    instruction_id: u32,
+    instruction_text: Option<String>,
+    refused: u64,
+    last_heartbeat: Instant,
+    episode: u64,
+    step: u64,
+}
+
+enum Wake {
+    Continue,
+    Stop,
+}
+
+/// Runs `config.episodes` episodes through `crafter` on `ports`.
+pub fn run(ports: &BridgePorts, crafter: &Crafter, config: &BridgeConfig) -> Result<RunSummary, BridgeError> {
+    let mut lp = Loop {
+        ports,
+        config,
+        crafter,
+        summary: RunSummary::default(),
+        instruction_id: 0,
+        instruction_text: None,
+        refused: 0,
+        last_heartbeat: Instant::now() - HEARTBEAT,
+        episode: 0,
+        step: 0,
+    };
+    let result = lp.run_all();
+    let state = match &result {
+        Ok(()) => ProcessState::Finished,
+        Err(_) => ProcessState::Failed,
+    };
+    let message = match &result {
+        Ok(()) if lp.summary.interrupted => "stopped by signal".to_string(),
+        Ok(()) => format!("{} episodes done", lp.summary.episodes),
+        Err(e) => e.to_string(),
+    };
+    lp.heartbeat(state, &message)?;
+    result.map(|()| lp.summary)
+}
+
+impl Loop<'_> {
+    fn run_all(&mut self) -> Result<(), BridgeError> {
+        let actions = &self.ports.actions;
+        let instructions = &self.ports.instructions;
+        let waitset = WaitSetBuilder::new()
+            .create::<ipc::Service>()
+            .map_err(|e| BridgeError::WaitSet(format!("{e:?}")))?;
+        let _actions_guard = waitset
+            .attach_notification(actions)
+            .map_err(|e| BridgeError::WaitSet(format!("{e:?}")))?;
+        let _instructions_guard = waitset
+            .attach_notification(instructions)
+            .map_err(|e| BridgeError::WaitSet(format!("{e:?}")))?;
+        self.receive_instructions()?;
+        for episode in 0..self.config.episodes {
+            self.episode = episode;
+            if let Wake::Stop = self.run_episode(&waitset)? {
+                self.summary.interrupted = true;
+                return Ok(());
+            }
+            self.summary.episodes += 1;
+        }
+        Ok(())
+    }
+
+    fn run_episode(&mut self, waitset: &WaitSet<ipc::Service>) -> Result<Wake, BridgeError> {
+        let seed = self.config.seed + self.episode;
+        let mut writer = match &self.config.record_dir {
+            Some(dir) => Some(EpisodeWriter::create(
+                &dir.join(format!("ep-{:05}-seed-{seed}", self.episode)),
+                EpisodeMeta {
+                    format: EpisodeMeta::FORMAT,
+                    episode: self.episode,
+                    seed,
+                    rules: serde_json::to_value(&self.config.rules).unwrap_or_default(),
+                    chunk_steps: self.config.chunk_steps,
+                    steps: 0,
+                    chunks: 0,
+                    instructions: Default::default(),
+                    event_names: Vec::new(),
+                    complete: false,
+                    died: false,
+                },
+            )?),
+            None => None,
+        };
+        let mut pixels = Box::new([0u8; FRAME_BYTES]);
+        let mut state: Box<WorldState> = boxed_state();
+        let mut frame = self.ports.frames.loan()?;
+        let mut world = self.ports.states.loan()?;
+        self.crafter
+            .reset(seed, &mut frame.payload_mut().pixels, world.payload_mut())?;
+        let mut flags = Frame::EPISODE_START;
+        self.step = 0;
+        let mut next_tick = Instant::now();
+        loop {
+            self.stamp(frame.payload_mut(), world.payload_mut(), flags, seed);
+            pixels.copy_from_slice(&frame.payload_mut().pixels);
+            *state = *world.payload_mut();
+            self.send_frame(frame, world, flags)?;
+            if let (Some(w), Some(text)) = (writer.as_mut(), &self.instruction_text) {
+                w.note_instruction(self.instruction_id, text);
+            }
+            let end = flags & Frame::EPISODE_END != 0;
+            let (action, missed) = if end {
+                (None, false)
+            } else {
+                let answer = match self.config.pacing {
+                    Pacing::Lockstep { deadline_ms } => {
+                        let deadline = Instant::now() + Duration::from_millis(deadline_ms);
+                        self.await_action(waitset, deadline)?
+                    }
+                    Pacing::RealTime { .. } => {
+                        next_tick += self.config.pacing.period().unwrap_or_default();
+                        self.await_tick(waitset, next_tick)?
+                    }
+                };
+                match answer {
+                    Some(Some(a)) => (Some(a), false),
+                    Some(None) => (Some(NOOP), true),
+                    None => return Ok(Wake::Stop),
+                }
+            };
+            self.summary.misses += u64::from(missed);
+            if let Some(w) = writer.as_mut() {
+                w.push(StepRow {
+                    pixels: &pixels,
+                    state: &state,
+                    action,
+                    missed,
+                    perturbed: false,
+                    instruction_id: self.instruction_id,
+                })?;
+            }
+            let Some(action) = action else {
+                if let Some(w) = writer.take() {
+                    w.finish(flags & Frame::PLAYER_DIED != 0)?;
+                }
+                return Ok(Wake::Continue);
+            };
+            frame = self.ports.frames.loan()?;
+            world = self.ports.states.loan()?;
+            let outcome =
+                self.crafter
+                    .step(action, &mut frame.payload_mut().pixels, world.payload_mut())?;
+            self.step += 1;
+            flags = 0;
+            if outcome.done {
+                flags |= Frame::EPISODE_END;
+            }
+            if outcome.dead {
+                flags |= Frame::PLAYER_DIED;
+            }
+        }
+    }
+
+    fn stamp(&self, f: &mut Frame, w: &mut WorldState, flags: u32, seed: u64) {
+        w.episode = self.episode;
+        w.step = self.step;
+        w.dead = u8::from(flags & Frame::PLAYER_DIED != 0);
+        f.episode = self.episode;
+        f.step = self.step;
+        f.seed = seed;
+        f.rendered_ns = monotonic_ns();
+        f.flags = flags;
+        f.instruction_id = self.instruction_id;
+    }
+
+    fn send_frame(
+        &mut self,
+        mut frame: SampleMut<ipc::Service, Frame, ()>,
+        world: SampleMut<ipc::Service, WorldState, ()>,
+        flags: u32,
+    ) -> Result<(), BridgeError> {
+        // The state goes first: a policy woken by the frame finds the state already there.
+        self.ports.states.send(world)?;
+        frame.payload_mut().sent_ns = monotonic_ns();
+        self.ports.frames.send(frame)?;
+        self.summary.frames += 1;
+        if self.last_heartbeat.elapsed() >= HEARTBEAT || flags & Frame::EPISODE_END != 0 {
+            self.heartbeat(ProcessState::Running, "")?;
+        }
+        Ok(())
+    }
+
+    /// Waits for the action answering the current frame. `Some(None)`: deadline passed;
+    /// `None`: termination requested.
+    fn await_action(
+        &mut self,
+        waitset: &WaitSet<ipc::Service>,
+        deadline: Instant,
+    ) -> Result<Option<Option<u8>>, BridgeError> {
+        loop {
+            self.ports.actions.drain_events()?;
+            while let Some(a) = self.ports.actions.receive()? {
+                if a.episode == self.episode && a.step == self.step {
+                    return Ok(Some(Some(sanitize(a.action))));
+                }
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                return Ok(Some(None));
+            }
+            if !self.wait(waitset, deadline - now)? {
+                return Ok(None);
+            }
+        }
+    }
+
+    /// Waits until `tick`, returning the newest action that arrived for this episode.
+    fn await_tick(
+        &mut self,
+        waitset: &WaitSet<ipc::Service>,
+        tick: Instant,
+    ) -> Result<Option<Option<u8>>, BridgeError> {
+        let mut newest = None;
+        loop {
+            self.ports.actions.drain_events()?;
+            while let Some(a) = self.ports.actions.receive()? {
+                if a.episode == self.episode {
+                    newest = Some(sanitize(a.action));
+                }
+            }
+            let now = Instant::now();
+            if now >= tick {
+                return Ok(Some(newest));
+            }
+            if !self.wait(waitset, tick - now)? {
+                return Ok(None);
+            }
+        }
+    }
+
+    /// Sleeps in the WaitSet up to `timeout`; false on a termination request.
+    fn wait(&mut self, waitset: &WaitSet<ipc::Service>, timeout: Duration) -> Result<bool, BridgeError> {
+        let result = waitset
+            .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, timeout)
+            .map_err(|e| BridgeError::WaitSet(format!("{e:?}")))?;
+        self.receive_instructions()?;
+        if self.last_heartbeat.elapsed() >= HEARTBEAT {
+            self.heartbeat(ProcessState::Running, "")?;
+        }
+        Ok(!matches!(
+            result,
+            WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
+        ))
+    }
+
+    fn receive_instructions(&mut self) -> Result<(), BridgeError> {
+        self.ports.instructions.drain_events()?;
+        while let Some(ins) = self.ports.instructions.receive()? {
+            match ins.text() {
+                Ok(text) => {
+                    self.instruction_id = ins.id;
+                    self.instruction_text = Some(text.to_string());
+                }
+                Err(e) => {
+                    self.refused += 1;
+                    let message = format!("refused instruction {}: {e}", ins.id);
+                    self.heartbeat(ProcessState::Running, &message)?;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn heartbeat(&mut self, state: ProcessState, message: &str) -> Result<(), PortError> {
+        self.last_heartbeat = Instant::now();
+        let summary = &self.summary;
+        let (episode, step) = (self.episode, self.step);
+        self.ports.status.send_with(|s| {
+            s.sent_ns = monotonic_ns();
+            s.episode = episode;
+            s.step = step;
+            s.frames = summary.frames;
+            s.outputs = summary.frames;
+            s.misses = summary.misses;
+            s.process = ProcessKind::EnvBridge as u32;
+            s.state = state as u32;
+            s.pid = std::process::id();
+            s.set_message(message);
+        })
+    }
+}
+
+fn sanitize(action: u8) -> u8 {
+    if usize::from(action) < NUM_ACTIONS {
+        action
+    } else {
+        NOOP
+    }
+}
+
+fn boxed_state() -> Box<WorldState> {
+    // SAFETY: WorldState is plain old data (integers and arrays): all-zero bytes are valid.
+    unsafe { Box::new(std::mem::zeroed()) }
+}

@@ -1,0 +1,20 @@
+//! env-bridge: real Crafter behind iceoryx2.
+//!
+//! Each step renders Crafter's frame straight into a loaned `Frame` sample, publishes it with
+//! the privileged `WorldState`, takes the policy's `Action` (lockstep: wait up to a deadline,
+//! else noop; real-time: never wait) and records the episode to disk.
+
+pub mod bridge;
+pub mod crafter;
+pub mod pacing;
+pub mod python_env;
+pub mod rules;
+
+pub use bridge::{BridgeConfig, BridgePorts, RunSummary, run};
+pub use crafter::{Crafter, CrafterError, StepOutcome};
+pub use pacing::Pacing;
+pub use python_env::{PythonEnv, SETUP_COMMAND};
+pub use rules::Rules;
+
+/// Exit code for a setup problem (Crafter missing): the supervisor does not restart on it.
+pub const EXIT_SETUP: i32 = 78;

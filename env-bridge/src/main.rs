@@ -1,0 +1,73 @@
+//! env-bridge binary: parse the configuration, open Crafter and the ports, run.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Context;
+use clap::Parser;
+use coi_env_bridge::{BridgeConfig, BridgePorts, Crafter, CrafterError, EXIT_SETUP, Pacing, PythonEnv, Rules};
+use coi_protocol::Deployment;
+
+/// Real Crafter behind iceoryx2 (started by `coi`; `COI_DEPLOYMENT` names the deployment).
+#[derive(Debug, Parser)]
+struct Args {
+    /// Seed of the first episode (episode e uses seed + e).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Episodes to run.
+    #[arg(long, default_value_t = 1)]
+    episodes: u64,
+    /// Rules as JSON (fields of `Rules`; missing fields keep Crafter's defaults).
+    #[arg(long, default_value = "{}")]
+    rules: String,
+    /// Pacing as JSON, e.g. {"mode":"lockstep","deadline_ms":250} or {"mode":"real-time","fps":30}.
+    #[arg(long, default_value = r#"{"mode":"lockstep","deadline_ms":250}"#)]
+    pacing: String,
+    /// Folder to record episodes into.
+    #[arg(long)]
+    record_dir: Option<PathBuf>,
+    /// Steps per recorded chunk file.
+    #[arg(long, default_value_t = 64)]
+    chunk_steps: usize,
+}
+
+fn main() -> ExitCode {
+    coi_protocol::iceoryx2::prelude::set_log_level_from_env_or(
+        coi_protocol::iceoryx2::prelude::LogLevel::Error,
+    );
+    match run() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("env-bridge: error: {e:#}");
+            let setup = e.chain().any(|c| matches!(c.downcast_ref(), Some(CrafterError::Missing { .. })));
+            ExitCode::from(if setup { EXIT_SETUP as u8 } else { 1 })
+        }
+    }
+}
+
+fn run() -> anyhow::Result<()> {
+    let args = Args::parse();
+    let rules: Rules = serde_json::from_str(&args.rules).context("parsing --rules")?;
+    let pacing: Pacing = serde_json::from_str(&args.pacing).context("parsing --pacing")?;
+    let config = BridgeConfig {
+        seed: args.seed,
+        episodes: args.episodes,
+        rules,
+        pacing,
+        record_dir: args.record_dir,
+        chunk_steps: args.chunk_steps,
+    };
+    let python = PythonEnv::locate().map_err(|detail| CrafterError::Missing { detail })?;
+    let crafter = Crafter::open(&python, &config.rules).context("starting Crafter")?;
+    let deployment = Deployment::from_env().context("opening the deployment")?;
+    let ports = BridgePorts::open(&deployment).context("opening the bridge's ports")?;
+    let summary = coi_env_bridge::run(&ports, &crafter, &config).context("running episodes")?;
+    eprintln!(
+        "env-bridge: {} episodes, {} frames, {} missed actions{}",
+        summary.episodes,
+        summary.frames,
+        summary.misses,
+        if summary.interrupted { " (stopped by signal)" } else { "" }
+    );
+    Ok(())
+}
