@@ -1,0 +1,46 @@
+//! Tunes the scripted expert without any IPC: Crafter and the expert in one process.
+//! `cargo run --release -p coi-env-bridge --example expert_inprocess -- [seeds] [max_steps] [rules-json]`
+
+use coi_env_bridge::{Crafter, PythonEnv, Rules};
+use coi_policy::Task;
+use coi_policy::policies::{Expert, ExpertConfig};
+use coi_protocol::payload::{FRAME_BYTES, WorldState};
+
+fn main() -> anyhow::Result<()> {
+    let args: Vec<String> = std::env::args().collect();
+    let seeds: u64 = args.get(1).map_or(Ok(10), |s| s.parse())?;
+    let max_steps: u64 = args.get(2).map_or(Ok(300), |s| s.parse())?;
+    let rules: Rules = serde_json::from_str(args.get(3).map_or("{}", String::as_str))?;
+    let crafter = Crafter::open(&PythonEnv::locate().map_err(anyhow::Error::msg)?, &rules)?;
+    let mut pixels = Box::new([0u8; FRAME_BYTES]);
+    // SAFETY: plain old data.
+    let mut state: Box<WorldState> = unsafe { Box::new(std::mem::zeroed()) };
+    for task in Task::ALL {
+        let mut firsts = Vec::new();
+        for seed in 0..seeds {
+            crafter.reset(1000 + seed, &mut pixels, &mut state)?;
+            let start = *state;
+            let mut expert = Expert::new(ExpertConfig { survival: true });
+            expert.set_task(Some(task), &state);
+            let mut first = None;
+            for step in 1..=max_steps {
+                let action = expert.decide(&state);
+                let out = crafter.step(action, &mut pixels, &mut state)?;
+                if first.is_none() && task.succeeded(&start, &state) {
+                    first = Some(step);
+                    break;
+                }
+                if out.done {
+                    break;
+                }
+            }
+            firsts.push(first);
+        }
+        let ok: Vec<u64> = firsts.iter().flatten().copied().collect();
+        let mut sorted = ok.clone();
+        sorted.sort();
+        let median = sorted.get(sorted.len() / 2).copied();
+        println!("{:<22} {}/{} median {:?} all {:?}", task.instruction(), ok.len(), seeds, median, firsts);
+    }
+    Ok(())
+}

@@ -1,0 +1,150 @@
+//! The instructions coi's evaluations use, how an instruction text maps to one, and when it
+//! counts as done.
+
+use coi_protocol::payload::WorldState;
+use serde::{Deserialize, Serialize};
+
+/// Tiles from the segment's start position that count as "explored".
+pub const EXPLORE_DISTANCE: f64 = 20.0;
+
+/// A task the scripted expert can carry out and the metrics can score.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum Task {
+    /// Chop trees.
+    CollectWood,
+    /// `do` on grass until a sapling drops (10% per try).
+    CollectSapling,
+    /// Drink from water.
+    CollectDrink,
+    /// Mine stone (needs a wood pickaxe: wood → table → pickaxe → stone).
+    CollectStone,
+    /// Place a crafting table (2 wood).
+    PlaceTable,
+    /// Hit a cow until it is eaten.
+    EatCow,
+    /// Walk away from where the instruction started.
+    Explore,
+    /// Place a stone block (mines one first if needed).
+    PlaceStone,
+    /// Craft a wood pickaxe at a table.
+    MakeWoodPickaxe,
+}
+
+impl Task {
+    /// Every task, in a fixed order.
+    pub const ALL: [Task; 9] = [
+        Task::CollectWood,
+        Task::CollectSapling,
+        Task::CollectDrink,
+        Task::CollectStone,
+        Task::PlaceTable,
+        Task::EatCow,
+        Task::Explore,
+        Task::PlaceStone,
+        Task::MakeWoodPickaxe,
+    ];
+
+    /// A canonical instruction for the task.
+    pub fn instruction(self) -> &'static str {
+        match self {
+            Task::CollectWood => "collect wood",
+            Task::CollectSapling => "collect a sapling",
+            Task::CollectDrink => "drink water",
+            Task::CollectStone => "collect stone",
+            Task::PlaceTable => "place a crafting table",
+            Task::EatCow => "eat a cow",
+            Task::Explore => "go explore",
+            Task::PlaceStone => "place stone",
+            Task::MakeWoodPickaxe => "make a wood pickaxe",
+        }
+    }
+
+    /// The task an instruction asks for, by keywords (first match wins, most specific first),
+    /// or `None` if it names no known task.
+    pub fn from_instruction(text: &str) -> Option<Task> {
+        let t = text.to_lowercase();
+        let has = |words: &[&str]| words.iter().any(|w| t.contains(w));
+        let placing = has(&["place", "put", "build", "set down", "lay"]);
+        Some(if has(&["pickaxe", "pick axe", "pick-axe"]) {
+            Task::MakeWoodPickaxe
+        } else if has(&["table", "workbench", "bench"]) {
+            Task::PlaceTable
+        } else if has(&["stone", "rock", "cobble"]) && placing {
+            Task::PlaceStone
+        } else if has(&["stone", "rock", "mine", "cobble", "quarry"]) {
+            Task::CollectStone
+        } else if has(&["sapling", "seedling", "sprout"]) {
+            Task::CollectSapling
+        } else if has(&["wood", "tree", "log", "chop", "lumber", "timber"]) {
+            Task::CollectWood
+        } else if has(&["drink", "water", "thirst"]) {
+            Task::CollectDrink
+        } else if has(&["cow", "beef", "eat", "hunt", "food"]) {
+            Task::EatCow
+        } else if has(&["explore", "wander", "roam", "travel", "venture", "far"]) {
+            Task::Explore
+        } else {
+            return None;
+        })
+    }
+
+    /// The achievement whose counter measures the task (`None` for explore: distance).
+    pub fn achievement(self) -> Option<&'static str> {
+        Some(match self {
+            Task::CollectWood => "collect_wood",
+            Task::CollectSapling => "collect_sapling",
+            Task::CollectDrink => "collect_drink",
+            Task::CollectStone => "collect_stone",
+            Task::PlaceTable => "place_table",
+            Task::EatCow => "eat_cow",
+            Task::PlaceStone => "place_stone",
+            Task::MakeWoodPickaxe => "make_wood_pickaxe",
+            Task::Explore => return None,
+        })
+    }
+
+    /// Units gained since `start`: achievement counts, or whole tiles of distance for explore.
+    pub fn progress(self, start: &WorldState, now: &WorldState) -> f64 {
+        match self.achievement() {
+            Some(name) => f64::from(now.achievement(name).saturating_sub(start.achievement(name))),
+            None => distance(start, now),
+        }
+    }
+
+    /// Whether the task is done since `start` (one unit, or [`EXPLORE_DISTANCE`] tiles).
+    pub fn succeeded(self, start: &WorldState, now: &WorldState) -> bool {
+        match self {
+            Task::Explore => distance(start, now) >= EXPLORE_DISTANCE,
+            _ => self.progress(start, now) >= 1.0,
+        }
+    }
+}
+
+/// Euclidean distance in tiles between two player positions.
+pub fn distance(a: &WorldState, b: &WorldState) -> f64 {
+    let dx = f64::from(a.player_x - b.player_x);
+    let dy = f64::from(a.player_y - b.player_y);
+    (dx * dx + dy * dy).sqrt()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn canonical_instructions_map_back() {
+        for task in Task::ALL {
+            assert_eq!(Task::from_instruction(task.instruction()), Some(task), "{task:?}");
+        }
+    }
+
+    #[test]
+    fn phrasings_map_to_the_specific_task() {
+        assert_eq!(Task::from_instruction("Chop a tree"), Some(Task::CollectWood));
+        assert_eq!(Task::from_instruction("craft a wooden pickaxe"), Some(Task::MakeWoodPickaxe));
+        assert_eq!(Task::from_instruction("put down a stone block"), Some(Task::PlaceStone));
+        assert_eq!(Task::from_instruction("mine some rock"), Some(Task::CollectStone));
+        assert_eq!(Task::from_instruction("sing a song"), None);
+    }
+}
