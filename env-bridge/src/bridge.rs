@@ -27,8 +27,10 @@ const NOOP: u8 = 0;
 pub struct BridgeConfig {
     /// Seed of the first episode; episode `e` uses `seed + e`.
     pub seed: u64,
-    /// Episodes to run before exiting.
+    /// Episodes to run before exiting (indices `first_episode..episodes`).
     pub episodes: u64,
+    /// Index of the first episode to run (a restarted bridge resumes where it died).
+    pub first_episode: u64,
     /// World rules.
     pub rules: Rules,
     /// Pacing.
@@ -155,7 +157,7 @@ impl Loop<'_> {
             .attach_notification(instructions)
             .map_err(|e| BridgeError::WaitSet(format!("{e:?}")))?;
         self.receive_instructions()?;
-        for episode in 0..self.config.episodes {
+        for episode in self.config.first_episode..self.config.episodes {
             self.episode = episode;
             if let Wake::Stop = self.run_episode(&waitset)? {
                 self.summary.interrupted = true;
@@ -170,7 +172,7 @@ impl Loop<'_> {
         let seed = self.config.seed + self.episode;
         let mut writer = match &self.config.record_dir {
             Some(dir) => Some(EpisodeWriter::create(
-                &dir.join(format!("ep-{:05}-seed-{seed}", self.episode)),
+                &fresh_dir(dir, &format!("ep-{:05}-seed-{seed}", self.episode)),
                 EpisodeMeta {
                     format: EpisodeMeta::FORMAT,
                     episode: self.episode,
@@ -384,6 +386,19 @@ impl Loop<'_> {
             s.set_message(message);
         })
     }
+}
+
+/// `root/name`, or `root/name.rN` for the first free N when an earlier attempt of the same
+/// episode (before a crash) is already there: no attempt overwrites another.
+fn fresh_dir(root: &std::path::Path, name: &str) -> PathBuf {
+    let first = root.join(name);
+    if !first.exists() {
+        return first;
+    }
+    (1..)
+        .map(|n| root.join(format!("{name}.r{n}")))
+        .find(|p| !p.exists())
+        .unwrap_or(first)
 }
 
 fn sanitize(action: u8) -> u8 {

@@ -14,9 +14,12 @@ struct Args {
     /// Seed of the first episode (episode e uses seed + e).
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// Episodes to run.
+    /// Episodes to run in all (indices first-episode..episodes).
     #[arg(long, default_value_t = 1)]
     episodes: u64,
+    /// First episode index (a restarted bridge resumes where it died).
+    #[arg(long, default_value_t = 0)]
+    first_episode: u64,
     /// Rules as JSON (fields of `Rules`; missing fields keep Crafter's defaults).
     #[arg(long, default_value = "{}")]
     rules: String,
@@ -52,6 +55,7 @@ fn run() -> anyhow::Result<()> {
     let config = BridgeConfig {
         seed: args.seed,
         episodes: args.episodes,
+        first_episode: args.first_episode,
         rules,
         pacing,
         record_dir: args.record_dir,

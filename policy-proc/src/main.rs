@@ -1,1 +1,71 @@
-fn main(){}
+//! policy-proc binary: build the policy plugin and the ports, then run.
+
+use std::time::Duration;
+
+use anyhow::Context;
+use clap::{Parser, ValueEnum};
+use coi_policy::Policy;
+use coi_policy::policies::{Expert, ExpertConfig, RandomPolicy};
+use coi_policy::proc::{PolicyConfig, PolicyPorts};
+use coi_protocol::Deployment;
+
+/// Which policy plugin acts.
+#[derive(Debug, Clone, Copy, ValueEnum)]
+enum Kind {
+    /// Scripted expert on the privileged world state.
+    Expert,
+    /// Uniformly random actions.
+    Random,
+}
+
+/// Acts on every frame of a coi deployment (`COI_DEPLOYMENT` names it).
+#[derive(Debug, Parser)]
+struct Args {
+    /// Policy plugin.
+    #[arg(long, value_enum, default_value = "expert")]
+    policy: Kind,
+    /// Expert: fight, drink, eat and sleep when needed.
+    #[arg(long)]
+    survival: bool,
+    /// Random: seed.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Synchronous baseline: every k frames wait for the goal imagined from that frame.
+    #[arg(long)]
+    sync_every: Option<u64>,
+    /// Longest synchronous wait in milliseconds.
+    #[arg(long, default_value_t = 5000)]
+    sync_timeout_ms: u64,
+}
+
+fn main() -> std::process::ExitCode {
+    coi_protocol::iceoryx2::prelude::set_log_level_from_env_or(
+        coi_protocol::iceoryx2::prelude::LogLevel::Error,
+    );
+    match run() {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("policy-proc: error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
+
+fn run() -> anyhow::Result<()> {
+    let args = Args::parse();
+    let mut policy: Box<dyn Policy> = match args.policy {
+        Kind::Expert => Box::new(Expert::new(ExpertConfig {
+            survival: args.survival,
+        })),
+        Kind::Random => Box::new(RandomPolicy::new(args.seed)),
+    };
+    let deployment = Deployment::from_env().context("opening the deployment")?;
+    let ports = PolicyPorts::open(&deployment).context("opening the policy's ports")?;
+    let config = PolicyConfig {
+        sync_every: args.sync_every,
+        sync_timeout: Duration::from_millis(args.sync_timeout_ms),
+    };
+    let summary = coi_policy::proc::run(&ports, policy.as_mut(), config).context("acting")?;
+    eprintln!("policy-proc: {} actions, {} instructions refused", summary.actions, summary.refused);
+    Ok(())
+}

@@ -1,1 +1,249 @@
-//
+//! The policy process loop: wake on frames, act on the newest one with the newest goal.
+
+use std::time::{Duration, Instant};
+
+use coi_protocol::clock::monotonic_ns;
+use coi_protocol::iceoryx2::prelude::*;
+use coi_protocol::iceoryx2::sample::Sample;
+use coi_protocol::iceoryx2::waitset::WaitSetRunResult;
+use coi_protocol::payload::{
+    Action, Frame, Goal, Instruction, NO_GOAL, ProcessKind, ProcessState, Status, WorldState,
+};
+use coi_protocol::{Deployment, DeploymentError, PortError, Receiver, Role, Sender};
+
+use crate::policy::{Observation, Policy, PolicyError};
+
+const HEARTBEAT: Duration = Duration::from_millis(250);
+
+/// The policy process's ports.
+#[derive(Debug)]
+pub struct PolicyPorts {
+    _node: Node<ipc::Service>,
+    frames: Receiver<Frame>,
+    states: Receiver<WorldState>,
+    goals: Receiver<Goal>,
+    instructions: Receiver<Instruction>,
+    actions: Sender<Action>,
+    status: Sender<Status>,
+}
+
+impl PolicyPorts {
+    /// Opens the node and ports in `deployment`.
+    pub fn open(deployment: &Deployment) -> Result<Self, DeploymentError> {
+        let node = deployment.node(Role::Process(ProcessKind::Policy))?;
+        Ok(Self {
+            frames: deployment.receiver(&node, 2)?,
+            states: deployment.receiver(&node, 4)?,
+            goals: deployment.receiver(&node, 2)?,
+            instructions: deployment.receiver(&node, 4)?,
+            actions: deployment.sender(&node)?,
+            status: deployment.sender(&node)?,
+            _node: node,
+        })
+    }
+}
+
+/// How the process waits for goals.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct PolicyConfig {
+    /// Synchronous baseline (the paper's Algorithm 2): on every frame whose step is a multiple
+    /// of `k`, wait for the goal imagined from that very frame before acting. `None` (the coi
+    /// design) never waits.
+    pub sync_every: Option<u64>,
+    /// Longest wait for a synchronous goal.
+    pub sync_timeout: Duration,
+}
+
+/// Why the loop stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum ProcError {
+    /// A port failed.
+    #[error(transparent)]
+    Port(#[from] PortError),
+    /// The policy failed.
+    #[error(transparent)]
+    Policy(#[from] PolicyError),
+    /// The WaitSet failed.
+    #[error("waitset: {0}")]
+    WaitSet(String),
+}
+
+/// What the loop did.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct ProcSummary {
+    /// Frames acted on.
+    pub actions: u64,
+    /// Instructions refused as invalid.
+    pub refused: u64,
+}
+
+struct State<'a> {
+    ports: &'a PolicyPorts,
+    goal: Option<Sample<ipc::Service, Goal, ()>>,
+    world: Option<Sample<ipc::Service, WorldState, ()>>,
+    instruction: Option<(u32, String)>,
+    summary: ProcSummary,
+    frames: u64,
+    last: (u64, u64),
+    last_heartbeat: Instant,
+}
+
+/// Acts on frames until a termination signal.
+pub fn run(ports: &PolicyPorts, policy: &mut dyn Policy, config: PolicyConfig) -> Result<ProcSummary, ProcError> {
+    let ws_err = |e: &dyn core::fmt::Debug| ProcError::WaitSet(format!("{e:?}"));
+    let waitset = WaitSetBuilder::new().create::<ipc::Service>().map_err(|e| ws_err(&e))?;
+    let _frames = waitset.attach_notification(&ports.frames).map_err(|e| ws_err(&e))?;
+    let _goals = waitset.attach_notification(&ports.goals).map_err(|e| ws_err(&e))?;
+    let _instructions = waitset
+        .attach_notification(&ports.instructions)
+        .map_err(|e| ws_err(&e))?;
+    let _tick = waitset.attach_interval(HEARTBEAT).map_err(|e| ws_err(&e))?;
+    let mut st = State {
+        ports,
+        goal: None,
+        world: None,
+        instruction: None,
+        summary: ProcSummary::default(),
+        frames: 0,
+        last: (0, 0),
+        last_heartbeat: Instant::now() - HEARTBEAT,
+    };
+    st.heartbeat(ProcessState::Running, "")?;
+    loop {
+        let result = waitset
+            .wait_and_process_once(|_| CallbackProgression::Continue)
+            .map_err(|e| ws_err(&e))?;
+        if matches!(result, WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) {
+            st.heartbeat(ProcessState::Finished, "stopped by signal")?;
+            return Ok(st.summary);
+        }
+        st.receive_side_inputs()?;
+        ports.frames.drain_events()?;
+        if let Some(frame) = ports.frames.latest()? {
+            st.act(&frame, policy, config, &waitset)?;
+        }
+        if st.last_heartbeat.elapsed() >= HEARTBEAT {
+            st.heartbeat(ProcessState::Running, "")?;
+        }
+    }
+}
+
+impl State<'_> {
+    fn receive_side_inputs(&mut self) -> Result<(), ProcError> {
+        self.ports.goals.drain_events()?;
+        if let Some(goal) = self.ports.goals.latest()? {
+            self.goal = Some(goal);
+        }
+        self.ports.instructions.drain_events()?;
+        while let Some(ins) = self.ports.instructions.receive()? {
+            match ins.text() {
+                Ok(text) => self.instruction = Some((ins.id, text.to_string())),
+                Err(e) => {
+                    self.summary.refused += 1;
+                    self.heartbeat(ProcessState::Running, &format!("refused instruction {}: {e}", ins.id))?;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn act(
+        &mut self,
+        frame: &Frame,
+        policy: &mut dyn Policy,
+        config: PolicyConfig,
+        waitset: &WaitSet<ipc::Service>,
+    ) -> Result<(), ProcError> {
+        let received = Instant::now();
+        self.frames += 1;
+        self.last = (frame.episode, frame.step);
+        if frame.is_end() {
+            return Ok(());
+        }
+        if frame.is_start() {
+            policy.begin_episode(frame.episode);
+        }
+        if let Some(k) = config.sync_every
+            && k > 0
+            && frame.step % k == 0
+        {
+            self.await_goal_from(frame, config.sync_timeout, waitset)?;
+        }
+        if policy.needs_world_state() {
+            while let Some(state) = self.ports.states.receive()? {
+                self.world = Some(state);
+            }
+        }
+        let world = self
+            .world
+            .as_deref()
+            .filter(|w| w.episode == frame.episode && w.step == frame.step);
+        let obs = Observation {
+            frame,
+            world,
+            goal: self.goal.as_deref(),
+            instruction: self.instruction.as_ref().map(|(id, t)| (*id, t.as_str())),
+        };
+        let decision = policy.act(&obs)?;
+        let goal_seq = self.goal.as_ref().map_or(NO_GOAL, |g| g.seq);
+        let source = policy.source() as u8;
+        let decide_ns = received.elapsed().as_nanos() as u64;
+        self.ports.actions.send_with(|a| {
+            a.episode = frame.episode;
+            a.step = frame.step;
+            a.goal_seq = goal_seq;
+            a.decide_ns = decide_ns;
+            a.action = decision.action;
+            a.source = source;
+        })?;
+        self.summary.actions += 1;
+        Ok(())
+    }
+
+    /// Synchronous baseline: block until the goal made from `frame` arrives (or time out).
+    fn await_goal_from(
+        &mut self,
+        frame: &Frame,
+        timeout: Duration,
+        waitset: &WaitSet<ipc::Service>,
+    ) -> Result<(), ProcError> {
+        let deadline = Instant::now() + timeout;
+        loop {
+            self.receive_side_inputs()?;
+            if self
+                .goal
+                .as_ref()
+                .is_some_and(|g| g.source_episode == frame.episode && g.source_step >= frame.step)
+            {
+                return Ok(());
+            }
+            let now = Instant::now();
+            if now >= deadline {
+                return Ok(());
+            }
+            let result = waitset
+                .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, deadline - now)
+                .map_err(|e| ProcError::WaitSet(format!("{e:?}")))?;
+            if matches!(result, WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) {
+                return Ok(());
+            }
+        }
+    }
+
+    fn heartbeat(&mut self, state: ProcessState, message: &str) -> Result<(), PortError> {
+        self.last_heartbeat = Instant::now();
+        let (summary, frames, (episode, step)) = (self.summary, self.frames, self.last);
+        self.ports.status.send_with(|s| {
+            s.sent_ns = monotonic_ns();
+            s.episode = episode;
+            s.step = step;
+            s.frames = frames;
+            s.outputs = summary.actions;
+            s.misses = summary.refused;
+            s.process = ProcessKind::Policy as u32;
+            s.state = state as u32;
+            s.pid = std::process::id();
+            s.set_message(message);
+        })
+    }
+}

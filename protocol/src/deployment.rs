@@ -155,6 +155,47 @@ impl Deployment {
         Ok(Receiver::new(subscriber, listener))
     }
 
+    /// Counts this deployment's nodes as (alive, dead), removing the stale resources of every
+    /// dead node it finds (a SIGKILLed process leaves them behind).
+    pub fn reap_dead_nodes(&self) -> Result<(usize, usize), DeploymentError> {
+        let mut alive = 0;
+        let mut dead = Vec::new();
+        Node::<ipc::Service>::list(&self.config, |state| {
+            match state {
+                NodeState::Alive(_) => alive += 1,
+                NodeState::Dead(view) => dead.push(view),
+                NodeState::Inaccessible(_) | NodeState::Undefined(_) => {}
+            }
+            CallbackProgression::Continue
+        })
+        .map_err(|e| DeploymentError::Node {
+            node: "(list)".into(),
+            detail: format!("{e:?}"),
+        })?;
+        let reaped = dead.len();
+        for view in dead {
+            // Another process may be cleaning the same node at this moment; either way it goes.
+            let _ = view.try_remove_stale_resources();
+        }
+        Ok((alive, reaped))
+    }
+
+    /// After the last process of the deployment exited: removes what dead nodes left and
+    /// iceoryx2's persistent per-prefix node counter, so nothing of the deployment remains.
+    /// Returns false (and removes nothing shared) while any node is still alive.
+    pub fn release(&self) -> Result<bool, DeploymentError> {
+        let (alive, _) = self.reap_dead_nodes()?;
+        if alive > 0 {
+            return Ok(false);
+        }
+        // SAFETY: the prefix belongs to this deployment alone and no node of it is alive, which
+        // is the precondition for removing the global management segment.
+        unsafe {
+            let _ = iceoryx2::testing::remove_global_mgmt_segment::<ipc::Service>(&self.config);
+        }
+        Ok(true)
+    }
+
     /// Files of this deployment still present in `/dev/shm` and iceoryx2's root folder:
     /// after a clean run, none.
     pub fn leftover_files(&self) -> Vec<PathBuf> {

@@ -12,7 +12,7 @@ pub mod payload;
 mod ports;
 mod topic;
 
-pub use deployment::{Deployment, DeploymentError, Role};
+pub use deployment::{DEPLOYMENT_ENV, Deployment, DeploymentError, Role};
 pub use ports::{PortError, Receiver, Sender};
 pub use topic::Topic;
 

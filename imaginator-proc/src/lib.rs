@@ -1,0 +1,9 @@
+//! imaginator-proc: runs one imagination at a time on the newest frame and instruction, at
+//! most every k frames (or back to back in continuous mode), and publishes `Imagination` +
+//! `Goal`. Acting never waits for it.
+
+pub mod delay;
+pub mod proc;
+pub mod producer;
+
+pub use producer::{Output, ProduceError, Producer};

@@ -1,0 +1,218 @@
+//! The imaginator loop.
+
+use std::time::{Duration, Instant};
+
+use coi_protocol::clock::monotonic_ns;
+use coi_protocol::iceoryx2::prelude::*;
+use coi_protocol::iceoryx2::waitset::WaitSetRunResult;
+use coi_protocol::payload::{Frame, Goal, Imagination, Instruction, ProcessKind, ProcessState, Status};
+use coi_protocol::{Deployment, DeploymentError, PortError, Receiver, Role, Sender};
+
+use crate::producer::{Output, ProduceError, Producer};
+
+const HEARTBEAT: Duration = Duration::from_millis(250);
+
+/// When to imagine.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Schedule {
+    /// On the newest frame once it is at least `k` steps past the last imagined one (and on
+    /// each episode's first frame).
+    Every(u64),
+    /// Start the next imagination as soon as one finishes.
+    Continuous,
+}
+
+/// The imaginator's ports.
+#[derive(Debug)]
+pub struct ImaginatorPorts {
+    _node: Node<ipc::Service>,
+    frames: Receiver<Frame>,
+    instructions: Receiver<Instruction>,
+    imaginations: Sender<Imagination>,
+    goals: Sender<Goal>,
+    status: Sender<Status>,
+}
+
+impl ImaginatorPorts {
+    /// Opens the node and ports in `deployment`.
+    pub fn open(deployment: &Deployment) -> Result<Self, DeploymentError> {
+        let node = deployment.node(Role::Process(ProcessKind::Imaginator))?;
+        Ok(Self {
+            frames: deployment.receiver(&node, 1)?,
+            instructions: deployment.receiver(&node, 4)?,
+            imaginations: deployment.sender(&node)?,
+            goals: deployment.sender(&node)?,
+            status: deployment.sender(&node)?,
+            _node: node,
+        })
+    }
+}
+
+/// Why the loop stopped.
+#[derive(Debug, thiserror::Error)]
+pub enum ProcError {
+    /// A port failed.
+    #[error(transparent)]
+    Port(#[from] PortError),
+    /// The producer failed.
+    #[error(transparent)]
+    Produce(#[from] ProduceError),
+    /// The WaitSet failed.
+    #[error("waitset: {0}")]
+    WaitSet(String),
+}
+
+struct State<'a> {
+    ports: &'a ImaginatorPorts,
+    instruction: Option<(u32, String)>,
+    last_source: Option<(u64, u64)>,
+    next_seq: u64,
+    produced: u64,
+    refused: u64,
+    frames: u64,
+    newest: (u64, u64),
+    last_heartbeat: Instant,
+}
+
+/// Imagines until a termination signal; returns the number of goals published.
+pub fn run(ports: &ImaginatorPorts, producer: &mut dyn Producer, schedule: Schedule) -> Result<u64, ProcError> {
+    let ws_err = |e: &dyn core::fmt::Debug| ProcError::WaitSet(format!("{e:?}"));
+    let waitset = WaitSetBuilder::new().create::<ipc::Service>().map_err(|e| ws_err(&e))?;
+    let _frames = waitset.attach_notification(&ports.frames).map_err(|e| ws_err(&e))?;
+    let _instructions = waitset
+        .attach_notification(&ports.instructions)
+        .map_err(|e| ws_err(&e))?;
+    let _tick = waitset.attach_interval(HEARTBEAT).map_err(|e| ws_err(&e))?;
+    let mut st = State {
+        ports,
+        instruction: None,
+        last_source: None,
+        // Sequence numbers start at the clock, so a restarted imaginator continues above
+        // every goal its predecessors published.
+        next_seq: monotonic_ns(),
+        produced: 0,
+        refused: 0,
+        frames: 0,
+        newest: (0, 0),
+        last_heartbeat: Instant::now() - HEARTBEAT,
+    };
+    st.heartbeat(ProcessState::Running, "")?;
+    loop {
+        let result = waitset
+            .wait_and_process_once(|_| CallbackProgression::Continue)
+            .map_err(|e| ws_err(&e))?;
+        if matches!(result, WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) {
+            st.heartbeat(ProcessState::Finished, "stopped by signal")?;
+            return Ok(st.produced);
+        }
+        st.receive_instructions()?;
+        ports.frames.drain_events()?;
+        if let Some(frame) = ports.frames.latest()? {
+            st.frames += 1;
+            st.newest = (frame.episode, frame.step);
+            if st.due(&frame, schedule) {
+                st.imagine(&frame, producer)?;
+                if schedule == Schedule::Continuous {
+                    // Wake again at once on the newest frame instead of waiting for one.
+                    ports.frames.drain_events()?;
+                    while let Some(next) = ports.frames.latest()? {
+                        st.newest = (next.episode, next.step);
+                        st.receive_instructions()?;
+                        st.imagine(&next, producer)?;
+                    }
+                }
+            }
+        }
+        st.ports.goals.update_connections()?;
+        if st.last_heartbeat.elapsed() >= HEARTBEAT {
+            st.heartbeat(ProcessState::Running, "")?;
+        }
+    }
+}
+
+impl State<'_> {
+    fn due(&self, frame: &Frame, schedule: Schedule) -> bool {
+        if self.instruction.is_none() || frame.is_end() {
+            return false;
+        }
+        match (schedule, self.last_source) {
+            (_, None) | (Schedule::Continuous, _) => true,
+            (Schedule::Every(k), Some((episode, step))) => {
+                episode != frame.episode || frame.step >= step + k
+            }
+        }
+    }
+
+    fn receive_instructions(&mut self) -> Result<(), PortError> {
+        self.ports.instructions.drain_events()?;
+        while let Some(ins) = self.ports.instructions.receive()? {
+            match ins.text() {
+                Ok(text) => self.instruction = Some((ins.id, text.to_string())),
+                Err(e) => {
+                    self.refused += 1;
+                    self.heartbeat(ProcessState::Running, &format!("refused instruction {}: {e}", ins.id))?;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    fn imagine(&mut self, frame: &Frame, producer: &mut dyn Producer) -> Result<(), ProcError> {
+        let Some((instruction_id, text)) = self.instruction.clone() else {
+            return Ok(());
+        };
+        let started_ns = monotonic_ns();
+        let mut imagination = self.ports.imaginations.loan()?;
+        let mut goal = self.ports.goals.loan()?;
+        let dim = producer.produce(
+            frame,
+            &text,
+            Output {
+                pixels: &mut imagination.payload_mut().pixels,
+                embedding: &mut goal.payload_mut().embedding,
+            },
+        )?;
+        let finished_ns = monotonic_ns();
+        let seq = self.next_seq;
+        self.next_seq += 1;
+        let kind = producer.kind() as u32;
+        let im = imagination.payload_mut();
+        im.seq = seq;
+        im.source_episode = frame.episode;
+        im.source_step = frame.step;
+        im.started_ns = started_ns;
+        im.finished_ns = finished_ns;
+        im.instruction_id = instruction_id;
+        im.producer = kind;
+        let g = goal.payload_mut();
+        g.seq = seq;
+        g.source_episode = frame.episode;
+        g.source_step = frame.step;
+        g.instruction_id = instruction_id;
+        g.producer = kind;
+        g.dim = dim.min(coi_protocol::payload::GOAL_MAX_DIM) as u32;
+        g.published_ns = monotonic_ns();
+        self.ports.goals.send(goal)?;
+        self.ports.imaginations.send(imagination)?;
+        self.produced += 1;
+        self.last_source = Some((frame.episode, frame.step));
+        Ok(())
+    }
+
+    fn heartbeat(&mut self, state: ProcessState, message: &str) -> Result<(), PortError> {
+        self.last_heartbeat = Instant::now();
+        let (produced, refused, frames, (episode, step)) = (self.produced, self.refused, self.frames, self.newest);
+        self.ports.status.send_with(|s| {
+            s.sent_ns = monotonic_ns();
+            s.episode = episode;
+            s.step = step;
+            s.frames = frames;
+            s.outputs = produced;
+            s.misses = refused;
+            s.process = ProcessKind::Imaginator as u32;
+            s.state = state as u32;
+            s.pid = std::process::id();
+            s.set_message(message);
+        })
+    }
+}

@@ -1,0 +1,27 @@
+//! The goal producer plugin interface.
+
+use coi_protocol::payload::{FRAME_BYTES, Frame, GOAL_MAX_DIM, GoalProducer};
+
+/// What a producer writes: the imagined image and the goal embedding, in place in loaned
+/// samples.
+#[derive(Debug)]
+pub struct Output<'a> {
+    /// Imagined 64×64 RGB image, `[y][x][c]`.
+    pub pixels: &'a mut [u8; FRAME_BYTES],
+    /// Goal embedding buffer; the producer returns how many entries it wrote.
+    pub embedding: &'a mut [f32; GOAL_MAX_DIM],
+}
+
+/// Why a producer failed.
+#[derive(Debug, thiserror::Error)]
+#[error("goal producer failed: {0}")]
+pub struct ProduceError(pub String);
+
+/// A goal producer: (frame, instruction) → imagination + goal embedding.
+pub trait Producer {
+    /// What to put in `Goal::producer`.
+    fn kind(&self) -> GoalProducer;
+
+    /// Imagines from `frame` for `instruction`, returning the embedding's length.
+    fn produce(&mut self, frame: &Frame, instruction: &str, out: Output<'_>) -> Result<usize, ProduceError>;
+}

@@ -1,0 +1,120 @@
+//! `coi`: the one command of a coi deployment.
+
+mod results;
+mod session;
+mod supervisor;
+mod task;
+
+use std::ffi::OsString;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use anyhow::Context;
+use clap::{Parser, Subcommand};
+
+/// Chain-of-Imagination agents as separate processes over iceoryx2 shared memory.
+#[derive(Debug, Parser)]
+#[command(version)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Run a task file: start env-bridge, policy-proc and imaginator-proc, publish the
+    /// instruction schedule, supervise, write results.
+    Run {
+        /// The task file (TOML).
+        task: PathBuf,
+        /// Parent folder of the run folder.
+        #[arg(long, default_value = "runs")]
+        out: PathBuf,
+        /// iceoryx2 deployment name (default: unique per run).
+        #[arg(long)]
+        deployment: Option<String>,
+        /// No progress bar.
+        #[arg(long)]
+        quiet: bool,
+    },
+    /// Publish one instruction into a running deployment.
+    Instruct {
+        /// Deployment name.
+        #[arg(long)]
+        deployment: String,
+        /// Instruction id (must increase over the run).
+        #[arg(long, default_value_t = 1_000_000)]
+        id: u32,
+        /// The text (1..=256 bytes of UTF-8).
+        text: OsString,
+    },
+}
+
+fn main() -> ExitCode {
+    coi_protocol::iceoryx2::prelude::set_log_level_from_env_or(
+        coi_protocol::iceoryx2::prelude::LogLevel::Error,
+    );
+    match run(Cli::parse()) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("coi: error: {e:#}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+fn run(cli: Cli) -> anyhow::Result<ExitCode> {
+    match cli.command {
+        Command::Run {
+            task,
+            out,
+            deployment,
+            quiet,
+        } => {
+            let task = task::TaskFile::load(&task)?;
+            let bin_dir = std::env::current_exe()
+                .context("locating the coi binary")?
+                .parent()
+                .map(PathBuf::from)
+                .context("the coi binary has no folder")?;
+            let deployment = deployment.unwrap_or_else(|| format!("run{}", std::process::id()));
+            let report = session::run(&session::RunOptions {
+                task,
+                out_dir: out,
+                deployment,
+                bin_dir,
+                progress: !quiet,
+            })?;
+            eprintln!(
+                "coi: {} episodes in {:.1} s ({:.0} frames/s); results in {}",
+                report.episodes.len(),
+                report.wall_s,
+                report.frames_per_s,
+                report.run_dir.join("results").display()
+            );
+            if !report.leftover_files.is_empty() {
+                eprintln!("coi: warning: shared memory left behind: {:?}", report.leftover_files);
+            }
+            if let Some(failure) = report.failure {
+                eprintln!("coi: run failed: {failure}");
+                return Ok(ExitCode::FAILURE);
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Instruct { deployment, id, text } => {
+            use std::os::unix::ffi::OsStrExt;
+            let bytes = text.as_bytes();
+            coi_protocol::payload::Instruction::validate(bytes).context("refusing the instruction")?;
+            let deployment = coi_protocol::Deployment::new(&deployment)?;
+            let node = deployment.node(coi_protocol::Role::Probe)?;
+            let sender = deployment.sender::<coi_protocol::payload::Instruction>(&node)?;
+            let mut sample = sender.loan()?;
+            sample
+                .payload_mut()
+                .fill(id, bytes, coi_protocol::clock::monotonic_ns())
+                .context("refusing the instruction")?;
+            sender.send(sample)?;
+            Ok(ExitCode::SUCCESS)
+        }
+    }
+}

@@ -1,0 +1,628 @@
+//! One `coi run`: open the supervisor's ports, start the processes, publish the instruction
+//! schedule, watch everything, write results.
+
+use std::collections::BTreeSet;
+use std::ffi::OsString;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use coi_policy::Task;
+use coi_protocol::clock::monotonic_ns;
+use coi_protocol::iceoryx2::prelude::*;
+use coi_protocol::iceoryx2::waitset::{WaitSetAttachmentError, WaitSetRunResult};
+use coi_protocol::payload::{
+    Action, FRAME_BYTES, Frame, Goal, Imagination, Instruction, ProcessKind, ProcessState, Status,
+    WorldState,
+};
+use coi_protocol::{Deployment, Receiver, Role, Sender};
+use indicatif::{ProgressBar, ProgressStyle};
+use serde::Serialize;
+
+use crate::results::{EpisodeResult, Restart, Segment, Strip};
+use crate::supervisor::{Event, Supervisor, kind_by_name};
+use crate::task::{PolicyKind, TaskFile};
+
+const TICK: Duration = Duration::from_millis(50);
+const READY_TIMEOUT: Duration = Duration::from_secs(5);
+const SHUTDOWN_GRACE: Duration = Duration::from_secs(3);
+
+/// How to run a task.
+#[derive(Debug, Clone)]
+pub struct RunOptions {
+    /// The task.
+    pub task: TaskFile,
+    /// Parent folder of the run folder.
+    pub out_dir: PathBuf,
+    /// iceoryx2 deployment name (unique per concurrent run).
+    pub deployment: String,
+    /// Folder holding the env-bridge, policy-proc and imaginator-proc binaries.
+    pub bin_dir: PathBuf,
+    /// Show a live progress bar (on a terminal).
+    pub progress: bool,
+}
+
+/// What a run produced.
+#[derive(Debug, Clone, Serialize)]
+pub struct RunReport {
+    /// The run folder.
+    pub run_dir: PathBuf,
+    /// Deployment name.
+    pub deployment: String,
+    /// Per-episode results.
+    pub episodes: Vec<EpisodeResult>,
+    /// Restarts per process.
+    pub restarts: Vec<(String, u32)>,
+    /// Why the run failed, if it did.
+    pub failure: Option<String>,
+    /// Files of the deployment left in shared memory after the run (should be none).
+    pub leftover_files: Vec<PathBuf>,
+    /// Wall time in seconds.
+    pub wall_s: f64,
+    /// Frames the supervisor saw per second of wall time.
+    pub frames_per_s: f64,
+}
+
+struct Ports {
+    _node: Node<ipc::Service>,
+    instructions: Sender<Instruction>,
+    status: Receiver<Status>,
+    frames: Receiver<Frame>,
+    states: Receiver<WorldState>,
+    goals: Receiver<Goal>,
+    imaginations: Receiver<Imagination>,
+    actions: Receiver<Action>,
+}
+
+impl Ports {
+    fn open(deployment: &Deployment) -> anyhow::Result<Self> {
+        let node = deployment.node(Role::Supervisor)?;
+        Ok(Self {
+            instructions: deployment.sender(&node)?,
+            status: deployment.receiver(&node, 16)?,
+            frames: deployment.receiver(&node, 4)?,
+            states: deployment.receiver(&node, 4)?,
+            goals: deployment.receiver(&node, 2)?,
+            imaginations: deployment.receiver(&node, 2)?,
+            actions: deployment.receiver(&node, 8)?,
+            _node: node,
+        })
+    }
+}
+
+struct SegmentState {
+    index: usize,
+    start: Box<WorldState>,
+    started: bool,
+    success_step: Option<u64>,
+}
+
+struct EpisodeState {
+    result: EpisodeResult,
+    misses_at_start: u64,
+    strip: Strip,
+    segment: SegmentState,
+    last_state: Option<Box<WorldState>>,
+}
+
+struct Session<'a> {
+    task: &'a TaskFile,
+    ports: &'a Ports,
+    run_dir: PathBuf,
+    next_instruction_id: u32,
+    episode: Option<EpisodeState>,
+    done: Vec<EpisodeResult>,
+    imagination: Option<Box<[u8; FRAME_BYTES]>>,
+    env_misses: u64,
+    frames_seen: u64,
+    faults_fired: Vec<bool>,
+    /// (kind, restart time ns, index of the Restart record in the current episode)
+    awaiting_output: Vec<(ProcessKind, Option<u64>, usize)>,
+    refusals: BTreeSet<String>,
+    bar: Option<ProgressBar>,
+}
+
+/// Runs a task to the end (all episodes) and returns the report.
+pub fn run(opts: &RunOptions) -> anyhow::Result<RunReport> {
+    let started = Instant::now();
+    let task = &opts.task;
+    let stamp = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map_or(0, |d| d.as_millis());
+    let run_dir = opts.out_dir.join(format!("{}-{stamp}", task.name));
+    for sub in ["logs", "results", "episodes"] {
+        std::fs::create_dir_all(run_dir.join(sub)).with_context(|| format!("creating {}", run_dir.display()))?;
+    }
+    std::fs::write(run_dir.join("task.json"), serde_json::to_vec_pretty(task)?)?;
+    let deployment = Deployment::new(&opts.deployment)?;
+    let ports = Ports::open(&deployment).context("opening the supervisor's ports")?;
+    let mut session = Session {
+        task,
+        ports: &ports,
+        run_dir: run_dir.clone(),
+        next_instruction_id: 1,
+        episode: None,
+        done: Vec::new(),
+        imagination: None,
+        env_misses: 0,
+        frames_seen: 0,
+        faults_fired: vec![false; task.faults.len()],
+        awaiting_output: Vec::new(),
+        refusals: BTreeSet::new(),
+        bar: (opts.progress && std::io::stderr().is_terminal()).then(ProgressBar::hidden),
+    };
+    session.publish_instruction(0)?;
+    let mut supervisor = Supervisor::new(&opts.deployment, task.restart);
+    let failure = match session.supervise(&mut supervisor, opts, &deployment) {
+        Ok(failure) => failure,
+        Err(e) => Some(format!("{e:#}")),
+    };
+    supervisor.shutdown(SHUTDOWN_GRACE);
+    if let Some(bar) = &session.bar {
+        bar.finish_and_clear();
+    }
+    session.finish_episode()?;
+    let restarts = supervisor
+        .restarts()
+        .into_iter()
+        .map(|(k, n)| (k.name().to_string(), n))
+        .collect();
+    let frames_seen = session.frames_seen;
+    let episodes = std::mem::take(&mut session.done);
+    drop(session);
+    drop(ports);
+    let _ = deployment.release();
+    let wall_s = started.elapsed().as_secs_f64();
+    let report = RunReport {
+        run_dir: run_dir.clone(),
+        deployment: opts.deployment.clone(),
+        episodes,
+        restarts,
+        failure,
+        leftover_files: deployment.leftover_files(),
+        wall_s,
+        frames_per_s: frames_seen as f64 / wall_s.max(1e-9),
+    };
+    std::fs::write(run_dir.join("summary.json"), serde_json::to_vec_pretty(&report)?)?;
+    Ok(report)
+}
+
+fn proc_args(task: &TaskFile, kind: ProcessKind, first_episode: u64, run_dir: &Path) -> anyhow::Result<Vec<OsString>> {
+    let mut args: Vec<OsString> = Vec::new();
+    let mut push = |a: &str, v: String| {
+        args.push(a.into());
+        args.push(v.into());
+    };
+    match kind {
+        ProcessKind::EnvBridge => {
+            push("--seed", task.seed.to_string());
+            push("--episodes", task.episodes.to_string());
+            push("--first-episode", first_episode.to_string());
+            push("--rules", serde_json::to_string(&task.rules)?);
+            push("--pacing", serde_json::to_string(&task.pacing)?);
+            if task.record {
+                push("--record-dir", run_dir.join("episodes").display().to_string());
+            }
+        }
+        ProcessKind::Policy => {
+            let kind = match task.policy.kind {
+                PolicyKind::Expert => "expert",
+                PolicyKind::Random => "random",
+            };
+            push("--policy", kind.to_string());
+            push("--seed", task.seed.to_string());
+            if let Some(k) = task.policy.sync_every {
+                push("--sync-every", k.to_string());
+            }
+            if task.policy.expert.survival {
+                args.push("--survival".into());
+            }
+        }
+        ProcessKind::Imaginator => {
+            let spec = &task.imaginator;
+            push("--producer", spec.producer.clone());
+            push("--delay-ms", spec.delay_ms.to_string());
+            push("--every", spec.every.to_string());
+            if spec.continuous {
+                args.push("--continuous".into());
+            }
+        }
+    }
+    Ok(args)
+}
+
+impl Session<'_> {
+    fn supervise(
+        &mut self,
+        supervisor: &mut Supervisor,
+        opts: &RunOptions,
+        deployment: &Deployment,
+    ) -> anyhow::Result<Option<String>> {
+        let logs = self.run_dir.join("logs");
+        let mut kinds = vec![ProcessKind::Policy];
+        if self.task.imaginator.enabled {
+            kinds.push(ProcessKind::Imaginator);
+        }
+        for &kind in &kinds {
+            let args = proc_args(self.task, kind, 0, &self.run_dir)?;
+            supervisor.start(kind, opts.bin_dir.join(kind.name()), args, &logs)?;
+        }
+        let waitset = WaitSetBuilder::new()
+            .create::<ipc::Service>()
+            .map_err(|e| anyhow::anyhow!("creating the waitset: {e:?}"))?;
+        let ws = |e: WaitSetAttachmentError| anyhow::anyhow!("attaching to the waitset: {e:?}");
+        let ports = self.ports;
+        let _status = waitset.attach_notification(&ports.status).map_err(ws)?;
+        let _frames = waitset.attach_notification(&ports.frames).map_err(ws)?;
+        let _states = waitset.attach_notification(&ports.states).map_err(ws)?;
+        let _goals = waitset.attach_notification(&ports.goals).map_err(ws)?;
+        let _imaginations = waitset.attach_notification(&ports.imaginations).map_err(ws)?;
+        let _actions = waitset.attach_notification(&ports.actions).map_err(ws)?;
+        let _tick = waitset.attach_interval(TICK).map_err(ws)?;
+        // The env starts once the workers said they run, so its first frames find a policy.
+        let ready_by = Instant::now() + READY_TIMEOUT;
+        let mut ready = BTreeSet::new();
+        while ready.len() < kinds.len() && Instant::now() < ready_by {
+            let r = waitset
+                .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, TICK)
+                .map_err(|e| anyhow::anyhow!("waiting: {e:?}"))?;
+            if matches!(r, WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) {
+                return Ok(Some("interrupted".into()));
+            }
+            self.ports.status.drain_events()?;
+            while let Some(s) = self.ports.status.receive()? {
+                if s.state == ProcessState::Running as u32 {
+                    ready.insert(s.process);
+                }
+            }
+            for event in supervisor.poll()? {
+                if let Event::GaveUp { kind, reason } = event {
+                    return Ok(Some(format!("{} failed: {reason}", kind.name())));
+                }
+            }
+            self.ports.instructions.update_connections()?;
+        }
+        let args = proc_args(self.task, ProcessKind::EnvBridge, 0, &self.run_dir)?;
+        supervisor.start(ProcessKind::EnvBridge, opts.bin_dir.join("env-bridge"), args, &logs)?;
+        let mut last_reap = Instant::now();
+        loop {
+            let r = waitset
+                .wait_and_process_once(|_| CallbackProgression::Continue)
+                .map_err(|e| anyhow::anyhow!("waiting: {e:?}"))?;
+            if matches!(r, WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) {
+                return Ok(Some("interrupted".into()));
+            }
+            self.drain(supervisor)?;
+            let mut finished = false;
+            for event in supervisor.poll()? {
+                match event {
+                    Event::Exited { kind, status, backoff } => {
+                        if kind == ProcessKind::EnvBridge {
+                            let episode = self.episode.as_ref().map_or(0, |e| e.result.episode);
+                            supervisor.set_args(kind, proc_args(self.task, kind, episode, &self.run_dir)?);
+                        }
+                        self.note_exit(kind, &status);
+                        self.println(&format!(
+                            "{} {status}; restarting in {} ms",
+                            kind.name(),
+                            backoff.as_millis()
+                        ));
+                    }
+                    Event::Restarted(kind) => {
+                        let now = monotonic_ns();
+                        for entry in self.awaiting_output.iter_mut().filter(|e| e.0 == kind) {
+                            entry.1.get_or_insert(now);
+                        }
+                    }
+                    Event::Finished => finished = true,
+                    Event::GaveUp { kind, reason } => {
+                        return Ok(Some(format!("{} failed: {reason}", kind.name())));
+                    }
+                }
+            }
+            if finished {
+                self.drain(supervisor)?;
+                return Ok(None);
+            }
+            if last_reap.elapsed() >= Duration::from_millis(200) {
+                // SIGKILLed peers leave stale shared memory (and keep counting as subscribers).
+                deployment.reap_dead_nodes()?;
+                last_reap = Instant::now();
+            }
+            self.ports.instructions.update_connections()?;
+            self.update_bar(supervisor);
+        }
+    }
+
+    fn drain(&mut self, supervisor: &Supervisor) -> anyhow::Result<()> {
+        let p = &self.ports;
+        p.status.drain_events()?;
+        p.states.drain_events()?;
+        p.frames.drain_events()?;
+        p.goals.drain_events()?;
+        p.imaginations.drain_events()?;
+        p.actions.drain_events()?;
+        while let Some(s) = self.ports.status.receive()? {
+            if s.process == ProcessKind::EnvBridge as u32 {
+                self.env_misses = s.misses;
+            }
+            let message = s.message();
+            if message.starts_with("refused") {
+                let who = ProcessKind::from_u32(s.process).map_or("?", |k| k.name());
+                let line = format!("{who}: {message}");
+                if self.refusals.insert(line.clone()) {
+                    self.println(&line);
+                    if let Some(ep) = self.episode.as_mut() {
+                        ep.result.refusals.push(line);
+                    }
+                }
+            }
+        }
+        while let Some(state) = self.ports.states.receive()? {
+            self.on_state(&state, supervisor)?;
+        }
+        while let Some(frame) = self.ports.frames.receive()? {
+            self.on_frame(&frame)?;
+        }
+        while let Some(im) = self.ports.imaginations.receive()? {
+            self.imagination = Some(Box::new(im.pixels));
+        }
+        while let Some(goal) = self.ports.goals.receive()? {
+            if let Some(ep) = self.episode.as_mut() {
+                ep.result.goals += 1;
+            }
+            self.first_output(ProcessKind::Imaginator, goal.published_ns);
+        }
+        while let Some(_action) = self.ports.actions.receive()? {
+            if let Some(ep) = self.episode.as_mut() {
+                ep.result.actions += 1;
+            }
+            self.first_output(ProcessKind::Policy, monotonic_ns());
+        }
+        Ok(())
+    }
+
+    fn first_output(&mut self, kind: ProcessKind, at_ns: u64) {
+        let Some(ep) = self.episode.as_mut() else {
+            return;
+        };
+        self.awaiting_output.retain(|&(k, restarted_ns, index)| {
+            let Some(restarted_ns) = restarted_ns.filter(|_| k == kind) else {
+                return true;
+            };
+            if at_ns <= restarted_ns {
+                return true;
+            }
+            if let Some(r) = ep.result.restarts.get_mut(index) {
+                r.first_output_ms = Some((at_ns - restarted_ns) as f64 / 1e6);
+            }
+            false
+        });
+    }
+
+    fn note_exit(&mut self, kind: ProcessKind, status: &str) {
+        if let Some(ep) = self.episode.as_mut() {
+            ep.result.restarts.push(Restart {
+                process: kind.name().to_string(),
+                at_step: ep.result.steps,
+                status: status.to_string(),
+                first_output_ms: None,
+            });
+            let index = ep.result.restarts.len() - 1;
+            if kind != ProcessKind::EnvBridge {
+                self.awaiting_output.push((kind, None, index));
+            }
+        }
+    }
+
+    fn on_state(&mut self, state: &WorldState, supervisor: &Supervisor) -> anyhow::Result<()> {
+        if self.episode.as_ref().is_none_or(|e| e.result.episode != state.episode) {
+            self.finish_episode()?;
+            self.start_episode(state)?;
+        }
+        self.inject_faults(state, supervisor);
+        let Some(ep) = self.episode.as_mut() else {
+            return Ok(());
+        };
+        ep.result.steps = state.step;
+        ep.last_state = Some(Box::new(*state));
+        let seg = &mut ep.segment;
+        if !seg.started {
+            seg.start = Box::new(*state);
+            seg.started = true;
+        }
+        let spec = &self.task.instructions[seg.index];
+        let task = Task::from_instruction(&spec.text);
+        if seg.success_step.is_none() && task.is_some_and(|t| t.succeeded(&seg.start, state)) {
+            seg.success_step = Some(state.step - seg.start.step);
+        }
+        let elapsed = state.step - seg.start.step;
+        let switch = spec.frames.is_some_and(|n| elapsed >= n)
+            || spec.achievement.as_deref().is_some_and(|a| {
+                state.achievement(a) - seg.start.achievement(a).min(state.achievement(a)) >= spec.count.unwrap_or(1)
+            })
+            || (spec.until_success && seg.success_step.is_some());
+        if switch && seg.index + 1 < self.task.instructions.len() {
+            let next = seg.index + 1;
+            self.close_segment();
+            if let Some(ep) = self.episode.as_mut() {
+                ep.segment = SegmentState {
+                    index: next,
+                    start: Box::new(*state),
+                    started: true,
+                    success_step: None,
+                };
+            }
+            self.publish_instruction(next)?;
+        }
+        Ok(())
+    }
+
+    fn inject_faults(&mut self, state: &WorldState, supervisor: &Supervisor) {
+        for (fault, fired) in self.task.faults.iter().zip(self.faults_fired.iter_mut()) {
+            if *fired || fault.episode != state.episode || state.step < fault.step {
+                continue;
+            }
+            if let Some(kind) = kind_by_name(&fault.process) {
+                *fired = supervisor.signal(kind, libc::SIGKILL);
+            }
+        }
+    }
+
+    fn on_frame(&mut self, frame: &Frame) -> anyhow::Result<()> {
+        self.frames_seen += 1;
+        let every = self.task.strip_every.max(1);
+        let imagination = self.imagination.as_deref();
+        let Some(ep) = self.episode.as_mut().filter(|e| e.result.episode == frame.episode) else {
+            return Ok(());
+        };
+        ep.result.frames_seen += 1;
+        if frame.step % every == 0 || frame.is_end() {
+            ep.strip.push(&frame.pixels, imagination);
+        }
+        if frame.is_end() {
+            ep.result.died = frame.flags & Frame::PLAYER_DIED != 0;
+            self.finish_episode()?;
+        }
+        Ok(())
+    }
+
+    fn start_episode(&mut self, state: &WorldState) -> anyhow::Result<()> {
+        self.episode = Some(EpisodeState {
+            result: EpisodeResult {
+                episode: state.episode,
+                seed: self.task.seed + state.episode,
+                frames_seen: 0,
+                steps: state.step,
+                missed_actions: 0,
+                actions: 0,
+                goals: 0,
+                died: false,
+                segments: Vec::new(),
+                restarts: Vec::new(),
+                refusals: Vec::new(),
+                strip: None,
+            },
+            misses_at_start: self.env_misses,
+            strip: Strip::default(),
+            segment: SegmentState {
+                index: 0,
+                start: Box::new(*state),
+                started: true,
+                success_step: None,
+            },
+            last_state: Some(Box::new(*state)),
+        });
+        if let Some(bar) = &self.bar {
+            bar.set_style(
+                ProgressStyle::with_template("{spinner} {prefix} [{bar:30}] {pos}/{len} steps {per_sec} | {msg}")
+                    .unwrap_or_else(|_| ProgressStyle::default_bar()),
+            );
+            bar.set_length(u64::from(self.task.rules.episode_length.max(1)));
+            bar.set_position(0);
+            bar.reset_eta();
+            bar.set_draw_target(indicatif::ProgressDrawTarget::stderr());
+        }
+        if state.episode > 0 {
+            // Every episode starts the schedule from its first instruction.
+            self.publish_instruction(0)?;
+        }
+        Ok(())
+    }
+
+    fn close_segment(&mut self) {
+        let Some(ep) = self.episode.as_mut() else {
+            return;
+        };
+        let Some(last) = ep.last_state.as_deref() else {
+            return;
+        };
+        let seg = &ep.segment;
+        let spec = &self.task.instructions[seg.index];
+        let task = Task::from_instruction(&spec.text);
+        ep.result.segments.push(Segment {
+            instruction: spec.text.clone(),
+            task,
+            start_step: seg.start.step,
+            end_step: last.step,
+            steps_to_success: seg.success_step,
+            units: task.map_or(0.0, |t| t.progress(&seg.start, last)),
+        });
+    }
+
+    fn finish_episode(&mut self) -> anyhow::Result<()> {
+        if self.episode.is_none() {
+            return Ok(());
+        }
+        self.close_segment();
+        let Some(mut ep) = self.episode.take() else {
+            return Ok(());
+        };
+        ep.result.missed_actions = self.env_misses.saturating_sub(ep.misses_at_start);
+        let name = format!("episode-{:05}", ep.result.episode);
+        let strip_path = self.run_dir.join("results").join(format!("{name}.png"));
+        ep.strip.save(&strip_path)?;
+        ep.result.strip = Some(format!("{name}.png"));
+        let json = self.run_dir.join("results").join(format!("{name}.json"));
+        std::fs::write(&json, serde_json::to_vec_pretty(&ep.result)?)
+            .with_context(|| format!("writing {}", json.display()))?;
+        let r = &ep.result;
+        let segs: Vec<String> = r
+            .segments
+            .iter()
+            .map(|s| match s.steps_to_success {
+                Some(n) => format!("{:?} ok in {n}", s.instruction),
+                None => format!("{:?} not done", s.instruction),
+            })
+            .collect();
+        self.println(&format!(
+            "episode {} seed {}: {} steps, {} goals, {} missed actions, {} restarts{} | {}",
+            r.episode,
+            r.seed,
+            r.steps,
+            r.goals,
+            r.missed_actions,
+            r.restarts.len(),
+            if r.died { ", died" } else { "" },
+            segs.join("; ")
+        ));
+        self.done.push(ep.result);
+        Ok(())
+    }
+
+    fn publish_instruction(&mut self, index: usize) -> anyhow::Result<()> {
+        let text = self.task.instructions[index].text.clone();
+        let id = self.next_instruction_id;
+        self.next_instruction_id += 1;
+        let mut sample = self.ports.instructions.loan()?;
+        sample
+            .payload_mut()
+            .fill(id, text.as_bytes(), monotonic_ns())
+            .with_context(|| format!("instruction {text:?}"))?;
+        self.ports.instructions.send(sample)?;
+        Ok(())
+    }
+
+    fn update_bar(&self, supervisor: &Supervisor) {
+        let (Some(bar), Some(ep)) = (&self.bar, &self.episode) else {
+            return;
+        };
+        bar.set_prefix(format!("ep {} seed {}", ep.result.episode, ep.result.seed));
+        bar.set_position(ep.result.steps);
+        let restarts: u32 = supervisor.restarts().iter().map(|(_, n)| n).sum();
+        bar.set_message(format!(
+            "{:?} | goals {} | misses {} | restarts {restarts}",
+            self.task.instructions[ep.segment.index].text,
+            ep.result.goals,
+            self.env_misses.saturating_sub(ep.misses_at_start),
+        ));
+    }
+
+    fn println(&self, line: &str) {
+        match &self.bar {
+            Some(bar) => bar.println(line),
+            None => eprintln!("{line}"),
+        }
+    }
+}

@@ -1,0 +1,209 @@
+//! The task file: everything one `coi run` does, in TOML.
+
+use std::path::Path;
+
+use anyhow::Context;
+use coi_env_bridge::{Pacing, Rules};
+use coi_policy::policies::ExpertConfig;
+use serde::{Deserialize, Serialize};
+
+/// A task file.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct TaskFile {
+    /// Name of the run (results go to `<out>/<name>-<time>/`).
+    pub name: String,
+    /// Seed of the first episode; episode e uses seed + e.
+    #[serde(default)]
+    pub seed: u64,
+    /// Episodes to run.
+    #[serde(default = "one")]
+    pub episodes: u64,
+    /// World rules (fields of env-bridge's `Rules`).
+    #[serde(default)]
+    pub rules: Rules,
+    /// Pacing of the env loop.
+    #[serde(default)]
+    pub pacing: Pacing,
+    /// The policy.
+    #[serde(default)]
+    pub policy: PolicySpec,
+    /// The goal producer.
+    #[serde(default)]
+    pub imaginator: ImaginatorSpec,
+    /// Instructions in order; the schedule restarts with every episode.
+    pub instructions: Vec<InstructionSpec>,
+    /// Restart policy of the supervised processes.
+    #[serde(default)]
+    pub restart: RestartPolicy,
+    /// Faults to inject (tests and drills).
+    #[serde(default)]
+    pub faults: Vec<Fault>,
+    /// Record episodes to disk.
+    #[serde(default = "yes")]
+    pub record: bool,
+    /// Steps between the frame/imagination pairs of the results strip.
+    #[serde(default = "strip_every")]
+    pub strip_every: u64,
+}
+
+fn one() -> u64 {
+    1
+}
+fn yes() -> bool {
+    true
+}
+fn strip_every() -> u64 {
+    25
+}
+
+/// Which policy plugin policy-proc runs.
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct PolicySpec {
+    /// `expert` or `random`.
+    #[serde(default)]
+    pub kind: PolicyKind,
+    /// Expert settings.
+    #[serde(default, flatten)]
+    pub expert: ExpertConfig,
+    /// Synchronous baseline: wait for the goal imagined from every k-th frame.
+    #[serde(default)]
+    pub sync_every: Option<u64>,
+}
+
+/// Policy plugins.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum PolicyKind {
+    /// Scripted expert.
+    #[default]
+    Expert,
+    /// Random actions.
+    Random,
+}
+
+/// Which goal producer imaginator-proc runs.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct ImaginatorSpec {
+    /// Run imaginator-proc at all.
+    #[serde(default = "yes")]
+    pub enabled: bool,
+    /// Producer plugin (`delay`: the stand-in for tests and benchmarks).
+    #[serde(default = "delay")]
+    pub producer: String,
+    /// Delay producer: CPU time per imagination in ms.
+    #[serde(default = "delay_ms")]
+    pub delay_ms: u64,
+    /// Imagine at most every k frames.
+    #[serde(default = "every")]
+    pub every: u64,
+    /// Imagine back to back.
+    #[serde(default)]
+    pub continuous: bool,
+}
+
+fn delay() -> String {
+    "delay".into()
+}
+fn delay_ms() -> u64 {
+    100
+}
+fn every() -> u64 {
+    25
+}
+
+impl Default for ImaginatorSpec {
+    fn default() -> Self {
+        Self {
+            enabled: true,
+            producer: delay(),
+            delay_ms: delay_ms(),
+            every: every(),
+            continuous: false,
+        }
+    }
+}
+
+/// One instruction of the schedule and when it gives way to the next.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct InstructionSpec {
+    /// The text (1..=256 bytes of UTF-8; checked before the run starts).
+    pub text: String,
+    /// Switch after this many frames.
+    #[serde(default)]
+    pub frames: Option<u64>,
+    /// Switch once this achievement counter rose by `count` during the instruction.
+    #[serde(default)]
+    pub achievement: Option<String>,
+    /// With `achievement`: how many (default 1).
+    #[serde(default)]
+    pub count: Option<u32>,
+    /// Switch once the instruction's task succeeded (see `coi_policy::Task`).
+    #[serde(default)]
+    pub until_success: bool,
+}
+
+/// Restart policy of a supervised process (as dora's `restart_policy`).
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RestartPolicy {
+    /// Restarts allowed per process before the run fails.
+    pub max_restarts: u32,
+    /// Delay before the first restart, ms; doubles each time up to `backoff_max_ms`.
+    pub backoff_ms: u64,
+    /// Longest delay before a restart, ms.
+    pub backoff_max_ms: u64,
+}
+
+impl Default for RestartPolicy {
+    fn default() -> Self {
+        Self {
+            max_restarts: 10,
+            backoff_ms: 50,
+            backoff_max_ms: 2000,
+        }
+    }
+}
+
+/// A fault to inject: signal a process when the env reaches a step.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct Fault {
+    /// `env-bridge`, `policy-proc` or `imaginator-proc`.
+    pub process: String,
+    /// Episode in which to inject it.
+    #[serde(default)]
+    pub episode: u64,
+    /// Step at (or after) which to inject it.
+    pub step: u64,
+}
+
+impl TaskFile {
+    /// Reads and checks a task file.
+    pub fn load(path: &Path) -> anyhow::Result<Self> {
+        let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let task: TaskFile = toml::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
+        task.check().with_context(|| format!("checking {}", path.display()))?;
+        Ok(task)
+    }
+
+    /// Refuses what cannot run: invalid instructions, unknown processes.
+    pub fn check(&self) -> anyhow::Result<()> {
+        anyhow::ensure!(!self.instructions.is_empty(), "the task has no instructions");
+        for (i, ins) in self.instructions.iter().enumerate() {
+            coi_protocol::payload::Instruction::validate(ins.text.as_bytes())
+                .with_context(|| format!("instruction {} ({:?})", i + 1, ins.text))?;
+        }
+        for fault in &self.faults {
+            anyhow::ensure!(
+                crate::supervisor::kind_by_name(&fault.process).is_some(),
+                "fault names unknown process {:?}",
+                fault.process
+            );
+        }
+        Ok(())
+    }
+}
