@@ -52,6 +52,10 @@ pub struct EpisodeResult {
     pub missed_actions: u64,
     /// Actions the policy sent.
     pub actions: u64,
+    /// Actions sent without any goal (before the first goal arrived).
+    pub actions_without_goal: u64,
+    /// Distinct goals the policy acted on.
+    pub goals_acted_on: u64,
     /// Goals published during the episode.
     pub goals: u64,
     /// Whether the player died.

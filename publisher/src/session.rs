@@ -13,7 +13,7 @@ use coi_protocol::clock::monotonic_ns;
 use coi_protocol::iceoryx2::prelude::*;
 use coi_protocol::iceoryx2::waitset::{WaitSetAttachmentError, WaitSetRunResult};
 use coi_protocol::payload::{
-    Action, FRAME_BYTES, Frame, Goal, Imagination, Instruction, ProcessKind, ProcessState, Status,
+    Action, FRAME_BYTES, Frame, Goal, Imagination, Instruction, NO_GOAL, ProcessKind, ProcessState, Status,
     WorldState,
 };
 use coi_protocol::{Deployment, Receiver, Role, Sender};
@@ -104,6 +104,7 @@ struct EpisodeState {
     strip: Strip,
     segment: SegmentState,
     last_state: Option<Box<WorldState>>,
+    last_goal_seq: Option<u64>,
 }
 
 struct Session<'a> {
@@ -374,9 +375,15 @@ impl Session<'_> {
             }
             self.first_output(ProcessKind::Imaginator, goal.published_ns);
         }
-        while let Some(_action) = self.ports.actions.receive()? {
+        while let Some(action) = self.ports.actions.receive()? {
             if let Some(ep) = self.episode.as_mut() {
                 ep.result.actions += 1;
+                if action.goal_seq == NO_GOAL {
+                    ep.result.actions_without_goal += 1;
+                } else if ep.last_goal_seq != Some(action.goal_seq) {
+                    ep.result.goals_acted_on += 1;
+                    ep.last_goal_seq = Some(action.goal_seq);
+                }
             }
             self.first_output(ProcessKind::Policy, monotonic_ns());
         }
@@ -417,7 +424,12 @@ impl Session<'_> {
     }
 
     fn on_state(&mut self, state: &WorldState, supervisor: &Supervisor) -> anyhow::Result<()> {
-        if self.episode.as_ref().is_none_or(|e| e.result.episode != state.episode) {
+        // A new episode, or the same one again from its start (env-bridge was restarted).
+        if self
+            .episode
+            .as_ref()
+            .is_none_or(|e| e.result.episode != state.episode || state.step < e.result.steps)
+        {
             self.finish_episode()?;
             self.start_episode(state)?;
         }
@@ -497,6 +509,8 @@ impl Session<'_> {
                 steps: state.step,
                 missed_actions: 0,
                 actions: 0,
+                actions_without_goal: 0,
+                goals_acted_on: 0,
                 goals: 0,
                 died: false,
                 segments: Vec::new(),
@@ -513,6 +527,7 @@ impl Session<'_> {
                 success_step: None,
             },
             last_state: Some(Box::new(*state)),
+            last_goal_seq: None,
         });
         if let Some(bar) = &self.bar {
             bar.set_style(
@@ -524,7 +539,7 @@ impl Session<'_> {
             bar.reset_eta();
             bar.set_draw_target(indicatif::ProgressDrawTarget::stderr());
         }
-        if state.episode > 0 {
+        if state.episode > 0 || !self.done.is_empty() {
             // Every episode starts the schedule from its first instruction.
             self.publish_instruction(0)?;
         }

@@ -1,0 +1,118 @@
+//! Helpers for tests that start the real processes: build the binaries once, run task files,
+//! read what a run wrote.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+use std::sync::{Mutex, MutexGuard, Once};
+
+/// Folder of the binaries under test (the same profile as the tests).
+pub fn bin_dir() -> PathBuf {
+    static BUILD: Once = Once::new();
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let release = cfg!(not(debug_assertions));
+    BUILD.call_once(|| {
+        let mut cargo = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()));
+        cargo.current_dir(&root).args(["build", "--quiet", "--bins"]);
+        if release {
+            cargo.arg("--release");
+        }
+        let status = cargo.status().expect("running cargo build for the binaries");
+        assert!(status.success(), "building the binaries failed");
+    });
+    let target = std::env::var_os("CARGO_TARGET_DIR").map_or_else(|| root.join("target"), PathBuf::from);
+    target.join(if release { "release" } else { "debug" })
+}
+
+/// Serialises the tests that start a pipeline: on 2 cores, two at once would measure each
+/// other (the isolation test starts its two on purpose).
+pub fn pipeline_lock() -> MutexGuard<'static, ()> {
+    static LOCK: Mutex<()> = Mutex::new(());
+    LOCK.lock().unwrap_or_else(|e| e.into_inner())
+}
+
+/// A unique deployment name for one test.
+pub fn deployment(test: &str) -> String {
+    format!("t{}-{test}", std::process::id())
+}
+
+/// What `coi run` did.
+#[derive(Debug)]
+pub struct Run {
+    /// Exit status and output of `coi`.
+    pub output: Output,
+    /// The run folder (if the run got far enough to make one).
+    pub run_dir: Option<PathBuf>,
+    /// `summary.json`.
+    pub summary: Option<serde_json::Value>,
+}
+
+impl Run {
+    /// `coi`'s stderr.
+    pub fn stderr(&self) -> String {
+        String::from_utf8_lossy(&self.output.stderr).into_owned()
+    }
+
+    /// The first episode's results.
+    pub fn episode(&self, index: usize) -> &serde_json::Value {
+        &self.summary.as_ref().expect("summary.json")["episodes"][index]
+    }
+
+    /// Recorded episode folders.
+    pub fn recordings(&self) -> Vec<PathBuf> {
+        coi_recording::list_episodes(&self.run_dir.as_ref().expect("run dir").join("episodes"))
+    }
+}
+
+/// Writes `toml` as a task file in `dir` and runs it with `coi run` in `deployment`.
+pub fn run_task(dir: &Path, toml: &str, deployment: &str) -> Run {
+    let task = dir.join("task.toml");
+    std::fs::write(&task, toml).expect("writing the task file");
+    let out = dir.join("runs");
+    let output = Command::new(bin_dir().join("coi"))
+        .args(["run", "--quiet", "--deployment", deployment, "--out"])
+        .arg(&out)
+        .arg(&task)
+        .output()
+        .expect("starting coi");
+    let run_dir = std::fs::read_dir(&out)
+        .ok()
+        .and_then(|mut entries| entries.next())
+        .and_then(Result::ok)
+        .map(|e| e.path());
+    let summary = run_dir
+        .as_ref()
+        .and_then(|d| std::fs::read(d.join("summary.json")).ok())
+        .and_then(|b| serde_json::from_slice(&b).ok());
+    Run {
+        output,
+        run_dir,
+        summary,
+    }
+}
+
+/// A task file with evaluation rules, the expert, the delay imaginator and `extra` appended.
+pub fn expert_task(name: &str, seed: u64, episode_length: u32, extra: &str) -> String {
+    format!(
+        r#"name = "{name}"
+seed = {seed}
+episodes = 1
+
+[rules]
+peaceful = true
+survival_loss = false
+constant_daylight = true
+episode_length = {episode_length}
+
+[policy]
+kind = "expert"
+
+[[instructions]]
+text = "collect wood"
+achievement = "collect_wood"
+count = 3
+
+[[instructions]]
+text = "collect stone"
+{extra}"#
+    )
+}
