@@ -1,5 +1,6 @@
 //! The policy process loop: wake on frames, act on the newest one with the newest goal.
 
+use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
 use coi_protocol::clock::monotonic_ns;
@@ -14,6 +15,7 @@ use coi_protocol::{Deployment, DeploymentError, PortError, Receiver, Role, Sende
 use crate::policy::{Observation, Policy, PolicyError};
 
 const HEARTBEAT: Duration = Duration::from_millis(250);
+const WORLD_HISTORY: usize = 8;
 
 /// The policy process's ports.
 #[derive(Debug)]
@@ -75,12 +77,16 @@ pub struct ProcSummary {
     pub actions: u64,
     /// Instructions refused as invalid.
     pub refused: u64,
+    /// Frames skipped for want of their world state.
+    pub skipped: u64,
 }
 
 struct State<'a> {
     ports: &'a PolicyPorts,
     goal: Option<Sample<ipc::Service, Goal, ()>>,
-    world: Option<Sample<ipc::Service, WorldState, ()>>,
+    /// Recent world states, oldest first: a state newer than the frame being handled can
+    /// already be there (the env sends the next state before the next frame).
+    worlds: VecDeque<Box<WorldState>>,
     instruction: Option<(u32, String)>,
     summary: ProcSummary,
     frames: u64,
@@ -101,7 +107,7 @@ pub fn run(ports: &PolicyPorts, policy: &mut dyn Policy, config: PolicyConfig) -
     let mut st = State {
         ports,
         goal: None,
-        world: None,
+        worlds: VecDeque::new(),
         instruction: None,
         summary: ProcSummary::default(),
         frames: 0,
@@ -171,20 +177,33 @@ impl State<'_> {
         }
         if policy.needs_world_state() {
             while let Some(state) = self.ports.states.receive()? {
-                self.world = Some(state);
+                if self.worlds.len() == WORLD_HISTORY {
+                    self.worlds.pop_front();
+                }
+                self.worlds.push_back(Box::new(*state));
             }
         }
         let world = self
-            .world
-            .as_deref()
-            .filter(|w| w.episode == frame.episode && w.step == frame.step);
+            .worlds
+            .iter()
+            .find(|w| w.episode == frame.episode && w.step == frame.step)
+            .map(|w| &**w);
         let obs = Observation {
             frame,
             world,
             goal: self.goal.as_deref(),
             instruction: self.instruction.as_ref().map(|(id, t)| (*id, t.as_str())),
         };
-        let decision = policy.act(&obs)?;
+        let decision = match policy.act(&obs) {
+            Ok(decision) => decision,
+            Err(PolicyError::NoWorldState { episode, step }) => {
+                // Nothing to act on: the env applies noop on its deadline and counts the miss.
+                self.summary.skipped += 1;
+                let message = format!("no world state for episode {episode} step {step}; not acting");
+                return Ok(self.heartbeat(ProcessState::Running, &message)?);
+            }
+            Err(e) => return Err(e.into()),
+        };
         let goal_seq = self.goal.as_ref().map_or(NO_GOAL, |g| g.seq);
         let source = policy.source() as u8;
         let decide_ns = received.elapsed().as_nanos() as u64;

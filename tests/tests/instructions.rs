@@ -1,0 +1,115 @@
+//! Invalid instructions are refused with a clear message, and nothing crashes.
+
+use std::os::unix::ffi::OsStrExt;
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+use coi_protocol::payload::{INSTRUCTION_MAX_BYTES, Instruction};
+use coi_protocol::{Deployment, Role};
+use coi_tests::{bin_dir, deployment, expert_task, pipeline_lock, run_task};
+
+fn task_with_instruction(text: &str) -> String {
+    format!(
+        "name = \"bad\"\n[[instructions]]\ntext = {}\n",
+        serde_json::to_string(text).expect("json string")
+    )
+}
+
+#[test]
+fn a_task_file_with_an_empty_or_long_instruction_is_refused_before_anything_starts() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    for (text, expect) in [
+        ("", "instruction is empty"),
+        ("   ", "instruction is empty"),
+        (&"a".repeat(INSTRUCTION_MAX_BYTES + 1)[..], "the limit is 256 bytes"),
+    ] {
+        let run = run_task(dir.path(), &task_with_instruction(text), &deployment("bad-task"));
+        assert!(!run.output.status.success());
+        let stderr = run.stderr();
+        assert!(stderr.contains(expect), "expected {expect:?} in:\n{stderr}");
+        assert!(run.run_dir.is_none(), "nothing may start for an invalid task");
+    }
+}
+
+#[test]
+fn coi_instruct_refuses_invalid_utf8_with_a_clear_message() {
+    let out = Command::new(bin_dir().join("coi"))
+        .args(["instruct", "--deployment", "nobody"])
+        .arg(std::ffi::OsStr::from_bytes(b"chop \xff tree"))
+        .output()
+        .expect("coi instruct");
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("not valid UTF-8"), "{stderr}");
+}
+
+/// Writes raw bytes into a running deployment's instruction service, bypassing the sender's
+/// checks, as a buggy peer in another language could.
+fn send_raw(name: &str, id: u32, len: u32, bytes: &[u8]) {
+    let deployment = Deployment::new(name).expect("deployment");
+    let node = deployment.node(Role::Probe).expect("node");
+    let sender = deployment.sender::<Instruction>(&node).expect("sender");
+    let mut sample = sender.loan().expect("loan");
+    let ins = sample.payload_mut();
+    ins.id = id;
+    ins.len = len;
+    ins.text[..bytes.len()].copy_from_slice(bytes);
+    sender.send(sample).expect("send");
+}
+
+#[test]
+fn invalid_instructions_from_a_peer_are_refused_and_the_run_goes_on() {
+    let _lock = pipeline_lock();
+    let dir = tempfile::tempdir().expect("tempdir");
+    let name = deployment("raw-instructions");
+    let task = expert_task(
+        "raw",
+        1003,
+        400,
+        "[pacing]\nmode = \"real-time\"\nfps = 100\n",
+    );
+    let task_path = dir.path().join("task.toml");
+    std::fs::write(&task_path, task).expect("write");
+    let mut coi = Command::new(bin_dir().join("coi"))
+        .args(["run", "--quiet", "--deployment", &name, "--out"])
+        .arg(dir.path().join("runs"))
+        .arg(&task_path)
+        .spawn()
+        .expect("coi run");
+    // Wait until the pipeline runs (the env publishes frames), then inject.
+    std::thread::sleep(Duration::from_millis(1500));
+    send_raw(&name, 900, 3, b"ok\xff");
+    send_raw(&name, 901, 300, b"too long");
+    send_raw(&name, 902, 1, b" ");
+    let started = Instant::now();
+    let status = coi.wait().expect("coi exit");
+    assert!(status.success(), "the run failed after invalid instructions");
+    assert!(started.elapsed() < Duration::from_secs(30));
+    let run_dir = std::fs::read_dir(dir.path().join("runs"))
+        .expect("runs")
+        .next()
+        .expect("one run")
+        .expect("entry")
+        .path();
+    let summary: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(run_dir.join("summary.json")).expect("summary")).expect("json");
+    let ep = &summary["episodes"][0];
+    assert_eq!(ep["restarts"], serde_json::json!([]), "something crashed: {ep}");
+    let refusals: Vec<String> = ep["refusals"]
+        .as_array()
+        .expect("refusals")
+        .iter()
+        .map(|r| r.as_str().unwrap_or_default().to_string())
+        .collect();
+    for expect in ["not valid UTF-8", "300 bytes", "instruction is empty"] {
+        assert!(
+            refusals.iter().any(|r| r.contains(expect)),
+            "no refusal mentioning {expect:?}: {refusals:?}"
+        );
+    }
+    // All three receivers check: env-bridge, policy-proc and imaginator-proc each refused.
+    for who in ["env-bridge", "policy-proc", "imaginator-proc"] {
+        assert!(refusals.iter().any(|r| r.starts_with(who)), "{who} did not refuse: {refusals:?}");
+    }
+    assert_eq!(ep["steps"], 400);
+}

@@ -1,0 +1,50 @@
+//! Crafter missing from the Python environment gives a clear error naming the setup command.
+
+use std::process::Command;
+
+use coi_tests::{bin_dir, deployment};
+
+fn empty_venv(dir: &std::path::Path) -> std::path::PathBuf {
+    let venv = dir.join("venv");
+    let status = Command::new("python3")
+        .args(["-m", "venv", "--without-pip"])
+        .arg(&venv)
+        .status()
+        .expect("python3 -m venv");
+    assert!(status.success());
+    venv
+}
+
+#[test]
+fn env_bridge_without_crafter_names_the_setup_command() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let venv = empty_venv(dir.path());
+    let out = Command::new(bin_dir().join("env-bridge"))
+        .env("COI_VENV", &venv)
+        .env("COI_DEPLOYMENT", deployment("no-crafter"))
+        .output()
+        .expect("env-bridge");
+    assert_eq!(out.status.code(), Some(coi_env_bridge::EXIT_SETUP));
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("Crafter is not installed"), "{stderr}");
+    assert!(stderr.contains(coi_env_bridge::SETUP_COMMAND), "{stderr}");
+}
+
+#[test]
+fn coi_run_without_crafter_fails_once_with_the_setup_command() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let venv = empty_venv(dir.path());
+    let task = "name = \"no-crafter\"\n[[instructions]]\ntext = \"collect wood\"\n";
+    std::fs::write(dir.path().join("task.toml"), task).expect("write");
+    let out = Command::new(bin_dir().join("coi"))
+        .env("COI_VENV", &venv)
+        .args(["run", "--quiet", "--deployment", &deployment("no-crafter-run"), "--out"])
+        .arg(dir.path().join("runs"))
+        .arg(dir.path().join("task.toml"))
+        .output()
+        .expect("coi");
+    assert!(!out.status.success());
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(stderr.contains("not retried"), "{stderr}");
+    assert!(stderr.contains(coi_env_bridge::SETUP_COMMAND), "{stderr}");
+}
