@@ -1,5 +1,7 @@
-//! Tunes the scripted expert without any IPC: Crafter and the expert in one process.
-//! `cargo run --release -p coi-env-bridge --example expert_inprocess -- [seeds] [max_steps] [rules-json]`
+//! The scripted expert's success table, without IPC: Crafter and the expert in one process
+//! (the same expert code policy-proc runs). Per instruction × seed: success, steps to the
+//! first success, units gained within the step budget.
+//! `cargo run --release -p coi-env-bridge --example expert_inprocess -- [seeds] [steps] [rules-json]`
 
 use coi_env_bridge::{Crafter, PythonEnv, Rules};
 use coi_policy::Task;
@@ -15,8 +17,11 @@ fn main() -> anyhow::Result<()> {
     let mut pixels = Box::new([0u8; FRAME_BYTES]);
     // SAFETY: plain old data.
     let mut state: Box<WorldState> = unsafe { Box::new(std::mem::zeroed()) };
+    println!("| instruction            | success | median steps to first | mean units in {max_steps} steps | steps to first success per seed |");
+    println!("|---|---|---|---|---|");
     for task in Task::ALL {
         let mut firsts = Vec::new();
+        let mut units = Vec::new();
         for seed in 0..seeds {
             crafter.reset(1000 + seed, &mut pixels, &mut state)?;
             let start = *state;
@@ -28,19 +33,29 @@ fn main() -> anyhow::Result<()> {
                 let out = crafter.step(action, &mut pixels, &mut state)?;
                 if first.is_none() && task.succeeded(&start, &state) {
                     first = Some(step);
-                    break;
                 }
                 if out.done {
                     break;
                 }
             }
             firsts.push(first);
+            units.push(task.progress(&start, &state));
         }
         let ok: Vec<u64> = firsts.iter().flatten().copied().collect();
         let mut sorted = ok.clone();
         sorted.sort();
         let median = sorted.get(sorted.len() / 2).copied();
-        println!("{:<22} {}/{} median {:?} all {:?}", task.instruction(), ok.len(), seeds, median, firsts);
+        let firsts: Vec<String> = firsts.iter().map(|f| f.map_or("-".into(), |n| n.to_string())).collect();
+        let mean_units = units.iter().sum::<f64>() / units.len() as f64;
+        println!(
+            "| {:<22} | {:>2}/{} | {:>6} | {:>10.1} | {} |",
+            task.instruction(),
+            ok.len(),
+            seeds,
+            median.map_or("-".into(), |m| m.to_string()),
+            mean_units,
+            firsts.join(" ")
+        );
     }
     Ok(())
 }

@@ -32,6 +32,10 @@ struct Args {
     /// Steps per recorded chunk file.
     #[arg(long, default_value_t = 64)]
     chunk_steps: usize,
+    /// Benchmark only: step Crafter N times in-process (no IPC, no recording), print steps/s
+    /// as JSON and exit.
+    #[arg(long)]
+    bench_steps: Option<u64>,
 }
 
 fn main() -> ExitCode {
@@ -63,6 +67,9 @@ fn run() -> anyhow::Result<()> {
     };
     let python = PythonEnv::locate().map_err(|detail| CrafterError::Missing { detail })?;
     let crafter = Crafter::open(&python, &config.rules).context("starting Crafter")?;
+    if let Some(steps) = args.bench_steps {
+        return bench_steps(&crafter, config.seed, steps);
+    }
     let deployment = Deployment::from_env().context("opening the deployment")?;
     let ports = BridgePorts::open(&deployment).context("opening the bridge's ports")?;
     let summary = coi_env_bridge::run(&ports, &crafter, &config).context("running episodes")?;
@@ -72,6 +79,31 @@ fn run() -> anyhow::Result<()> {
         summary.frames,
         summary.misses,
         if summary.interrupted { " (stopped by signal)" } else { "" }
+    );
+    Ok(())
+}
+
+/// Raw Crafter speed in this process: render + state extraction, the bridge's per-step work
+/// without shared memory. Actions cycle through all 17 so the player moves and acts.
+fn bench_steps(crafter: &Crafter, seed: u64, steps: u64) -> anyhow::Result<()> {
+    use coi_protocol::payload::{FRAME_BYTES, WorldState};
+    let mut pixels = Box::new([0u8; FRAME_BYTES]);
+    // SAFETY: WorldState is plain old data.
+    let mut state: Box<WorldState> = unsafe { Box::new(std::mem::zeroed()) };
+    crafter.reset(seed, &mut pixels, &mut state)?;
+    let start = std::time::Instant::now();
+    let mut resets = 0;
+    for i in 0..steps {
+        let action = ((i * 7) % 17) as u8;
+        if crafter.step(action, &mut pixels, &mut state)?.done {
+            crafter.reset(seed + i, &mut pixels, &mut state)?;
+            resets += 1;
+        }
+    }
+    let secs = start.elapsed().as_secs_f64();
+    println!(
+        "{}",
+        serde_json::json!({"steps": steps, "resets": resets, "seconds": secs, "steps_per_s": steps as f64 / secs})
     );
     Ok(())
 }

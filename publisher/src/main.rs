@@ -1,5 +1,6 @@
 //! `coi`: the one command of a coi deployment.
 
+mod bench;
 mod results;
 mod session;
 mod supervisor;
@@ -37,6 +38,32 @@ enum Command {
         #[arg(long)]
         quiet: bool,
     },
+    /// Throughput and latency figures on this machine (prints, asserts nothing).
+    Bench {
+        /// Raw Crafter steps.
+        #[arg(long, default_value_t = 3000)]
+        raw_steps: u64,
+        /// Steps per pipeline episode.
+        #[arg(long, default_value_t = 1000)]
+        pipeline_steps: u32,
+        /// Frames per transport measurement.
+        #[arg(long, default_value_t = 2000)]
+        frames: u64,
+    },
+    /// The receiving side of a transport measurement (started by `coi bench`).
+    #[command(hide = true)]
+    BenchPeer {
+        #[arg(long, value_enum)]
+        transport: bench::Transport,
+        #[arg(long)]
+        deployment: String,
+        #[arg(long)]
+        bytes: usize,
+        #[arg(long)]
+        count: u64,
+        #[arg(long)]
+        socket: PathBuf,
+    },
     /// Publish one instruction into a running deployment.
     Instruct {
         /// Deployment name.
@@ -63,8 +90,39 @@ fn main() -> ExitCode {
     }
 }
 
+fn bin_dir() -> anyhow::Result<PathBuf> {
+    std::env::current_exe()
+        .context("locating the coi binary")?
+        .parent()
+        .map(PathBuf::from)
+        .context("the coi binary has no folder")
+}
+
 fn run(cli: Cli) -> anyhow::Result<ExitCode> {
     match cli.command {
+        Command::Bench {
+            raw_steps,
+            pipeline_steps,
+            frames,
+        } => {
+            let config = bench::BenchConfig {
+                raw_steps,
+                pipeline_steps,
+                frames,
+            };
+            bench::bench(config, &bin_dir()?)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::BenchPeer {
+            transport,
+            deployment,
+            bytes,
+            count,
+            socket,
+        } => {
+            bench::peer(transport, &deployment, bytes, count, &socket)?;
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Run {
             task,
             out,
@@ -72,11 +130,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             quiet,
         } => {
             let task = task::TaskFile::load(&task)?;
-            let bin_dir = std::env::current_exe()
-                .context("locating the coi binary")?
-                .parent()
-                .map(PathBuf::from)
-                .context("the coi binary has no folder")?;
+            let bin_dir = bin_dir()?;
             let deployment = deployment.unwrap_or_else(|| format!("run{}", std::process::id()));
             let report = session::run(&session::RunOptions {
                 task,

@@ -60,6 +60,10 @@ pub struct EpisodeResult {
     pub goals: u64,
     /// Whether the player died.
     pub died: bool,
+    /// Seconds from the first frame's render to the last frame's (the env loop's own clock).
+    pub env_seconds: f64,
+    /// Frames per second of the env loop over the episode (`steps / env_seconds`).
+    pub env_fps: f64,
     /// The instruction schedule as it played out.
     pub segments: Vec<Segment>,
     /// Restarts during the episode.

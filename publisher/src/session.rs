@@ -105,6 +105,7 @@ struct EpisodeState {
     segment: SegmentState,
     last_state: Option<Box<WorldState>>,
     last_goal_seq: Option<u64>,
+    first_rendered_ns: u64,
 }
 
 struct Session<'a> {
@@ -490,6 +491,12 @@ impl Session<'_> {
             return Ok(());
         };
         ep.result.frames_seen += 1;
+        if frame.is_start() {
+            ep.first_rendered_ns = frame.rendered_ns;
+        } else if ep.first_rendered_ns > 0 {
+            ep.result.env_seconds = (frame.rendered_ns - ep.first_rendered_ns) as f64 / 1e9;
+            ep.result.env_fps = frame.step as f64 / ep.result.env_seconds.max(1e-9);
+        }
         if frame.step % every == 0 || frame.is_end() {
             ep.strip.push(&frame.pixels, imagination);
         }
@@ -513,6 +520,8 @@ impl Session<'_> {
                 goals_acted_on: 0,
                 goals: 0,
                 died: false,
+                env_seconds: 0.0,
+                env_fps: 0.0,
                 segments: Vec::new(),
                 restarts: Vec::new(),
                 refusals: Vec::new(),
@@ -528,6 +537,7 @@ impl Session<'_> {
             },
             last_state: Some(Box::new(*state)),
             last_goal_seq: None,
+            first_rendered_ns: 0,
         });
         if let Some(bar) = &self.bar {
             bar.set_style(

@@ -1,0 +1,314 @@
+//! `coi bench`: throughput and latency figures measured side by side in one run. It prints
+//! figures and asserts nothing about timing.
+
+use std::io::{BufRead, BufReader, Read, Write};
+use std::os::unix::net::{UnixListener, UnixStream};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use anyhow::Context;
+use coi_protocol::clock::monotonic_ns;
+use coi_protocol::iceoryx2::prelude::*;
+use coi_protocol::iceoryx2::waitset::WaitSetRunResult;
+use coi_protocol::{Deployment, Role};
+
+use crate::session::{self, RunOptions};
+use crate::task::TaskFile;
+
+/// Sizes of the benchmark.
+#[derive(Debug, Clone, Copy)]
+pub struct BenchConfig {
+    /// Raw Crafter steps.
+    pub raw_steps: u64,
+    /// Steps per pipeline episode.
+    pub pipeline_steps: u32,
+    /// Frames per transport measurement.
+    pub frames: u64,
+}
+
+/// Runs every measurement and prints the figures.
+pub fn bench(config: BenchConfig, bin_dir: &Path) -> anyhow::Result<()> {
+    println!("coi bench on {} cores", std::thread::available_parallelism().map_or(0, |n| n.get()));
+    raw_crafter(config, bin_dir)?;
+    acting_rate(config, bin_dir)?;
+    transport(config, bin_dir)?;
+    Ok(())
+}
+
+fn raw_crafter(config: BenchConfig, bin_dir: &Path) -> anyhow::Result<()> {
+    let out = Command::new(bin_dir.join("env-bridge"))
+        .args(["--bench-steps", &config.raw_steps.to_string(), "--seed", "1"])
+        .output()
+        .context("starting env-bridge --bench-steps")?;
+    anyhow::ensure!(out.status.success(), "env-bridge: {}", String::from_utf8_lossy(&out.stderr));
+    let v: serde_json::Value = serde_json::from_slice(&out.stdout).context("parsing env-bridge's figures")?;
+    println!("\n## Raw Crafter, in-process (render + state, no IPC, no recording)");
+    println!(
+        "{} steps in {:.2} s: {:.0} steps/s",
+        v["steps"],
+        v["seconds"].as_f64().unwrap_or(0.0),
+        v["steps_per_s"].as_f64().unwrap_or(0.0)
+    );
+    Ok(())
+}
+
+fn acting_rate(config: BenchConfig, bin_dir: &Path) -> anyhow::Result<()> {
+    println!("\n## Acting rate: lockstep, expert policy, delay imaginator every 25 frames, recording on");
+    println!("| imagination cost | async frames/s | sync frames/s (Algorithm 2) | async/sync | goals async | goals sync |");
+    println!("|---|---|---|---|---|---|");
+    let out_dir = std::env::temp_dir().join(format!("coi-bench-{}", std::process::id()));
+    for delay_ms in [0u64, 100, 300] {
+        let mut row = Vec::new();
+        for sync in [false, true] {
+            let task = pipeline_task(config.pipeline_steps, delay_ms, sync)?;
+            let report = session::run(&RunOptions {
+                task,
+                out_dir: out_dir.clone(),
+                deployment: format!("bench{}-{delay_ms}-{sync}", std::process::id()),
+                bin_dir: bin_dir.to_path_buf(),
+                progress: false,
+            })?;
+            if let Some(failure) = &report.failure {
+                anyhow::bail!("benchmark run failed: {failure}");
+            }
+            let ep = report.episodes.first().context("the run produced no episode")?;
+            row.push((ep.env_fps, ep.goals));
+        }
+        let (a, s) = (row[0], row[1]);
+        println!(
+            "| {delay_ms} ms | {:.0} | {:.0} | {:.2} | {} | {} |",
+            a.0,
+            s.0,
+            a.0 / s.0.max(1e-9),
+            a.1,
+            s.1
+        );
+    }
+    let _ = std::fs::remove_dir_all(&out_dir);
+    Ok(())
+}
+
+fn pipeline_task(steps: u32, delay_ms: u64, sync: bool) -> anyhow::Result<TaskFile> {
+    let sync_line = if sync { "sync_every = 25" } else { "" };
+    let text = format!(
+        r#"name = "bench"
+seed = 4242
+[rules]
+peaceful = true
+survival_loss = false
+constant_daylight = true
+episode_length = {steps}
+[pacing]
+mode = "lockstep"
+deadline_ms = 1000
+[policy]
+kind = "expert"
+{sync_line}
+[imaginator]
+delay_ms = {delay_ms}
+every = 25
+[[instructions]]
+text = "collect stone"
+"#
+    );
+    let task: TaskFile = toml::from_str(&text)?;
+    task.check()?;
+    Ok(task)
+}
+
+/// Which transport a latency measurement uses.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Transport {
+    /// iceoryx2 zero-copy publish-subscribe, woken by an event in a WaitSet.
+    Iceoryx2,
+    /// The same bytes copied through a Unix stream socket.
+    UnixSocket,
+}
+
+fn transport(config: BenchConfig, bin_dir: &Path) -> anyhow::Result<()> {
+    println!("\n## Per-frame transport latency, one way, receiver asleep between frames (one frame every 1 ms)");
+    println!("| frame | bytes | iceoryx2 p50 µs | iceoryx2 p99 µs | unix socket p50 µs | unix socket p99 µs | socket/iceoryx2 p50 | p99 |");
+    println!("|---|---|---|---|---|---|---|---|");
+    for (label, bytes) in [("64×64×3", 64 * 64 * 3), ("640×360×3", 640 * 360 * 3)] {
+        let iox = measure(bin_dir, Transport::Iceoryx2, bytes, config.frames)?;
+        let uds = measure(bin_dir, Transport::UnixSocket, bytes, config.frames)?;
+        println!(
+            "| {label} | {bytes} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} | {:.1} |",
+            iox.0,
+            iox.1,
+            uds.0,
+            uds.1,
+            uds.0 / iox.0.max(1e-9),
+            uds.1 / iox.1.max(1e-9)
+        );
+    }
+    Ok(())
+}
+
+/// Starts a receiver process, sends `count` frames, returns its (p50, p99) in µs.
+fn measure(bin_dir: &Path, transport: Transport, bytes: usize, count: u64) -> anyhow::Result<(f64, f64)> {
+    let name = format!("bench{}-{bytes}", std::process::id());
+    let socket = std::env::temp_dir().join(format!("coi-bench-{name}.sock"));
+    let _ = std::fs::remove_file(&socket);
+    let listener = match transport {
+        Transport::UnixSocket => Some(UnixListener::bind(&socket).context("binding the bench socket")?),
+        Transport::Iceoryx2 => None,
+    };
+    let kind = match transport {
+        Transport::Iceoryx2 => "iceoryx2",
+        Transport::UnixSocket => "unix-socket",
+    };
+    let mut child = Command::new(bin_dir.join("coi"))
+        .args(["bench-peer", "--transport", kind, "--deployment", &name])
+        .args(["--bytes", &bytes.to_string(), "--count", &count.to_string(), "--socket"])
+        .arg(&socket)
+        .stdout(Stdio::piped())
+        .spawn()
+        .context("starting coi bench-peer")?;
+    let mut lines = BufReader::new(child.stdout.take().context("peer stdout")?).lines();
+    let mut frame = vec![0u8; bytes];
+    match transport {
+        Transport::Iceoryx2 => {
+            let deployment = Deployment::new(&name)?;
+            let node = deployment.node(Role::Probe)?;
+            let (publisher, notifier) = open_slice_sender(&node, bytes)?;
+            wait_ready(&mut lines)?;
+            for i in 0..count {
+                let sample = publisher.loan_slice_uninit(bytes).map_err(|e| anyhow::anyhow!("loan: {e:?}"))?;
+                // The frame is produced in place in shared memory.
+                let mut sample = sample.write_from_fn(|j| (i as usize + j) as u8);
+                sample.payload_mut()[..8].copy_from_slice(&monotonic_ns().to_le_bytes());
+                sample.send().map_err(|e| anyhow::anyhow!("send: {e:?}"))?;
+                notifier.notify().map_err(|e| anyhow::anyhow!("notify: {e:?}"))?;
+                std::thread::sleep(Duration::from_millis(1));
+            }
+        }
+        Transport::UnixSocket => {
+            let (mut stream, _) = listener.context("listener")?.accept().context("accepting the peer")?;
+            wait_ready(&mut lines)?;
+            for i in 0..count {
+                for (j, b) in frame.iter_mut().enumerate() {
+                    *b = (i as usize + j) as u8;
+                }
+                frame[..8].copy_from_slice(&monotonic_ns().to_le_bytes());
+                stream.write_all(&frame).context("writing a frame")?;
+                std::thread::sleep(Duration::from_millis(1));
+            }
+        }
+    }
+    let result = lines.next().context("the peer printed no result")??;
+    let _ = child.wait();
+    let _ = std::fs::remove_file(&socket);
+    let v: serde_json::Value = serde_json::from_str(&result).context("parsing the peer's result")?;
+    Ok((v["p50_us"].as_f64().unwrap_or(f64::NAN), v["p99_us"].as_f64().unwrap_or(f64::NAN)))
+}
+
+fn wait_ready(lines: &mut impl Iterator<Item = std::io::Result<String>>) -> anyhow::Result<()> {
+    let line = lines.next().context("the peer exited before it was ready")??;
+    anyhow::ensure!(line == "ready", "unexpected peer output {line:?}");
+    // Let the subscriber connect (iceoryx2) before the first frame.
+    std::thread::sleep(Duration::from_millis(100));
+    Ok(())
+}
+
+type SlicePublisher = coi_protocol::iceoryx2::port::publisher::Publisher<ipc::Service, [u8], ()>;
+type SliceSubscriber = coi_protocol::iceoryx2::port::subscriber::Subscriber<ipc::Service, [u8], ()>;
+
+fn service_name() -> anyhow::Result<ServiceName> {
+    ServiceName::new("coi/bench/transport").map_err(|e| anyhow::anyhow!("{e:?}"))
+}
+
+fn open_slice_sender(
+    node: &Node<ipc::Service>,
+    bytes: usize,
+) -> anyhow::Result<(SlicePublisher, coi_protocol::iceoryx2::port::notifier::Notifier<ipc::Service>)> {
+    let name = service_name()?;
+    let service = node
+        .service_builder(&name)
+        .publish_subscribe::<[u8]>()
+        .subscriber_max_buffer_size(2)
+        .max_publishers(1)
+        .max_subscribers(1)
+        .open_or_create()
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let publisher = service
+        .publisher_builder()
+        .initial_max_slice_len(bytes)
+        .create()
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let event = node.service_builder(&name).event().open_or_create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let notifier = event.notifier_builder().create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    Ok((publisher, notifier))
+}
+
+/// The receiving side (`coi bench-peer`): prints `ready`, receives `count` frames, prints
+/// `{"p50_us":…, "p99_us":…}`.
+pub fn peer(transport: Transport, deployment: &str, bytes: usize, count: u64, socket: &PathBuf) -> anyhow::Result<()> {
+    let mut latencies = Vec::with_capacity(count as usize);
+    let mut stdout = std::io::stdout();
+    match transport {
+        Transport::Iceoryx2 => {
+            let deployment = Deployment::new(deployment)?;
+            let node = deployment.node(Role::Probe)?;
+            let name = service_name()?;
+            let service = node
+                .service_builder(&name)
+                .publish_subscribe::<[u8]>()
+                .subscriber_max_buffer_size(2)
+                .max_publishers(1)
+                .max_subscribers(1)
+                .open_or_create()
+                .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+            let subscriber: SliceSubscriber = service.subscriber_builder().create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+            let event = node.service_builder(&name).event().open_or_create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+            let listener = event.listener_builder().create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+            let waitset = WaitSetBuilder::new().create::<ipc::Service>().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+            let _guard = waitset.attach_notification(&listener).map_err(|e| anyhow::anyhow!("{e:?}"))?;
+            writeln!(stdout, "ready")?;
+            stdout.flush()?;
+            let deadline = Instant::now() + Duration::from_secs(60);
+            while (latencies.len() as u64) < count && Instant::now() < deadline {
+                let r = waitset
+                    .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, Duration::from_secs(1))
+                    .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+                if matches!(r, WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) {
+                    break;
+                }
+                listener.try_wait(|_| {}).map_err(|e| anyhow::anyhow!("{e:?}"))?;
+                while let Some(sample) = subscriber.receive().map_err(|e| anyhow::anyhow!("{e:?}"))? {
+                    let now = monotonic_ns();
+                    let data: &[u8] = sample.payload();
+                    let sent = u64::from_le_bytes(data[..8].try_into()?);
+                    std::hint::black_box(data[data.len() - 1]);
+                    latencies.push(now.saturating_sub(sent));
+                }
+            }
+        }
+        Transport::UnixSocket => {
+            let mut stream = UnixStream::connect(socket).context("connecting the bench socket")?;
+            writeln!(stdout, "ready")?;
+            stdout.flush()?;
+            let mut frame = vec![0u8; bytes];
+            for _ in 0..count {
+                stream.read_exact(&mut frame).context("reading a frame")?;
+                let now = monotonic_ns();
+                let sent = u64::from_le_bytes(frame[..8].try_into()?);
+                std::hint::black_box(frame[bytes - 1]);
+                latencies.push(now.saturating_sub(sent));
+            }
+        }
+    }
+    latencies.sort_unstable();
+    let pct = |p: f64| {
+        latencies
+            .get(((latencies.len() as f64 - 1.0) * p).round() as usize)
+            .map_or(f64::NAN, |ns| *ns as f64 / 1000.0)
+    };
+    writeln!(
+        stdout,
+        "{}",
+        serde_json::json!({"n": latencies.len(), "p50_us": pct(0.5), "p99_us": pct(0.99)})
+    )?;
+    Ok(())
+}

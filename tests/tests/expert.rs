@@ -1,0 +1,69 @@
+//! The scripted expert reaches every instruction it knows, in real Crafter.
+
+use coi_env_bridge::{Crafter, PythonEnv, Rules};
+use coi_policy::Task;
+use coi_policy::policies::{Expert, ExpertConfig};
+use coi_protocol::payload::{FRAME_BYTES, WorldState};
+
+fn first_success(crafter: &Crafter, task: Task, seed: u64, budget: u64) -> Option<u64> {
+    let mut pixels = Box::new([0u8; FRAME_BYTES]);
+    // SAFETY: plain old data.
+    let mut state: Box<WorldState> = unsafe { Box::new(std::mem::zeroed()) };
+    crafter.reset(seed, &mut pixels, &mut state).expect("reset");
+    let start = *state;
+    let mut expert = Expert::new(ExpertConfig { survival: true });
+    expert.set_task(Some(task), &state);
+    for step in 1..=budget {
+        let out = crafter.step(expert.decide(&state), &mut pixels, &mut state).expect("step");
+        if task.succeeded(&start, &state) {
+            return Some(step);
+        }
+        if out.done {
+            return None;
+        }
+    }
+    None
+}
+
+#[test]
+fn the_expert_succeeds_at_every_task_on_evaluation_rules() {
+    let crafter = Crafter::open(&PythonEnv::locate().expect("venv"), &Rules::evaluation()).expect("crafter");
+    for task in Task::ALL {
+        for seed in [5000, 5001, 5002] {
+            let steps = first_success(&crafter, task, seed, 200);
+            assert!(steps.is_some(), "{task:?} failed on seed {seed}");
+        }
+    }
+}
+
+#[test]
+fn the_expert_never_walks_into_lava_on_stock_rules() {
+    // Stock rules: zombies, night, hunger. Dying is possible; dying in lava is not.
+    let crafter = Crafter::open(&PythonEnv::locate().expect("venv"), &Rules::default()).expect("crafter");
+    let mut pixels = Box::new([0u8; FRAME_BYTES]);
+    // SAFETY: plain old data.
+    let mut state: Box<WorldState> = unsafe { Box::new(std::mem::zeroed()) };
+    for seed in [6000, 6001] {
+        crafter.reset(seed, &mut pixels, &mut state).expect("reset");
+        let mut expert = Expert::new(ExpertConfig { survival: true });
+        expert.set_task(Some(Task::Explore), &state);
+        for _ in 0..400 {
+            let action = expert.decide(&state);
+            let (dx, dy) = match action {
+                1 => (-1, 0),
+                2 => (1, 0),
+                3 => (0, -1),
+                4 => (0, 1),
+                _ => (0, 0),
+            };
+            assert_ne!(
+                state.around(dx, dy),
+                coi_protocol::payload::semantic::LAVA,
+                "the expert stepped toward lava (seed {seed})"
+            );
+            if crafter.step(action, &mut pixels, &mut state).expect("step").done {
+                break;
+            }
+        }
+    }
+}
