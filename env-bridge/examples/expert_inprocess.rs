@@ -17,7 +17,9 @@ fn main() -> anyhow::Result<()> {
     let mut pixels = Box::new([0u8; FRAME_BYTES]);
     // SAFETY: plain old data.
     let mut state: Box<WorldState> = unsafe { Box::new(std::mem::zeroed()) };
-    println!("| instruction            | success | median steps to first | mean units in {max_steps} steps | steps to first success per seed |");
+    println!(
+        "| instruction            | success | median steps to first | mean units in {max_steps} steps | steps to first success per seed |"
+    );
     println!("|---|---|---|---|---|");
     for task in Task::ALL {
         let mut firsts = Vec::new();
@@ -45,7 +47,10 @@ fn main() -> anyhow::Result<()> {
         let mut sorted = ok.clone();
         sorted.sort();
         let median = sorted.get(sorted.len() / 2).copied();
-        let firsts: Vec<String> = firsts.iter().map(|f| f.map_or("-".into(), |n| n.to_string())).collect();
+        let firsts: Vec<String> = firsts
+            .iter()
+            .map(|f| f.map_or("-".into(), |n| n.to_string()))
+            .collect();
         let mean_units = units.iter().sum::<f64>() / units.len() as f64;
         println!(
             "| {:<22} | {:>2}/{} | {:>6} | {:>10.1} | {} |",

@@ -116,7 +116,11 @@ enum Wake {
 }
 
 /// Runs `config.episodes` episodes through `crafter` on `ports`.
-pub fn run(ports: &BridgePorts, crafter: &Crafter, config: &BridgeConfig) -> Result<RunSummary, BridgeError> {
+pub fn run(
+    ports: &BridgePorts,
+    crafter: &Crafter,
+    config: &BridgeConfig,
+) -> Result<RunSummary, BridgeError> {
     let mut lp = Loop {
         ports,
         config,
@@ -337,7 +341,11 @@ impl Loop<'_> {
     }
 
     /// Sleeps in the WaitSet up to `timeout`; false on a termination request.
-    fn wait(&mut self, waitset: &WaitSet<ipc::Service>, timeout: Duration) -> Result<bool, BridgeError> {
+    fn wait(
+        &mut self,
+        waitset: &WaitSet<ipc::Service>,
+        timeout: Duration,
+    ) -> Result<bool, BridgeError> {
         let result = waitset
             .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, timeout)
             .map_err(|e| BridgeError::WaitSet(format!("{e:?}")))?;

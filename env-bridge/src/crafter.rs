@@ -18,7 +18,9 @@ const MODULE_SOURCE: &str = include_str!("../python/coi_crafter.py");
 #[derive(Debug, thiserror::Error)]
 pub enum CrafterError {
     /// Crafter (or numpy) is not importable, or no venv was found.
-    #[error("Crafter is not installed in the Python environment: {detail}. Run {SETUP_COMMAND} to install it")]
+    #[error(
+        "Crafter is not installed in the Python environment: {detail}. Run {SETUP_COMMAND} to install it"
+    )]
     Missing {
         /// What was missing.
         detail: String,
@@ -59,7 +61,9 @@ pub struct Crafter {
 impl Crafter {
     /// Starts the interpreter on `python`'s venv and builds a world with `rules`.
     pub fn open(python: &PythonEnv, rules: &Rules) -> Result<Self, CrafterError> {
-        Python::attach(|py| Self::open_in(py, python, rules).map_err(|e| CrafterError::from_py(py, e)))
+        Python::attach(|py| {
+            Self::open_in(py, python, rules).map_err(|e| CrafterError::from_py(py, e))
+        })
     }
 
     fn open_in(py: Python<'_>, python: &PythonEnv, rules: &Rules) -> PyResult<Self> {
@@ -148,7 +152,11 @@ impl Crafter {
         state.world_height = self.world_size.1;
         copy_into(py, &inventory, &mut state.inventory)?;
         copy_into(py, &achievements, &mut state.achievements)?;
-        copy_into(py, &semantic, &mut state.semantic[..SEMANTIC_SIZE * SEMANTIC_SIZE])?;
+        copy_into(
+            py,
+            &semantic,
+            &mut state.semantic[..SEMANTIC_SIZE * SEMANTIC_SIZE],
+        )?;
         Ok(())
     }
 

@@ -5,7 +5,9 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use clap::Parser;
-use coi_env_bridge::{BridgeConfig, BridgePorts, Crafter, CrafterError, EXIT_SETUP, Pacing, PythonEnv, Rules};
+use coi_env_bridge::{
+    BridgeConfig, BridgePorts, Crafter, CrafterError, EXIT_SETUP, Pacing, PythonEnv, Rules,
+};
 use coi_protocol::Deployment;
 
 /// Real Crafter behind iceoryx2 (started by `coi`; `COI_DEPLOYMENT` names the deployment).
@@ -46,7 +48,9 @@ fn main() -> ExitCode {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("env-bridge: error: {e:#}");
-            let setup = e.chain().any(|c| matches!(c.downcast_ref(), Some(CrafterError::Missing { .. })));
+            let setup = e
+                .chain()
+                .any(|c| matches!(c.downcast_ref(), Some(CrafterError::Missing { .. })));
             ExitCode::from(if setup { EXIT_SETUP as u8 } else { 1 })
         }
     }
@@ -78,7 +82,11 @@ fn run() -> anyhow::Result<()> {
         summary.episodes,
         summary.frames,
         summary.misses,
-        if summary.interrupted { " (stopped by signal)" } else { "" }
+        if summary.interrupted {
+            " (stopped by signal)"
+        } else {
+            ""
+        }
     );
     Ok(())
 }

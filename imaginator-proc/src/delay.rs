@@ -26,7 +26,12 @@ impl Producer for Delay {
         GoalProducer::Delay
     }
 
-    fn produce(&mut self, frame: &Frame, _instruction: &str, out: Output<'_>) -> Result<usize, ProduceError> {
+    fn produce(
+        &mut self,
+        frame: &Frame,
+        _instruction: &str,
+        out: Output<'_>,
+    ) -> Result<usize, ProduceError> {
         let start = Instant::now();
         let mut x = 0x9e37_79b9_7f4a_7c15u64;
         while start.elapsed() < self.cost {

@@ -57,7 +57,8 @@ fn run() -> anyhow::Result<()> {
     };
     let deployment = Deployment::from_env().context("opening the deployment")?;
     let ports = ImaginatorPorts::open(&deployment).context("opening the imaginator's ports")?;
-    let produced = coi_imaginator::proc::run(&ports, &mut producer, schedule).context("imagining")?;
+    let produced =
+        coi_imaginator::proc::run(&ports, &mut producer, schedule).context("imagining")?;
     eprintln!("imaginator-proc: {produced} goals published");
     Ok(())
 }

@@ -5,7 +5,9 @@ use std::time::{Duration, Instant};
 use coi_protocol::clock::monotonic_ns;
 use coi_protocol::iceoryx2::prelude::*;
 use coi_protocol::iceoryx2::waitset::WaitSetRunResult;
-use coi_protocol::payload::{Frame, Goal, Imagination, Instruction, ProcessKind, ProcessState, Status};
+use coi_protocol::payload::{
+    Frame, Goal, Imagination, Instruction, ProcessKind, ProcessState, Status,
+};
 use coi_protocol::{Deployment, DeploymentError, PortError, Receiver, Role, Sender};
 
 use crate::producer::{Output, ProduceError, Producer};
@@ -75,10 +77,18 @@ struct State<'a> {
 }
 
 /// Imagines until a termination signal; returns the number of goals published.
-pub fn run(ports: &ImaginatorPorts, producer: &mut dyn Producer, schedule: Schedule) -> Result<u64, ProcError> {
+pub fn run(
+    ports: &ImaginatorPorts,
+    producer: &mut dyn Producer,
+    schedule: Schedule,
+) -> Result<u64, ProcError> {
     let ws_err = |e: &dyn core::fmt::Debug| ProcError::WaitSet(format!("{e:?}"));
-    let waitset = WaitSetBuilder::new().create::<ipc::Service>().map_err(|e| ws_err(&e))?;
-    let _frames = waitset.attach_notification(&ports.frames).map_err(|e| ws_err(&e))?;
+    let waitset = WaitSetBuilder::new()
+        .create::<ipc::Service>()
+        .map_err(|e| ws_err(&e))?;
+    let _frames = waitset
+        .attach_notification(&ports.frames)
+        .map_err(|e| ws_err(&e))?;
     let _instructions = waitset
         .attach_notification(&ports.instructions)
         .map_err(|e| ws_err(&e))?;
@@ -101,7 +111,10 @@ pub fn run(ports: &ImaginatorPorts, producer: &mut dyn Producer, schedule: Sched
         let result = waitset
             .wait_and_process_once(|_| CallbackProgression::Continue)
             .map_err(|e| ws_err(&e))?;
-        if matches!(result, WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) {
+        if matches!(
+            result,
+            WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
+        ) {
             st.heartbeat(ProcessState::Finished, "stopped by signal")?;
             return Ok(st.produced);
         }
@@ -150,7 +163,10 @@ impl State<'_> {
                 Ok(text) => self.instruction = Some((ins.id, text.to_string())),
                 Err(e) => {
                     self.refused += 1;
-                    self.heartbeat(ProcessState::Running, &format!("refused instruction {}: {e}", ins.id))?;
+                    self.heartbeat(
+                        ProcessState::Running,
+                        &format!("refused instruction {}: {e}", ins.id),
+                    )?;
                 }
             }
         }
@@ -201,7 +217,8 @@ impl State<'_> {
 
     fn heartbeat(&mut self, state: ProcessState, message: &str) -> Result<(), PortError> {
         self.last_heartbeat = Instant::now();
-        let (produced, refused, frames, (episode, step)) = (self.produced, self.refused, self.frames, self.newest);
+        let (produced, refused, frames, (episode, step)) =
+            (self.produced, self.refused, self.frames, self.newest);
         self.ports.status.send_with(|s| {
             s.sent_ns = monotonic_ns();
             s.episode = episode;

@@ -23,5 +23,10 @@ pub trait Producer {
     fn kind(&self) -> GoalProducer;
 
     /// Imagines from `frame` for `instruction`, returning the embedding's length.
-    fn produce(&mut self, frame: &Frame, instruction: &str, out: Output<'_>) -> Result<usize, ProduceError>;
+    fn produce(
+        &mut self,
+        frame: &Frame,
+        instruction: &str,
+        out: Output<'_>,
+    ) -> Result<usize, ProduceError>;
 }

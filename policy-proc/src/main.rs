@@ -66,6 +66,9 @@ fn run() -> anyhow::Result<()> {
         sync_timeout: Duration::from_millis(args.sync_timeout_ms),
     };
     let summary = coi_policy::proc::run(&ports, policy.as_mut(), config).context("acting")?;
-    eprintln!("policy-proc: {} actions, {} instructions refused", summary.actions, summary.refused);
+    eprintln!(
+        "policy-proc: {} actions, {} instructions refused",
+        summary.actions, summary.refused
+    );
     Ok(())
 }

@@ -95,11 +95,21 @@ struct State<'a> {
 }
 
 /// Acts on frames until a termination signal.
-pub fn run(ports: &PolicyPorts, policy: &mut dyn Policy, config: PolicyConfig) -> Result<ProcSummary, ProcError> {
+pub fn run(
+    ports: &PolicyPorts,
+    policy: &mut dyn Policy,
+    config: PolicyConfig,
+) -> Result<ProcSummary, ProcError> {
     let ws_err = |e: &dyn core::fmt::Debug| ProcError::WaitSet(format!("{e:?}"));
-    let waitset = WaitSetBuilder::new().create::<ipc::Service>().map_err(|e| ws_err(&e))?;
-    let _frames = waitset.attach_notification(&ports.frames).map_err(|e| ws_err(&e))?;
-    let _goals = waitset.attach_notification(&ports.goals).map_err(|e| ws_err(&e))?;
+    let waitset = WaitSetBuilder::new()
+        .create::<ipc::Service>()
+        .map_err(|e| ws_err(&e))?;
+    let _frames = waitset
+        .attach_notification(&ports.frames)
+        .map_err(|e| ws_err(&e))?;
+    let _goals = waitset
+        .attach_notification(&ports.goals)
+        .map_err(|e| ws_err(&e))?;
     let _instructions = waitset
         .attach_notification(&ports.instructions)
         .map_err(|e| ws_err(&e))?;
@@ -119,7 +129,10 @@ pub fn run(ports: &PolicyPorts, policy: &mut dyn Policy, config: PolicyConfig) -
         let result = waitset
             .wait_and_process_once(|_| CallbackProgression::Continue)
             .map_err(|e| ws_err(&e))?;
-        if matches!(result, WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) {
+        if matches!(
+            result,
+            WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
+        ) {
             st.heartbeat(ProcessState::Finished, "stopped by signal")?;
             return Ok(st.summary);
         }
@@ -146,7 +159,10 @@ impl State<'_> {
                 Ok(text) => self.instruction = Some((ins.id, text.to_string())),
                 Err(e) => {
                     self.summary.refused += 1;
-                    self.heartbeat(ProcessState::Running, &format!("refused instruction {}: {e}", ins.id))?;
+                    self.heartbeat(
+                        ProcessState::Running,
+                        &format!("refused instruction {}: {e}", ins.id),
+                    )?;
                 }
             }
         }
@@ -171,7 +187,7 @@ impl State<'_> {
         }
         if let Some(k) = config.sync_every
             && k > 0
-            && frame.step % k == 0
+            && frame.step.is_multiple_of(k)
         {
             self.await_goal_from(frame, config.sync_timeout, waitset)?;
         }
@@ -199,7 +215,8 @@ impl State<'_> {
             Err(PolicyError::NoWorldState { episode, step }) => {
                 // Nothing to act on: the env applies noop on its deadline and counts the miss.
                 self.summary.skipped += 1;
-                let message = format!("no world state for episode {episode} step {step}; not acting");
+                let message =
+                    format!("no world state for episode {episode} step {step}; not acting");
                 return Ok(self.heartbeat(ProcessState::Running, &message)?);
             }
             Err(e) => return Err(e.into()),
@@ -241,9 +258,15 @@ impl State<'_> {
                 return Ok(());
             }
             let result = waitset
-                .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, deadline - now)
+                .wait_and_process_once_with_timeout(
+                    |_| CallbackProgression::Continue,
+                    deadline - now,
+                )
                 .map_err(|e| ProcError::WaitSet(format!("{e:?}")))?;
-            if matches!(result, WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) {
+            if matches!(
+                result,
+                WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
+            ) {
                 return Ok(());
             }
         }

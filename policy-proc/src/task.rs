@@ -107,7 +107,10 @@ impl Task {
     /// Units gained since `start`: achievement counts, or whole tiles of distance for explore.
     pub fn progress(self, start: &WorldState, now: &WorldState) -> f64 {
         match self.achievement() {
-            Some(name) => f64::from(now.achievement(name).saturating_sub(start.achievement(name))),
+            Some(name) => f64::from(
+                now.achievement(name)
+                    .saturating_sub(start.achievement(name)),
+            ),
             None => distance(start, now),
         }
     }
@@ -135,16 +138,32 @@ mod tests {
     #[test]
     fn canonical_instructions_map_back() {
         for task in Task::ALL {
-            assert_eq!(Task::from_instruction(task.instruction()), Some(task), "{task:?}");
+            assert_eq!(
+                Task::from_instruction(task.instruction()),
+                Some(task),
+                "{task:?}"
+            );
         }
     }
 
     #[test]
     fn phrasings_map_to_the_specific_task() {
-        assert_eq!(Task::from_instruction("Chop a tree"), Some(Task::CollectWood));
-        assert_eq!(Task::from_instruction("craft a wooden pickaxe"), Some(Task::MakeWoodPickaxe));
-        assert_eq!(Task::from_instruction("put down a stone block"), Some(Task::PlaceStone));
-        assert_eq!(Task::from_instruction("mine some rock"), Some(Task::CollectStone));
+        assert_eq!(
+            Task::from_instruction("Chop a tree"),
+            Some(Task::CollectWood)
+        );
+        assert_eq!(
+            Task::from_instruction("craft a wooden pickaxe"),
+            Some(Task::MakeWoodPickaxe)
+        );
+        assert_eq!(
+            Task::from_instruction("put down a stone block"),
+            Some(Task::PlaceStone)
+        );
+        assert_eq!(
+            Task::from_instruction("mine some rock"),
+            Some(Task::CollectStone)
+        );
         assert_eq!(Task::from_instruction("sing a song"), None);
     }
 }

@@ -233,8 +233,10 @@ const MAX_NODES: usize = 12;
 fn open_pubsub<T: Topic>(
     node: &Node<ipc::Service>,
     name: &ServiceName,
-) -> Result<iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>, PortError>
-{
+) -> Result<
+    iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>,
+    PortError,
+> {
     node.service_builder(name)
         .publish_subscribe::<T>()
         .history_size(T::HISTORY)

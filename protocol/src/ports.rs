@@ -25,7 +25,11 @@ pub struct PortError {
 }
 
 impl PortError {
-    pub(crate) fn new(action: &'static str, service: &'static str, e: impl core::fmt::Debug) -> Self {
+    pub(crate) fn new(
+        action: &'static str,
+        service: &'static str,
+        e: impl core::fmt::Debug,
+    ) -> Self {
         Self {
             action,
             service,
@@ -42,8 +46,14 @@ pub struct Sender<T: Topic> {
 }
 
 impl<T: Topic> Sender<T> {
-    pub(crate) fn new(publisher: Publisher<ipc::Service, T, ()>, notifier: Notifier<ipc::Service>) -> Self {
-        Self { publisher, notifier }
+    pub(crate) fn new(
+        publisher: Publisher<ipc::Service, T, ()>,
+        notifier: Notifier<ipc::Service>,
+    ) -> Self {
+        Self {
+            publisher,
+            notifier,
+        }
     }
 
     /// Loans a zero-initialised sample to be filled in place.
@@ -62,7 +72,9 @@ impl<T: Topic> Sender<T> {
 
     /// Publishes a filled sample and notifies the listeners.
     pub fn send(&self, sample: SampleMut<ipc::Service, T, ()>) -> Result<(), PortError> {
-        sample.send().map_err(|e| PortError::new("send", T::SERVICE, e))?;
+        sample
+            .send()
+            .map_err(|e| PortError::new("send", T::SERVICE, e))?;
         self.notifier
             .notify()
             .map_err(|e| PortError::new("notify", T::SERVICE, e))?;
@@ -92,7 +104,10 @@ pub struct Receiver<T: Topic> {
 }
 
 impl<T: Topic> Receiver<T> {
-    pub(crate) fn new(subscriber: Subscriber<ipc::Service, T, ()>, listener: Listener<ipc::Service>) -> Self {
+    pub(crate) fn new(
+        subscriber: Subscriber<ipc::Service, T, ()>,
+        listener: Listener<ipc::Service>,
+    ) -> Self {
         Self {
             subscriber,
             listener,

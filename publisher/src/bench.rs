@@ -29,7 +29,10 @@ pub struct BenchConfig {
 
 /// Runs every measurement and prints the figures.
 pub fn bench(config: BenchConfig, bin_dir: &Path) -> anyhow::Result<()> {
-    println!("coi bench on {} cores", std::thread::available_parallelism().map_or(0, |n| n.get()));
+    println!(
+        "coi bench on {} cores",
+        std::thread::available_parallelism().map_or(0, |n| n.get())
+    );
     raw_crafter(config, bin_dir)?;
     acting_rate(config, bin_dir)?;
     transport(config, bin_dir)?;
@@ -38,11 +41,21 @@ pub fn bench(config: BenchConfig, bin_dir: &Path) -> anyhow::Result<()> {
 
 fn raw_crafter(config: BenchConfig, bin_dir: &Path) -> anyhow::Result<()> {
     let out = Command::new(bin_dir.join("env-bridge"))
-        .args(["--bench-steps", &config.raw_steps.to_string(), "--seed", "1"])
+        .args([
+            "--bench-steps",
+            &config.raw_steps.to_string(),
+            "--seed",
+            "1",
+        ])
         .output()
         .context("starting env-bridge --bench-steps")?;
-    anyhow::ensure!(out.status.success(), "env-bridge: {}", String::from_utf8_lossy(&out.stderr));
-    let v: serde_json::Value = serde_json::from_slice(&out.stdout).context("parsing env-bridge's figures")?;
+    anyhow::ensure!(
+        out.status.success(),
+        "env-bridge: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let v: serde_json::Value =
+        serde_json::from_slice(&out.stdout).context("parsing env-bridge's figures")?;
     println!("\n## Raw Crafter, in-process (render + state, no IPC, no recording)");
     println!(
         "{} steps in {:.2} s: {:.0} steps/s",
@@ -54,8 +67,12 @@ fn raw_crafter(config: BenchConfig, bin_dir: &Path) -> anyhow::Result<()> {
 }
 
 fn acting_rate(config: BenchConfig, bin_dir: &Path) -> anyhow::Result<()> {
-    println!("\n## Acting rate: lockstep, expert policy, delay imaginator every 25 frames, recording on");
-    println!("| imagination cost | async frames/s | sync frames/s (Algorithm 2) | async/sync | goals async | goals sync |");
+    println!(
+        "\n## Acting rate: lockstep, expert policy, delay imaginator every 25 frames, recording on"
+    );
+    println!(
+        "| imagination cost | async frames/s | sync frames/s (Algorithm 2) | async/sync | goals async | goals sync |"
+    );
     println!("|---|---|---|---|---|---|");
     let out_dir = std::env::temp_dir().join(format!("coi-bench-{}", std::process::id()));
     for delay_ms in [0u64, 100, 300] {
@@ -72,7 +89,10 @@ fn acting_rate(config: BenchConfig, bin_dir: &Path) -> anyhow::Result<()> {
             if let Some(failure) = &report.failure {
                 anyhow::bail!("benchmark run failed: {failure}");
             }
-            let ep = report.episodes.first().context("the run produced no episode")?;
+            let ep = report
+                .episodes
+                .first()
+                .context("the run produced no episode")?;
             row.push((ep.env_fps, ep.goals));
         }
         let (a, s) = (row[0], row[1]);
@@ -127,8 +147,12 @@ pub enum Transport {
 }
 
 fn transport(config: BenchConfig, bin_dir: &Path) -> anyhow::Result<()> {
-    println!("\n## Per-frame transport latency, one way, receiver asleep between frames (one frame every 1 ms)");
-    println!("| frame | bytes | iceoryx2 p50 µs | iceoryx2 p99 µs | unix socket p50 µs | unix socket p99 µs | socket/iceoryx2 p50 | p99 |");
+    println!(
+        "\n## Per-frame transport latency, one way, receiver asleep between frames (one frame every 1 ms)"
+    );
+    println!(
+        "| frame | bytes | iceoryx2 p50 µs | iceoryx2 p99 µs | unix socket p50 µs | unix socket p99 µs | socket/iceoryx2 p50 | p99 |"
+    );
     println!("|---|---|---|---|---|---|---|---|");
     for (label, bytes) in [("64×64×3", 64 * 64 * 3), ("640×360×3", 640 * 360 * 3)] {
         let iox = measure(bin_dir, Transport::Iceoryx2, bytes, config.frames)?;
@@ -147,12 +171,19 @@ fn transport(config: BenchConfig, bin_dir: &Path) -> anyhow::Result<()> {
 }
 
 /// Starts a receiver process, sends `count` frames, returns its (p50, p99) in µs.
-fn measure(bin_dir: &Path, transport: Transport, bytes: usize, count: u64) -> anyhow::Result<(f64, f64)> {
+fn measure(
+    bin_dir: &Path,
+    transport: Transport,
+    bytes: usize,
+    count: u64,
+) -> anyhow::Result<(f64, f64)> {
     let name = format!("bench{}-{bytes}", std::process::id());
     let socket = std::env::temp_dir().join(format!("coi-bench-{name}.sock"));
     let _ = std::fs::remove_file(&socket);
     let listener = match transport {
-        Transport::UnixSocket => Some(UnixListener::bind(&socket).context("binding the bench socket")?),
+        Transport::UnixSocket => {
+            Some(UnixListener::bind(&socket).context("binding the bench socket")?)
+        }
         Transport::Iceoryx2 => None,
     };
     let kind = match transport {
@@ -161,7 +192,13 @@ fn measure(bin_dir: &Path, transport: Transport, bytes: usize, count: u64) -> an
     };
     let mut child = Command::new(bin_dir.join("coi"))
         .args(["bench-peer", "--transport", kind, "--deployment", &name])
-        .args(["--bytes", &bytes.to_string(), "--count", &count.to_string(), "--socket"])
+        .args([
+            "--bytes",
+            &bytes.to_string(),
+            "--count",
+            &count.to_string(),
+            "--socket",
+        ])
         .arg(&socket)
         .stdout(Stdio::piped())
         .spawn()
@@ -175,17 +212,24 @@ fn measure(bin_dir: &Path, transport: Transport, bytes: usize, count: u64) -> an
             let (publisher, notifier) = open_slice_sender(&node, bytes)?;
             wait_ready(&mut lines)?;
             for i in 0..count {
-                let sample = publisher.loan_slice_uninit(bytes).map_err(|e| anyhow::anyhow!("loan: {e:?}"))?;
+                let sample = publisher
+                    .loan_slice_uninit(bytes)
+                    .map_err(|e| anyhow::anyhow!("loan: {e:?}"))?;
                 // The frame is produced in place in shared memory.
                 let mut sample = sample.write_from_fn(|j| (i as usize + j) as u8);
                 sample.payload_mut()[..8].copy_from_slice(&monotonic_ns().to_le_bytes());
                 sample.send().map_err(|e| anyhow::anyhow!("send: {e:?}"))?;
-                notifier.notify().map_err(|e| anyhow::anyhow!("notify: {e:?}"))?;
+                notifier
+                    .notify()
+                    .map_err(|e| anyhow::anyhow!("notify: {e:?}"))?;
                 std::thread::sleep(Duration::from_millis(1));
             }
         }
         Transport::UnixSocket => {
-            let (mut stream, _) = listener.context("listener")?.accept().context("accepting the peer")?;
+            let (mut stream, _) = listener
+                .context("listener")?
+                .accept()
+                .context("accepting the peer")?;
             wait_ready(&mut lines)?;
             for i in 0..count {
                 for (j, b) in frame.iter_mut().enumerate() {
@@ -200,12 +244,18 @@ fn measure(bin_dir: &Path, transport: Transport, bytes: usize, count: u64) -> an
     let result = lines.next().context("the peer printed no result")??;
     let _ = child.wait();
     let _ = std::fs::remove_file(&socket);
-    let v: serde_json::Value = serde_json::from_str(&result).context("parsing the peer's result")?;
-    Ok((v["p50_us"].as_f64().unwrap_or(f64::NAN), v["p99_us"].as_f64().unwrap_or(f64::NAN)))
+    let v: serde_json::Value =
+        serde_json::from_str(&result).context("parsing the peer's result")?;
+    Ok((
+        v["p50_us"].as_f64().unwrap_or(f64::NAN),
+        v["p99_us"].as_f64().unwrap_or(f64::NAN),
+    ))
 }
 
 fn wait_ready(lines: &mut impl Iterator<Item = std::io::Result<String>>) -> anyhow::Result<()> {
-    let line = lines.next().context("the peer exited before it was ready")??;
+    let line = lines
+        .next()
+        .context("the peer exited before it was ready")??;
     anyhow::ensure!(line == "ready", "unexpected peer output {line:?}");
     // Let the subscriber connect (iceoryx2) before the first frame.
     std::thread::sleep(Duration::from_millis(100));
@@ -222,7 +272,10 @@ fn service_name() -> anyhow::Result<ServiceName> {
 fn open_slice_sender(
     node: &Node<ipc::Service>,
     bytes: usize,
-) -> anyhow::Result<(SlicePublisher, coi_protocol::iceoryx2::port::notifier::Notifier<ipc::Service>)> {
+) -> anyhow::Result<(
+    SlicePublisher,
+    coi_protocol::iceoryx2::port::notifier::Notifier<ipc::Service>,
+)> {
     let name = service_name()?;
     let service = node
         .service_builder(&name)
@@ -237,14 +290,27 @@ fn open_slice_sender(
         .initial_max_slice_len(bytes)
         .create()
         .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let event = node.service_builder(&name).event().open_or_create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
-    let notifier = event.notifier_builder().create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let event = node
+        .service_builder(&name)
+        .event()
+        .open_or_create()
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+    let notifier = event
+        .notifier_builder()
+        .create()
+        .map_err(|e| anyhow::anyhow!("{e:?}"))?;
     Ok((publisher, notifier))
 }
 
 /// The receiving side (`coi bench-peer`): prints `ready`, receives `count` frames, prints
 /// `{"p50_us":…, "p99_us":…}`.
-pub fn peer(transport: Transport, deployment: &str, bytes: usize, count: u64, socket: &PathBuf) -> anyhow::Result<()> {
+pub fn peer(
+    transport: Transport,
+    deployment: &str,
+    bytes: usize,
+    count: u64,
+    socket: &PathBuf,
+) -> anyhow::Result<()> {
     let mut latencies = Vec::with_capacity(count as usize);
     let mut stdout = std::io::stdout();
     match transport {
@@ -260,23 +326,47 @@ pub fn peer(transport: Transport, deployment: &str, bytes: usize, count: u64, so
                 .max_subscribers(1)
                 .open_or_create()
                 .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-            let subscriber: SliceSubscriber = service.subscriber_builder().create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
-            let event = node.service_builder(&name).event().open_or_create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
-            let listener = event.listener_builder().create().map_err(|e| anyhow::anyhow!("{e:?}"))?;
-            let waitset = WaitSetBuilder::new().create::<ipc::Service>().map_err(|e| anyhow::anyhow!("{e:?}"))?;
-            let _guard = waitset.attach_notification(&listener).map_err(|e| anyhow::anyhow!("{e:?}"))?;
+            let subscriber: SliceSubscriber = service
+                .subscriber_builder()
+                .create()
+                .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+            let event = node
+                .service_builder(&name)
+                .event()
+                .open_or_create()
+                .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+            let listener = event
+                .listener_builder()
+                .create()
+                .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+            let waitset = WaitSetBuilder::new()
+                .create::<ipc::Service>()
+                .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+            let _guard = waitset
+                .attach_notification(&listener)
+                .map_err(|e| anyhow::anyhow!("{e:?}"))?;
             writeln!(stdout, "ready")?;
             stdout.flush()?;
             let deadline = Instant::now() + Duration::from_secs(60);
             while (latencies.len() as u64) < count && Instant::now() < deadline {
                 let r = waitset
-                    .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, Duration::from_secs(1))
+                    .wait_and_process_once_with_timeout(
+                        |_| CallbackProgression::Continue,
+                        Duration::from_secs(1),
+                    )
                     .map_err(|e| anyhow::anyhow!("{e:?}"))?;
-                if matches!(r, WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) {
+                if matches!(
+                    r,
+                    WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
+                ) {
                     break;
                 }
-                listener.try_wait(|_| {}).map_err(|e| anyhow::anyhow!("{e:?}"))?;
-                while let Some(sample) = subscriber.receive().map_err(|e| anyhow::anyhow!("{e:?}"))? {
+                listener
+                    .try_wait(|_| {})
+                    .map_err(|e| anyhow::anyhow!("{e:?}"))?;
+                while let Some(sample) =
+                    subscriber.receive().map_err(|e| anyhow::anyhow!("{e:?}"))?
+                {
                     let now = monotonic_ns();
                     let data: &[u8] = sample.payload();
                     let sent = u64::from_le_bytes(data[..8].try_into()?);

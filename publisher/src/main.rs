@@ -147,7 +147,10 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 report.run_dir.join("results").display()
             );
             if !report.leftover_files.is_empty() {
-                eprintln!("coi: warning: shared memory left behind: {:?}", report.leftover_files);
+                eprintln!(
+                    "coi: warning: shared memory left behind: {:?}",
+                    report.leftover_files
+                );
             }
             if let Some(failure) = report.failure {
                 eprintln!("coi: run failed: {failure}");
@@ -155,10 +158,15 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             }
             Ok(ExitCode::SUCCESS)
         }
-        Command::Instruct { deployment, id, text } => {
+        Command::Instruct {
+            deployment,
+            id,
+            text,
+        } => {
             use std::os::unix::ffi::OsStrExt;
             let bytes = text.as_bytes();
-            coi_protocol::payload::Instruction::validate(bytes).context("refusing the instruction")?;
+            coi_protocol::payload::Instruction::validate(bytes)
+                .context("refusing the instruction")?;
             let deployment = coi_protocol::Deployment::new(&deployment)?;
             let node = deployment.node(coi_protocol::Role::Probe)?;
             let sender = deployment.sender::<coi_protocol::payload::Instruction>(&node)?;

@@ -77,8 +77,10 @@ pub struct EpisodeResult {
 /// Frames sampled for the strip, each with the newest imagination at that time.
 #[derive(Debug, Default)]
 pub struct Strip {
-    pairs: Vec<(Box<[u8; FRAME_BYTES]>, Option<Box<[u8; FRAME_BYTES]>>)>,
+    pairs: Vec<(Pixels, Option<Pixels>)>,
 }
+
+type Pixels = Box<[u8; FRAME_BYTES]>;
 
 /// Most pairs in one strip.
 const MAX_PAIRS: usize = 16;
@@ -100,7 +102,8 @@ impl Strip {
     pub fn save(&self, path: &Path) -> anyhow::Result<()> {
         let (w, h) = (FRAME_WIDTH as u32 * SCALE, FRAME_HEIGHT as u32 * SCALE);
         let cols = self.pairs.len().max(1) as u32;
-        let mut img = RgbImage::from_pixel(cols * (w + GAP) + GAP, 2 * h + 3 * GAP, Rgb([32, 32, 32]));
+        let mut img =
+            RgbImage::from_pixel(cols * (w + GAP) + GAP, 2 * h + 3 * GAP, Rgb([32, 32, 32]));
         for (i, (frame, imagination)) in self.pairs.iter().enumerate() {
             let x0 = GAP + i as u32 * (w + GAP);
             blit(&mut img, frame, x0, GAP);
@@ -109,7 +112,8 @@ impl Strip {
                 None => fill(&mut img, x0, 2 * GAP + h, w, h, Rgb([90, 90, 90])),
             }
         }
-        img.save(path).with_context(|| format!("writing {}", path.display()))
+        img.save(path)
+            .with_context(|| format!("writing {}", path.display()))
     }
 }
 
@@ -117,7 +121,11 @@ fn blit(img: &mut RgbImage, pixels: &[u8; FRAME_BYTES], x0: u32, y0: u32) {
     for y in 0..FRAME_HEIGHT as u32 * SCALE {
         for x in 0..FRAME_WIDTH as u32 * SCALE {
             let i = (((y / SCALE) as usize) * FRAME_WIDTH + (x / SCALE) as usize) * 3;
-            img.put_pixel(x0 + x, y0 + y, Rgb([pixels[i], pixels[i + 1], pixels[i + 2]]));
+            img.put_pixel(
+                x0 + x,
+                y0 + y,
+                Rgb([pixels[i], pixels[i + 1], pixels[i + 2]]),
+            );
         }
     }
 }

@@ -13,8 +13,8 @@ use coi_protocol::clock::monotonic_ns;
 use coi_protocol::iceoryx2::prelude::*;
 use coi_protocol::iceoryx2::waitset::{WaitSetAttachmentError, WaitSetRunResult};
 use coi_protocol::payload::{
-    Action, FRAME_BYTES, Frame, Goal, Imagination, Instruction, NO_GOAL, ProcessKind, ProcessState, Status,
-    WorldState,
+    Action, FRAME_BYTES, Frame, Goal, Imagination, Instruction, NO_GOAL, ProcessKind, ProcessState,
+    Status, WorldState,
 };
 use coi_protocol::{Deployment, Receiver, Role, Sender};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -134,7 +134,8 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunReport> {
         .map_or(0, |d| d.as_millis());
     let run_dir = opts.out_dir.join(format!("{}-{stamp}", task.name));
     for sub in ["logs", "results", "episodes"] {
-        std::fs::create_dir_all(run_dir.join(sub)).with_context(|| format!("creating {}", run_dir.display()))?;
+        std::fs::create_dir_all(run_dir.join(sub))
+            .with_context(|| format!("creating {}", run_dir.display()))?;
     }
     std::fs::write(run_dir.join("task.json"), serde_json::to_vec_pretty(task)?)?;
     let deployment = Deployment::new(&opts.deployment)?;
@@ -186,11 +187,19 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunReport> {
         wall_s,
         frames_per_s: frames_seen as f64 / wall_s.max(1e-9),
     };
-    std::fs::write(run_dir.join("summary.json"), serde_json::to_vec_pretty(&report)?)?;
+    std::fs::write(
+        run_dir.join("summary.json"),
+        serde_json::to_vec_pretty(&report)?,
+    )?;
     Ok(report)
 }
 
-fn proc_args(task: &TaskFile, kind: ProcessKind, first_episode: u64, run_dir: &Path) -> anyhow::Result<Vec<OsString>> {
+fn proc_args(
+    task: &TaskFile,
+    kind: ProcessKind,
+    first_episode: u64,
+    run_dir: &Path,
+) -> anyhow::Result<Vec<OsString>> {
     let mut args: Vec<OsString> = Vec::new();
     let mut push = |a: &str, v: String| {
         args.push(a.into());
@@ -204,7 +213,10 @@ fn proc_args(task: &TaskFile, kind: ProcessKind, first_episode: u64, run_dir: &P
             push("--rules", serde_json::to_string(&task.rules)?);
             push("--pacing", serde_json::to_string(&task.pacing)?);
             if task.record {
-                push("--record-dir", run_dir.join("episodes").display().to_string());
+                push(
+                    "--record-dir",
+                    run_dir.join("episodes").display().to_string(),
+                );
             }
         }
         ProcessKind::Policy => {
@@ -259,7 +271,9 @@ impl Session<'_> {
         let _frames = waitset.attach_notification(&ports.frames).map_err(ws)?;
         let _states = waitset.attach_notification(&ports.states).map_err(ws)?;
         let _goals = waitset.attach_notification(&ports.goals).map_err(ws)?;
-        let _imaginations = waitset.attach_notification(&ports.imaginations).map_err(ws)?;
+        let _imaginations = waitset
+            .attach_notification(&ports.imaginations)
+            .map_err(ws)?;
         let _actions = waitset.attach_notification(&ports.actions).map_err(ws)?;
         let _tick = waitset.attach_interval(TICK).map_err(ws)?;
         // The env starts once the workers said they run, so its first frames find a policy.
@@ -269,7 +283,10 @@ impl Session<'_> {
             let r = waitset
                 .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, TICK)
                 .map_err(|e| anyhow::anyhow!("waiting: {e:?}"))?;
-            if matches!(r, WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) {
+            if matches!(
+                r,
+                WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
+            ) {
                 return Ok(Some("interrupted".into()));
             }
             self.ports.status.drain_events()?;
@@ -286,23 +303,38 @@ impl Session<'_> {
             self.ports.instructions.update_connections()?;
         }
         let args = proc_args(self.task, ProcessKind::EnvBridge, 0, &self.run_dir)?;
-        supervisor.start(ProcessKind::EnvBridge, opts.bin_dir.join("env-bridge"), args, &logs)?;
+        supervisor.start(
+            ProcessKind::EnvBridge,
+            opts.bin_dir.join("env-bridge"),
+            args,
+            &logs,
+        )?;
         let mut last_reap = Instant::now();
         loop {
             let r = waitset
                 .wait_and_process_once(|_| CallbackProgression::Continue)
                 .map_err(|e| anyhow::anyhow!("waiting: {e:?}"))?;
-            if matches!(r, WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt) {
+            if matches!(
+                r,
+                WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
+            ) {
                 return Ok(Some("interrupted".into()));
             }
             self.drain(supervisor)?;
             let mut finished = false;
             for event in supervisor.poll()? {
                 match event {
-                    Event::Exited { kind, status, backoff } => {
+                    Event::Exited {
+                        kind,
+                        status,
+                        backoff,
+                    } => {
                         if kind == ProcessKind::EnvBridge {
                             let episode = self.episode.as_ref().map_or(0, |e| e.result.episode);
-                            supervisor.set_args(kind, proc_args(self.task, kind, episode, &self.run_dir)?);
+                            supervisor.set_args(
+                                kind,
+                                proc_args(self.task, kind, episode, &self.run_dir)?,
+                            );
                         }
                         self.note_exit(kind, &status);
                         self.println(&format!(
@@ -442,7 +474,7 @@ impl Session<'_> {
         ep.last_state = Some(Box::new(*state));
         let seg = &mut ep.segment;
         if !seg.started {
-            seg.start = Box::new(*state);
+            *seg.start = *state;
             seg.started = true;
         }
         let spec = &self.task.instructions[seg.index];
@@ -453,7 +485,8 @@ impl Session<'_> {
         let elapsed = state.step - seg.start.step;
         let switch = spec.frames.is_some_and(|n| elapsed >= n)
             || spec.achievement.as_deref().is_some_and(|a| {
-                state.achievement(a) - seg.start.achievement(a).min(state.achievement(a)) >= spec.count.unwrap_or(1)
+                state.achievement(a) - seg.start.achievement(a).min(state.achievement(a))
+                    >= spec.count.unwrap_or(1)
             })
             || (spec.until_success && seg.success_step.is_some());
         if switch && seg.index + 1 < self.task.instructions.len() {
@@ -487,7 +520,11 @@ impl Session<'_> {
         self.frames_seen += 1;
         let every = self.task.strip_every.max(1);
         let imagination = self.imagination.as_deref();
-        let Some(ep) = self.episode.as_mut().filter(|e| e.result.episode == frame.episode) else {
+        let Some(ep) = self
+            .episode
+            .as_mut()
+            .filter(|e| e.result.episode == frame.episode)
+        else {
             return Ok(());
         };
         ep.result.frames_seen += 1;
@@ -497,7 +534,7 @@ impl Session<'_> {
             ep.result.env_seconds = (frame.rendered_ns - ep.first_rendered_ns) as f64 / 1e9;
             ep.result.env_fps = frame.step as f64 / ep.result.env_seconds.max(1e-9);
         }
-        if frame.step % every == 0 || frame.is_end() {
+        if frame.step.is_multiple_of(every) || frame.is_end() {
             ep.strip.push(&frame.pixels, imagination);
         }
         if frame.is_end() {
@@ -541,8 +578,10 @@ impl Session<'_> {
         });
         if let Some(bar) = &self.bar {
             bar.set_style(
-                ProgressStyle::with_template("{spinner} {prefix} [{bar:30}] {pos}/{len} steps {per_sec} | {msg}")
-                    .unwrap_or_else(|_| ProgressStyle::default_bar()),
+                ProgressStyle::with_template(
+                    "{spinner} {prefix} [{bar:30}] {pos}/{len} steps {per_sec} | {msg}",
+                )
+                .unwrap_or_else(|_| ProgressStyle::default_bar()),
             );
             bar.set_length(u64::from(self.task.rules.episode_length.max(1)));
             bar.set_position(0);

@@ -78,7 +78,13 @@ impl Supervisor {
     }
 
     /// Starts `kind` as `program args...`.
-    pub fn start(&mut self, kind: ProcessKind, program: PathBuf, args: Vec<OsString>, log_dir: &Path) -> anyhow::Result<()> {
+    pub fn start(
+        &mut self,
+        kind: ProcessKind,
+        program: PathBuf,
+        args: Vec<OsString>,
+        log_dir: &Path,
+    ) -> anyhow::Result<()> {
         let mut p = Supervised {
             kind,
             program,
@@ -196,7 +202,11 @@ fn exited(p: &mut Supervised, status: ExitStatus, policy: &RestartPolicy, now: I
         p.done = true;
         return Event::GaveUp {
             kind: p.kind,
-            reason: format!("{text} after {} restarts:\n{}", p.restarts, log_tail(&p.log)),
+            reason: format!(
+                "{text} after {} restarts:\n{}",
+                p.restarts,
+                log_tail(&p.log)
+            ),
         };
     }
     let backoff = Duration::from_millis(

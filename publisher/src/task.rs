@@ -184,15 +184,21 @@ pub struct Fault {
 impl TaskFile {
     /// Reads and checks a task file.
     pub fn load(path: &Path) -> anyhow::Result<Self> {
-        let text = std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
-        let task: TaskFile = toml::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
-        task.check().with_context(|| format!("checking {}", path.display()))?;
+        let text =
+            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+        let task: TaskFile =
+            toml::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
+        task.check()
+            .with_context(|| format!("checking {}", path.display()))?;
         Ok(task)
     }
 
     /// Refuses what cannot run: invalid instructions, unknown processes.
     pub fn check(&self) -> anyhow::Result<()> {
-        anyhow::ensure!(!self.instructions.is_empty(), "the task has no instructions");
+        anyhow::ensure!(
+            !self.instructions.is_empty(),
+            "the task has no instructions"
+        );
         for (i, ins) in self.instructions.iter().enumerate() {
             coi_protocol::payload::Instruction::validate(ins.text.as_bytes())
                 .with_context(|| format!("instruction {} ({:?})", i + 1, ins.text))?;

@@ -266,20 +266,42 @@ fn check_chunk(c: &ChunkArrays) -> Result<(), String> {
         ("action_missed", rows(&c.action_missed), true),
         ("perturbed", rows(&c.perturbed), true),
         ("instruction_id", rows(&c.instruction_id), true),
-        ("player_pos", rows(&c.player_pos), c.player_pos.shape()[1] == 2),
+        (
+            "player_pos",
+            rows(&c.player_pos),
+            c.player_pos.shape()[1] == 2,
+        ),
         ("facing", rows(&c.facing), c.facing.shape()[1] == 2),
         ("sleeping", rows(&c.sleeping), true),
         ("daylight", rows(&c.daylight), true),
-        ("inventory", rows(&c.inventory), c.inventory.shape()[1] == 16),
-        ("achievements", rows(&c.achievements), c.achievements.shape()[1] == 22),
-        ("semantic", rows(&c.semantic), c.semantic.shape()[1..] == [64, 64]),
+        (
+            "inventory",
+            rows(&c.inventory),
+            c.inventory.shape()[1] == 16,
+        ),
+        (
+            "achievements",
+            rows(&c.achievements),
+            c.achievements.shape()[1] == 22,
+        ),
+        (
+            "semantic",
+            rows(&c.semantic),
+            c.semantic.shape()[1..] == [64, 64],
+        ),
     ];
     for (name, len, shape_ok) in per_step {
         if len != n || !shape_ok {
-            return Err(format!("array {name} does not match {n} steps of its shape"));
+            return Err(format!(
+                "array {name} does not match {n} steps of its shape"
+            ));
         }
     }
-    if c.step.iter().zip(c.step.iter().skip(1)).any(|(a, b)| b != &(a + 1)) {
+    if c.step
+        .iter()
+        .zip(c.step.iter().skip(1))
+        .any(|(a, b)| b != &(a + 1))
+    {
         return Err("step indices are not consecutive".into());
     }
     let m = c.event_step.len();

@@ -247,7 +247,10 @@ fn write_jobs(dir: &Path, queue: Receiver<Job>) -> Result<(), WriteError> {
 }
 
 /// Writes `path` through a temporary file and a rename, so readers never see half a file.
-fn atomically(path: &Path, write: impl FnOnce(&Path) -> Result<(), WriteError>) -> Result<(), WriteError> {
+fn atomically(
+    path: &Path,
+    write: impl FnOnce(&Path) -> Result<(), WriteError>,
+) -> Result<(), WriteError> {
     let tmp = path.with_extension("tmp");
     write(&tmp)?;
     std::fs::rename(&tmp, path).map_err(|source| WriteError::Io {

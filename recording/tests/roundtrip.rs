@@ -63,7 +63,10 @@ fn an_episode_reads_back_as_written_with_its_events() {
     assert!(ep.meta.complete);
     assert_eq!(ep.meta.steps, 10);
     assert_eq!(ep.meta.chunks, 3);
-    assert_eq!(ep.meta.instructions.get(&1).map(String::as_str), Some("collect wood"));
+    assert_eq!(
+        ep.meta.instructions.get(&1).map(String::as_str),
+        Some("collect wood")
+    );
     assert_eq!(ep.len(), 10);
     assert_eq!(ep.frame[[7, 10, 20, 1]], 7);
     assert_eq!(ep.action[9], -1);
@@ -82,7 +85,11 @@ fn a_crash_keeps_every_whole_chunk() {
     write(dir.path(), 9, 4, false);
     let ep = Episode::load(dir.path()).expect("load");
     assert!(!ep.meta.complete);
-    assert_eq!(ep.len(), 8, "two whole chunks survive, the partial one is not on disk");
+    assert_eq!(
+        ep.len(),
+        8,
+        "two whole chunks survive, the partial one is not on disk"
+    );
 }
 
 #[test]

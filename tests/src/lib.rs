@@ -12,14 +12,19 @@ pub fn bin_dir() -> PathBuf {
     let release = cfg!(not(debug_assertions));
     BUILD.call_once(|| {
         let mut cargo = Command::new(std::env::var("CARGO").unwrap_or_else(|_| "cargo".into()));
-        cargo.current_dir(&root).args(["build", "--quiet", "--bins"]);
+        cargo
+            .current_dir(&root)
+            .args(["build", "--quiet", "--bins"]);
         if release {
             cargo.arg("--release");
         }
-        let status = cargo.status().expect("running cargo build for the binaries");
+        let status = cargo
+            .status()
+            .expect("running cargo build for the binaries");
         assert!(status.success(), "building the binaries failed");
     });
-    let target = std::env::var_os("CARGO_TARGET_DIR").map_or_else(|| root.join("target"), PathBuf::from);
+    let target =
+        std::env::var_os("CARGO_TARGET_DIR").map_or_else(|| root.join("target"), PathBuf::from);
     target.join(if release { "release" } else { "debug" })
 }
 

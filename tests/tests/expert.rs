@@ -14,7 +14,9 @@ fn first_success(crafter: &Crafter, task: Task, seed: u64, budget: u64) -> Optio
     let mut expert = Expert::new(ExpertConfig { survival: true });
     expert.set_task(Some(task), &state);
     for step in 1..=budget {
-        let out = crafter.step(expert.decide(&state), &mut pixels, &mut state).expect("step");
+        let out = crafter
+            .step(expert.decide(&state), &mut pixels, &mut state)
+            .expect("step");
         if task.succeeded(&start, &state) {
             return Some(step);
         }
@@ -27,7 +29,8 @@ fn first_success(crafter: &Crafter, task: Task, seed: u64, budget: u64) -> Optio
 
 #[test]
 fn the_expert_succeeds_at_every_task_on_evaluation_rules() {
-    let crafter = Crafter::open(&PythonEnv::locate().expect("venv"), &Rules::evaluation()).expect("crafter");
+    let crafter =
+        Crafter::open(&PythonEnv::locate().expect("venv"), &Rules::evaluation()).expect("crafter");
     for task in Task::ALL {
         for seed in [5000, 5001, 5002] {
             let steps = first_success(&crafter, task, seed, 200);
@@ -39,7 +42,8 @@ fn the_expert_succeeds_at_every_task_on_evaluation_rules() {
 #[test]
 fn the_expert_never_walks_into_lava_on_stock_rules() {
     // Stock rules: zombies, night, hunger. Dying is possible; dying in lava is not.
-    let crafter = Crafter::open(&PythonEnv::locate().expect("venv"), &Rules::default()).expect("crafter");
+    let crafter =
+        Crafter::open(&PythonEnv::locate().expect("venv"), &Rules::default()).expect("crafter");
     let mut pixels = Box::new([0u8; FRAME_BYTES]);
     // SAFETY: plain old data.
     let mut state: Box<WorldState> = unsafe { Box::new(std::mem::zeroed()) };
@@ -61,7 +65,11 @@ fn the_expert_never_walks_into_lava_on_stock_rules() {
                 coi_protocol::payload::semantic::LAVA,
                 "the expert stepped toward lava (seed {seed})"
             );
-            if crafter.step(action, &mut pixels, &mut state).expect("step").done {
+            if crafter
+                .step(action, &mut pixels, &mut state)
+                .expect("step")
+                .done
+            {
                 break;
             }
         }

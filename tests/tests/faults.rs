@@ -19,7 +19,11 @@ fn killing_the_imaginator_five_times_loses_no_frame_and_no_action() {
         "[imaginator]\ndelay_ms = 100\nevery = 25\n\n{}",
         faults("imaginator-proc", &[300, 800, 1300, 1800, 2300])
     );
-    let run = run_task(dir.path(), &expert_task("kill-imaginator", 1000, 3000, &extra), &name);
+    let run = run_task(
+        dir.path(),
+        &expert_task("kill-imaginator", 1000, 3000, &extra),
+        &name,
+    );
     assert!(run.output.status.success(), "coi failed:\n{}", run.stderr());
     let summary = run.summary.as_ref().expect("summary");
     let ep = run.episode(0);
@@ -30,13 +34,22 @@ fn killing_the_imaginator_five_times_loses_no_frame_and_no_action() {
         .filter(|r| r["process"] == "imaginator-proc")
         .collect();
     assert_eq!(imaginator.len(), 5, "restarts: {restarts:?}");
-    let latencies: Vec<_> = imaginator.iter().map(|r| r["first_output_ms"].clone()).collect();
+    let latencies: Vec<_> = imaginator
+        .iter()
+        .map(|r| r["first_output_ms"].clone())
+        .collect();
     eprintln!("restarted imaginator, ms to first goal: {latencies:?}");
     for r in &imaginator {
         let ms = r["first_output_ms"].as_f64().unwrap_or(f64::INFINITY);
-        assert!(ms <= 2000.0, "a restarted imaginator took {ms} ms to publish a goal: {r}");
+        assert!(
+            ms <= 2000.0,
+            "a restarted imaginator took {ms} ms to publish a goal: {r}"
+        );
     }
-    assert!(restarts.iter().all(|r| r["process"] == "imaginator-proc"), "{restarts:?}");
+    assert!(
+        restarts.iter().all(|r| r["process"] == "imaginator-proc"),
+        "{restarts:?}"
+    );
 
     // The env loop lost no frame and the policy answered every one of them.
     assert_eq!(ep["missed_actions"], 0, "{ep}");
@@ -53,8 +66,14 @@ fn killing_the_imaginator_five_times_loses_no_frame_and_no_action() {
     assert!(without_goal < 50, "{without_goal} actions had no goal");
     assert!(ep["goals_acted_on"].as_u64().expect("count") >= 6, "{ep}");
 
-    assert_eq!(summary["leftover_files"], serde_json::json!([]), "stale shared memory");
-    let node_files = coi_protocol::Deployment::new(&name).expect("name").leftover_files();
+    assert_eq!(
+        summary["leftover_files"],
+        serde_json::json!([]),
+        "stale shared memory"
+    );
+    let node_files = coi_protocol::Deployment::new(&name)
+        .expect("name")
+        .leftover_files();
     assert!(node_files.is_empty(), "{node_files:?}");
 }
 
@@ -67,7 +86,11 @@ fn killing_the_policy_applies_noop_on_the_deadline_and_the_restarted_policy_resu
         "[pacing]\nmode = \"lockstep\"\ndeadline_ms = 100\n\n{}",
         faults("policy-proc", &[200])
     );
-    let run = run_task(dir.path(), &expert_task("kill-policy", 1001, 600, &extra), &name);
+    let run = run_task(
+        dir.path(),
+        &expert_task("kill-policy", 1001, 600, &extra),
+        &name,
+    );
     assert!(run.output.status.success(), "coi failed:\n{}", run.stderr());
     let ep = run.episode(0);
     let missed = ep["missed_actions"].as_u64().expect("missed");
@@ -75,17 +98,25 @@ fn killing_the_policy_applies_noop_on_the_deadline_and_the_restarted_policy_resu
     let restarts = ep["restarts"].as_array().expect("restarts");
     assert_eq!(restarts.len(), 1, "{restarts:?}");
     assert_eq!(restarts[0]["process"], "policy-proc");
-    assert!(restarts[0]["first_output_ms"].as_f64().is_some(), "{restarts:?}");
+    assert!(
+        restarts[0]["first_output_ms"].as_f64().is_some(),
+        "{restarts:?}"
+    );
 
     let rec = Episode::load(&run.recordings()[0]).expect("recording");
     assert_eq!(rec.len(), 601);
-    let missed_steps: Vec<usize> = (0..rec.len()).filter(|&i| rec.action_missed[i] == 1).collect();
+    let missed_steps: Vec<usize> = (0..rec.len())
+        .filter(|&i| rec.action_missed[i] == 1)
+        .collect();
     assert_eq!(missed_steps.len() as u64, missed);
     assert!(missed_steps.iter().all(|&s| s >= 200), "{missed_steps:?}");
     // Missed frames got noop; after the restart the policy answers again.
     assert!(missed_steps.iter().all(|&s| rec.action[s] == 0));
     let last_missed = *missed_steps.last().expect("one");
-    assert!(last_missed < 500, "the policy did not resume: last miss at {last_missed}");
+    assert!(
+        last_missed < 500,
+        "the policy did not resume: last miss at {last_missed}"
+    );
     assert!((last_missed + 1..600).all(|s| rec.action_missed[s] == 0));
 }
 
@@ -95,17 +126,32 @@ fn killing_the_env_bridge_leaves_a_readable_recording() {
     let dir = tempfile::tempdir().expect("tempdir");
     let name = deployment("kill-env");
     let extra = faults("env-bridge", &[300]);
-    let run = run_task(dir.path(), &expert_task("kill-env", 1002, 400, &extra), &name);
+    let run = run_task(
+        dir.path(),
+        &expert_task("kill-env", 1002, 400, &extra),
+        &name,
+    );
     assert!(run.output.status.success(), "coi failed:\n{}", run.stderr());
     let episodes = run.recordings();
-    assert_eq!(episodes.len(), 2, "the killed attempt and the rerun: {episodes:?}");
+    assert_eq!(
+        episodes.len(),
+        2,
+        "the killed attempt and the rerun: {episodes:?}"
+    );
     let killed = Episode::load(&episodes[0]).expect("the killed episode is readable");
     assert!(!killed.meta.complete);
-    assert!(killed.len() >= 256 && killed.len() <= 301, "{} steps", killed.len());
+    assert!(
+        killed.len() >= 256 && killed.len() <= 301,
+        "{} steps",
+        killed.len()
+    );
     assert!(killed.step.iter().enumerate().all(|(i, s)| *s == i as u64));
     let rerun = Episode::load(&episodes[1]).expect("rerun");
     assert!(rerun.meta.complete);
     assert_eq!(rerun.len(), 401);
     // The rerun starts from the same world.
-    assert_eq!(killed.frame.index_axis(ndarray::Axis(0), 0), rerun.frame.index_axis(ndarray::Axis(0), 0));
+    assert_eq!(
+        killed.frame.index_axis(ndarray::Axis(0), 0),
+        rerun.frame.index_axis(ndarray::Axis(0), 0)
+    );
 }

@@ -21,13 +21,23 @@ fn a_task_file_with_an_empty_or_long_instruction_is_refused_before_anything_star
     for (text, expect) in [
         ("", "instruction is empty"),
         ("   ", "instruction is empty"),
-        (&"a".repeat(INSTRUCTION_MAX_BYTES + 1)[..], "the limit is 256 bytes"),
+        (
+            &"a".repeat(INSTRUCTION_MAX_BYTES + 1)[..],
+            "the limit is 256 bytes",
+        ),
     ] {
-        let run = run_task(dir.path(), &task_with_instruction(text), &deployment("bad-task"));
+        let run = run_task(
+            dir.path(),
+            &task_with_instruction(text),
+            &deployment("bad-task"),
+        );
         assert!(!run.output.status.success());
         let stderr = run.stderr();
         assert!(stderr.contains(expect), "expected {expect:?} in:\n{stderr}");
-        assert!(run.run_dir.is_none(), "nothing may start for an invalid task");
+        assert!(
+            run.run_dir.is_none(),
+            "nothing may start for an invalid task"
+        );
     }
 }
 
@@ -83,7 +93,10 @@ fn invalid_instructions_from_a_peer_are_refused_and_the_run_goes_on() {
     send_raw(&name, 902, 1, b" ");
     let started = Instant::now();
     let status = coi.wait().expect("coi exit");
-    assert!(status.success(), "the run failed after invalid instructions");
+    assert!(
+        status.success(),
+        "the run failed after invalid instructions"
+    );
     assert!(started.elapsed() < Duration::from_secs(30));
     let run_dir = std::fs::read_dir(dir.path().join("runs"))
         .expect("runs")
@@ -92,9 +105,14 @@ fn invalid_instructions_from_a_peer_are_refused_and_the_run_goes_on() {
         .expect("entry")
         .path();
     let summary: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(run_dir.join("summary.json")).expect("summary")).expect("json");
+        serde_json::from_slice(&std::fs::read(run_dir.join("summary.json")).expect("summary"))
+            .expect("json");
     let ep = &summary["episodes"][0];
-    assert_eq!(ep["restarts"], serde_json::json!([]), "something crashed: {ep}");
+    assert_eq!(
+        ep["restarts"],
+        serde_json::json!([]),
+        "something crashed: {ep}"
+    );
     let refusals: Vec<String> = ep["refusals"]
         .as_array()
         .expect("refusals")
@@ -109,7 +127,10 @@ fn invalid_instructions_from_a_peer_are_refused_and_the_run_goes_on() {
     }
     // All three receivers check: env-bridge, policy-proc and imaginator-proc each refused.
     for who in ["env-bridge", "policy-proc", "imaginator-proc"] {
-        assert!(refusals.iter().any(|r| r.starts_with(who)), "{who} did not refuse: {refusals:?}");
+        assert!(
+            refusals.iter().any(|r| r.starts_with(who)),
+            "{who} did not refuse: {refusals:?}"
+        );
     }
     assert_eq!(ep["steps"], 400);
 }

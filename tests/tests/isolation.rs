@@ -22,7 +22,10 @@ fn a_sample_sent_in_one_deployment_never_reaches_another() {
 #[test]
 fn two_pipelines_at_once_each_see_only_their_own_frames() {
     let _lock = pipeline_lock();
-    let dirs = [tempfile::tempdir().expect("a"), tempfile::tempdir().expect("b")];
+    let dirs = [
+        tempfile::tempdir().expect("a"),
+        tempfile::tempdir().expect("b"),
+    ];
     let names = [deployment("pipe-a"), deployment("pipe-b")];
     let tasks = [
         expert_task("pipe-a", 2000, 300, ""),
@@ -35,7 +38,10 @@ fn two_pipelines_at_once_each_see_only_their_own_frames() {
                 s.spawn(move || run_task(dir, task, name))
             })
             .collect();
-        handles.into_iter().map(|h| h.join().expect("thread")).collect::<Vec<_>>()
+        handles
+            .into_iter()
+            .map(|h| h.join().expect("thread"))
+            .collect::<Vec<_>>()
     });
     let mut first_frames = Vec::new();
     for (run, seed) in runs.iter().zip([2000u64, 2001]) {
@@ -45,12 +51,24 @@ fn two_pipelines_at_once_each_see_only_their_own_frames() {
         // Exactly its own 301 frames: a supervisor that saw the other run's frames would
         // count more (or restart its episode on a foreign step).
         assert!(ep["frames_seen"].as_u64().expect("frames") <= 301, "{ep}");
-        assert_eq!(run.summary.as_ref().expect("summary")["episodes"].as_array().map(Vec::len), Some(1));
+        assert_eq!(
+            run.summary.as_ref().expect("summary")["episodes"]
+                .as_array()
+                .map(Vec::len),
+            Some(1)
+        );
         let rec = Episode::load(&run.recordings()[0]).expect("recording");
         assert_eq!(rec.meta.seed, seed);
         assert_eq!(rec.len(), 301);
-        assert_eq!(rec.action_missed.sum(), 0, "a policy answered the wrong env");
+        assert_eq!(
+            rec.action_missed.sum(),
+            0,
+            "a policy answered the wrong env"
+        );
         first_frames.push(rec.frame.index_axis(ndarray::Axis(0), 0).to_owned());
     }
-    assert_ne!(first_frames[0], first_frames[1], "different seeds, different worlds");
+    assert_ne!(
+        first_frames[0], first_frames[1],
+        "different seeds, different worlds"
+    );
 }

@@ -38,7 +38,13 @@ fn coi_run_without_crafter_fails_once_with_the_setup_command() {
     std::fs::write(dir.path().join("task.toml"), task).expect("write");
     let out = Command::new(bin_dir().join("coi"))
         .env("COI_VENV", &venv)
-        .args(["run", "--quiet", "--deployment", &deployment("no-crafter-run"), "--out"])
+        .args([
+            "run",
+            "--quiet",
+            "--deployment",
+            &deployment("no-crafter-run"),
+            "--out",
+        ])
         .arg(dir.path().join("runs"))
         .arg(dir.path().join("task.toml"))
         .output()

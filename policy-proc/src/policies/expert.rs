@@ -97,7 +97,11 @@ impl Expert {
         {
             return Some(first.unwrap_or(DO));
         }
-        let (drink, food, energy) = (world.item("drink"), world.item("food"), world.item("energy"));
+        let (drink, food, energy) = (
+            world.item("drink"),
+            world.item("food"),
+            world.item("energy"),
+        );
         self.need = match self.need {
             Some(Need::Drink) if drink >= 9 => None,
             Some(Need::Food) if food >= 9 => None,
@@ -112,10 +116,8 @@ impl Expert {
             Need::Drink => semantic::WATER,
             Need::Food => semantic::COW,
         };
-        match grid.search(|_, ahead| grid.at(ahead) == target) {
-            Some((first, _)) => Some(first.unwrap_or(DO)),
-            None => None,
-        }
+        grid.search(|_, ahead| grid.at(ahead) == target)
+            .map(|(first, _)| first.unwrap_or(DO))
     }
 
     fn pursue(&mut self, task: Task, grid: &Grid<'_>, world: &WorldState) -> u8 {
@@ -168,7 +170,9 @@ impl Expert {
         }
         if wood >= 1 {
             let beside_table = |tile: Tile, _| {
-                (-1..=1).any(|dx| (-1..=1).any(|dy| grid.at((tile.0 + dx, tile.1 + dy)) == semantic::TABLE))
+                (-1..=1).any(|dx| {
+                    (-1..=1).any(|dy| grid.at((tile.0 + dx, tile.1 + dy)) == semantic::TABLE)
+                })
             };
             if let Some((Some(first), depth)) = grid.search(beside_table)
                 && depth <= TABLE_WALK_LIMIT
@@ -197,7 +201,10 @@ impl Expert {
     /// reached or unreachable.
     fn explore(&mut self, grid: &Grid<'_>, world: &WorldState) -> u8 {
         let to_window = |(wx, wy): (i32, i32)| {
-            (wx - world.player_x + CENTER.0, wy - world.player_y + CENTER.1)
+            (
+                wx - world.player_x + CENTER.0,
+                wy - world.player_y + CENTER.1,
+            )
         };
         if let Some(target) = self.explore_target {
             let tile = to_window(target);

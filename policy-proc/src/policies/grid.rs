@@ -37,12 +37,18 @@ impl<'a> Grid<'a> {
 
     /// Whether the player can step onto the tile (grass, sand, path; no creature).
     pub fn walkable(&self, tile: Tile) -> bool {
-        matches!(self.at(tile), semantic::GRASS | semantic::SAND | semantic::PATH)
+        matches!(
+            self.at(tile),
+            semantic::GRASS | semantic::SAND | semantic::PATH
+        )
     }
 
     /// The index of the player's facing direction in [`MOVES`].
     pub fn facing(&self) -> usize {
-        let f = (i32::from(self.world.facing_x), i32::from(self.world.facing_y));
+        let f = (
+            i32::from(self.world.facing_x),
+            i32::from(self.world.facing_y),
+        );
         MOVES
             .iter()
             .position(|&(_, dx, dy)| (dx, dy) == f)

@@ -57,7 +57,12 @@ impl Instruction {
     }
 
     /// Writes a validated instruction into `self` (e.g. a loaned sample).
-    pub fn fill(&mut self, id: u32, bytes: &[u8], published_ns: u64) -> Result<(), InstructionError> {
+    pub fn fill(
+        &mut self,
+        id: u32,
+        bytes: &[u8],
+        published_ns: u64,
+    ) -> Result<(), InstructionError> {
         let text = Self::validate(bytes)?;
         self.id = id;
         self.len = text.len() as u32;
@@ -121,6 +126,9 @@ mod tests {
         assert_eq!(ins.text(), Err(InstructionError::TooLong { len: 300 }));
         ins.len = 2;
         ins.text[0] = 0xc3;
-        assert!(matches!(ins.text(), Err(InstructionError::InvalidUtf8 { .. })));
+        assert!(matches!(
+            ins.text(),
+            Err(InstructionError::InvalidUtf8 { .. })
+        ));
     }
 }

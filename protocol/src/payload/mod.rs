@@ -15,12 +15,10 @@ mod instruction;
 mod status;
 mod world_state;
 
-pub use action::{Action, ActionSource, NUM_ACTIONS, NO_GOAL};
+pub use action::{Action, ActionSource, NO_GOAL, NUM_ACTIONS};
 pub use frame::{FRAME_BYTES, FRAME_CHANNELS, FRAME_HEIGHT, FRAME_WIDTH, Frame};
 pub use goal::{GOAL_MAX_DIM, Goal, GoalProducer};
 pub use imagination::Imagination;
 pub use instruction::{INSTRUCTION_MAX_BYTES, Instruction, InstructionError};
 pub use status::{ProcessKind, ProcessState, STATUS_MESSAGE_BYTES, Status};
-pub use world_state::{
-    ACHIEVEMENTS, INVENTORY_ITEMS, SEMANTIC_SIZE, WorldState, semantic,
-};
+pub use world_state::{ACHIEVEMENTS, INVENTORY_ITEMS, SEMANTIC_SIZE, WorldState, semantic};
