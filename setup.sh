@@ -1,0 +1,44 @@
+#!/usr/bin/env bash
+# Installs what is missing, builds coi, and runs one episode of the pipeline with the expert.
+#   ./setup.sh            install + build + one episode (tasks/expert-wood.toml)
+#   ./setup.sh --no-run   install + build only (used by ./test.sh)
+# What it installs: libclang (iceoryx2's bindgen needs it) through apt when absent, and a
+# local Python venv .venv with the pinned packages of requirements.txt (crafter + numba).
+set -euo pipefail
+cd "$(dirname "$0")"
+
+run_demo=1
+[ "${1:-}" = "--no-run" ] && run_demo=0
+
+say() { printf '\033[1m[setup]\033[0m %s\n' "$*"; }
+
+if ! ldconfig -p 2>/dev/null | grep -Eq 'libclang(-[0-9.]+)?\.so'; then
+  say "installing libclang (for iceoryx2's bindgen)"
+  sudo_cmd=""
+  [ "$(id -u)" -ne 0 ] && sudo_cmd="sudo"
+  $sudo_cmd apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $sudo_cmd apt-get install -y -qq libclang-dev >/dev/null
+fi
+
+python=${PYTHON:-python3}
+if ! "$python" -c 'import sysconfig, sys; sys.exit(0 if sysconfig.get_config_var("Py_ENABLE_SHARED") else 1)'; then
+  echo "setup: $python was built without a shared libpython, which env-bridge embeds; set PYTHON to one that has it" >&2
+  exit 1
+fi
+if [ ! -x .venv/bin/python ]; then
+  say "creating .venv"
+  "$python" -m venv .venv
+fi
+if ! .venv/bin/python -c 'import crafter, numba' 2>/dev/null \
+   || ! .venv/bin/pip freeze 2>/dev/null | grep -qx 'crafter==1.8.3'; then
+  say "installing Python packages into .venv"
+  .venv/bin/pip install --quiet --disable-pip-version-check -r requirements.txt
+fi
+
+say "building coi (release)"
+cargo build --release --bins --quiet
+
+if [ "$run_demo" = 1 ]; then
+  say "running one episode: target/release/coi run tasks/expert-wood.toml"
+  target/release/coi run tasks/expert-wood.toml
+fi
