@@ -1,6 +1,7 @@
 //! `coi`: the one command of a coi deployment.
 
 mod bench;
+mod expert_table;
 mod results;
 mod session;
 mod supervisor;
@@ -49,6 +50,18 @@ enum Command {
         /// Frames per transport measurement.
         #[arg(long, default_value_t = 2000)]
         frames: u64,
+    },
+    /// The scripted expert's success table through the real runtime (instruction × seed).
+    ExpertTable {
+        /// Seeds (one episode each).
+        #[arg(long, default_value_t = 10)]
+        seeds: u64,
+        /// First seed.
+        #[arg(long, default_value_t = 1000)]
+        first_seed: u64,
+        /// Steps per episode.
+        #[arg(long, default_value_t = 300)]
+        steps: u32,
     },
     /// The receiving side of a transport measurement (started by `coi bench`).
     #[command(hide = true)]
@@ -111,6 +124,14 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 frames,
             };
             bench::bench(config, &bin_dir()?)?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::ExpertTable {
+            seeds,
+            first_seed,
+            steps,
+        } => {
+            expert_table::expert_table(seeds, first_seed, steps, &bin_dir()?)?;
             Ok(ExitCode::SUCCESS)
         }
         Command::BenchPeer {

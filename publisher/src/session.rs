@@ -56,6 +56,8 @@ pub struct RunReport {
     pub restarts: Vec<(String, u32)>,
     /// Why the run failed, if it did.
     pub failure: Option<String>,
+    /// Dead iceoryx2 nodes (SIGKILLed processes) whose resources the supervisor removed.
+    pub dead_nodes_reaped: usize,
     /// Files of the deployment left in shared memory after the run (should be none).
     pub leftover_files: Vec<PathBuf>,
     /// Wall time in seconds.
@@ -123,6 +125,7 @@ struct Session<'a> {
     awaiting_output: Vec<(ProcessKind, Option<u64>, usize)>,
     refusals: BTreeSet<String>,
     bar: Option<ProgressBar>,
+    dead_nodes_reaped: usize,
 }
 
 /// Runs a task to the end (all episodes) and returns the report.
@@ -154,6 +157,7 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunReport> {
         awaiting_output: Vec::new(),
         refusals: BTreeSet::new(),
         bar: (opts.progress && std::io::stderr().is_terminal()).then(ProgressBar::hidden),
+        dead_nodes_reaped: 0,
     };
     session.publish_instruction(0)?;
     let mut supervisor = Supervisor::new(&opts.deployment, task.restart);
@@ -172,6 +176,7 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunReport> {
         .map(|(k, n)| (k.name().to_string(), n))
         .collect();
     let frames_seen = session.frames_seen;
+    let dead_nodes_reaped = session.dead_nodes_reaped;
     let episodes = std::mem::take(&mut session.done);
     drop(session);
     drop(ports);
@@ -184,6 +189,7 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunReport> {
         restarts,
         failure,
         leftover_files: deployment.leftover_files(),
+        dead_nodes_reaped,
         wall_s,
         frames_per_s: frames_seen as f64 / wall_s.max(1e-9),
     };
@@ -361,15 +367,22 @@ impl Session<'_> {
             }
             if last_reap.elapsed() >= Duration::from_millis(200) {
                 // SIGKILLed peers leave stale shared memory (and keep counting as subscribers).
-                deployment.reap_dead_nodes()?;
+                self.dead_nodes_reaped += deployment.reap_dead_nodes()?.1;
                 last_reap = Instant::now();
+                let timeout = Duration::from_millis(self.task.restart.heartbeat_timeout_ms);
+                for kind in supervisor.kill_unresponsive(timeout) {
+                    self.println(&format!(
+                        "{} sent no heartbeat for {timeout:?}: killed",
+                        kind.name()
+                    ));
+                }
             }
             self.ports.instructions.update_connections()?;
             self.update_bar(supervisor);
         }
     }
 
-    fn drain(&mut self, supervisor: &Supervisor) -> anyhow::Result<()> {
+    fn drain(&mut self, supervisor: &mut Supervisor) -> anyhow::Result<()> {
         let p = &self.ports;
         p.status.drain_events()?;
         p.states.drain_events()?;
@@ -378,6 +391,9 @@ impl Session<'_> {
         p.imaginations.drain_events()?;
         p.actions.drain_events()?;
         while let Some(s) = self.ports.status.receive()? {
+            if let Some(kind) = ProcessKind::from_u32(s.process) {
+                supervisor.heartbeat(kind, s.pid);
+            }
             if s.process == ProcessKind::EnvBridge as u32 {
                 self.env_misses = s.misses;
             }

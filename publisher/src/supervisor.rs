@@ -57,6 +57,8 @@ struct Supervised {
     restart_at: Option<Instant>,
     log: PathBuf,
     done: bool,
+    /// Last sign of life: the spawn, or a heartbeat from the current pid.
+    last_sign: Instant,
 }
 
 /// The supervised processes of one deployment.
@@ -94,6 +96,7 @@ impl Supervisor {
             restart_at: None,
             log: log_dir.join(format!("{}.log", kind.name())),
             done: false,
+            last_sign: Instant::now(),
         };
         p.child = Some(spawn(&self.deployment, &p)?);
         self.procs.push(p);
@@ -124,6 +127,32 @@ impl Supervisor {
         }
     }
 
+    /// Notes a heartbeat from `pid` (ignored unless it is the current process of `kind`).
+    pub fn heartbeat(&mut self, kind: ProcessKind, pid: u32) {
+        for p in self.procs.iter_mut().filter(|p| p.kind == kind) {
+            if p.child.as_ref().is_some_and(|c| c.id() == pid) {
+                p.last_sign = Instant::now();
+            }
+        }
+    }
+
+    /// SIGKILLs every running process silent for longer than `timeout` (its exit is then
+    /// handled as any other); returns which.
+    pub fn kill_unresponsive(&mut self, timeout: Duration) -> Vec<ProcessKind> {
+        let mut killed = Vec::new();
+        for p in &mut self.procs {
+            if let Some(child) = &p.child
+                && p.last_sign.elapsed() > timeout
+            {
+                // SAFETY: kill(2) on our own unreaped child.
+                unsafe { libc::kill(child.id() as i32, libc::SIGKILL) };
+                p.last_sign = Instant::now();
+                killed.push(p.kind);
+            }
+        }
+        killed
+    }
+
     /// Checks every process: reaps exits, schedules and performs restarts.
     pub fn poll(&mut self) -> anyhow::Result<Vec<Event>> {
         let mut events = Vec::new();
@@ -145,6 +174,7 @@ impl Supervisor {
                 p.restart_at = None;
                 p.restarts += 1;
                 p.child = Some(spawn(&self.deployment, p)?);
+                p.last_sign = Instant::now();
                 events.push(Event::Restarted(p.kind));
             }
         }

@@ -148,7 +148,7 @@ pub struct InstructionSpec {
 
 /// Restart policy of a supervised process (as dora's `restart_policy`).
 #[derive(Debug, Clone, Copy, Serialize, Deserialize)]
-#[serde(deny_unknown_fields)]
+#[serde(default, deny_unknown_fields)]
 pub struct RestartPolicy {
     /// Restarts allowed per process before the run fails.
     pub max_restarts: u32,
@@ -156,6 +156,9 @@ pub struct RestartPolicy {
     pub backoff_ms: u64,
     /// Longest delay before a restart, ms.
     pub backoff_max_ms: u64,
+    /// A process silent (no status heartbeat) this long is deemed hung, SIGKILLed and
+    /// restarted, ms. Processes send one every 250 ms.
+    pub heartbeat_timeout_ms: u64,
 }
 
 impl Default for RestartPolicy {
@@ -164,6 +167,7 @@ impl Default for RestartPolicy {
             max_restarts: 10,
             backoff_ms: 50,
             backoff_max_ms: 2000,
+            heartbeat_timeout_ms: 5000,
         }
     }
 }

@@ -25,7 +25,11 @@ print(json.dumps({"steps": int(len(step)), "frame_shape": list(frame.shape),
 fn numpy_reads_what_rust_reads() {
     let _lock = pipeline_lock();
     let dir = tempfile::tempdir().expect("tempdir");
-    let run = run_task(dir.path(), &expert_task("py", 1004, 120, ""), &deployment("py"));
+    let run = run_task(
+        dir.path(),
+        &expert_task("py", 1004, 120, ""),
+        &deployment("py"),
+    );
     assert!(run.output.status.success(), "{}", run.stderr());
     let episode_dir = &run.recordings()[0];
     let rust = Episode::load(episode_dir).expect("rust reader");
@@ -35,7 +39,11 @@ fn numpy_reads_what_rust_reads() {
         .arg(episode_dir)
         .output()
         .expect("python");
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
     let py: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
     assert_eq!(py["steps"], rust.len());
     assert_eq!(py["frame_shape"], serde_json::json!([121, 64, 64, 3]));
@@ -49,5 +57,8 @@ fn numpy_reads_what_rust_reads() {
         .collect();
     assert_eq!(py["events"], serde_json::Value::Array(rust_events));
     let names: Vec<&str> = rust.events().iter().map(|e| e.1).collect();
-    assert!(names.contains(&"collect_wood"), "the expert chopped no wood: {names:?}");
+    assert!(
+        names.contains(&"collect_wood"),
+        "the expert chopped no wood: {names:?}"
+    );
 }
