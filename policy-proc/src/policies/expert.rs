@@ -8,7 +8,7 @@
 use coi_protocol::payload::{ActionSource, WorldState, semantic};
 use serde::{Deserialize, Serialize};
 
-use super::grid::{CENTER, Grid, Tile};
+use super::grid::{CENTER, Grid, MOVES, Tile};
 use crate::policy::{Decision, Observation, Policy, PolicyError};
 use crate::task::Task;
 
@@ -21,13 +21,31 @@ const MAKE_WOOD_PICKAXE: u8 = 11;
 
 /// Walk to a known table instead of building a new one when it is at most this far.
 const TABLE_WALK_LIMIT: usize = 20;
+/// Below this daylight it is night: zombies spawn near the player in the dark.
+const NIGHT: f32 = 0.5;
+/// Above this daylight a sheltered expert digs itself out.
+const DAWN: f32 = 0.6;
+
+/// Night shelter: a two-tile pocket dug into stone, sealed behind the player.
+///
+/// A move always turns the player, so it can only face an open tile by stepping next to it
+/// from the far side. Mining two tiles deep (Q, then R behind it) and stepping back from R to
+/// Q leaves the player in Q facing the entrance P, which a placed stone then seals; zombies
+/// spawn and walk only on grass, sand and path, and none of that is left inside.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Shelter {
+    /// Carrying out step `step` of the dig plan toward `MOVES[dir]`.
+    Digging { dir: usize, step: usize },
+    /// Sealed in at this world position.
+    Inside { at: (i32, i32) },
+}
 
 /// Expert settings.
 #[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct ExpertConfig {
     /// Survival behaviour: fight adjacent zombies and skeletons, drink and eat when low, sleep
-    /// when exhausted.
+    /// when exhausted, and at night dig into stone and seal the entrance.
     pub survival: bool,
 }
 
@@ -49,6 +67,7 @@ pub struct Expert {
     /// Committed exploration target in world coordinates.
     explore_target: Option<(i32, i32)>,
     need: Option<Need>,
+    shelter: Option<Shelter>,
 }
 
 impl Expert {
@@ -61,6 +80,7 @@ impl Expert {
             origin: (0, 0),
             explore_target: None,
             need: None,
+            shelter: None,
         }
     }
 
@@ -95,18 +115,26 @@ impl Expert {
         if let Some((first, depth)) = grid.search(|_, ahead| hostile(grid.at(ahead)))
             && depth <= 1
         {
+            if matches!(self.shelter, Some(Shelter::Digging { .. })) {
+                self.shelter = None;
+            }
             return Some(first.unwrap_or(DO));
+        }
+        if let Some(action) = self.shelter_step(grid, world) {
+            return Some(action);
         }
         let (drink, food, energy) = (
             world.item("drink"),
             world.item("food"),
             world.item("energy"),
         );
+        // Top up before dusk: the night is spent sealed in, away from water and cows.
+        let low = if world.daylight < 0.7 { 6 } else { 3 };
         self.need = match self.need {
             Some(Need::Drink) if drink >= 9 => None,
             Some(Need::Food) if food >= 9 => None,
-            None if drink <= 3 => Some(Need::Drink),
-            None if food <= 3 => Some(Need::Food),
+            None if drink <= low => Some(Need::Drink),
+            None if food <= low => Some(Need::Food),
             keep => keep,
         };
         if energy <= 2 || world.sleeping == 1 {
@@ -118,6 +146,98 @@ impl Expert {
         };
         grid.search(|_, ahead| grid.at(ahead) == target)
             .map(|(first, _)| first.unwrap_or(DO))
+    }
+
+    /// The next action of the night shelter, if one is under way or due.
+    fn shelter_step(&mut self, grid: &Grid<'_>, world: &WorldState) -> Option<u8> {
+        let here = (world.player_x, world.player_y);
+        let starving = world.item("drink") == 0 || world.item("food") == 0;
+        match self.shelter {
+            Some(Shelter::Inside { at }) if at == here => {
+                if world.daylight >= DAWN || starving {
+                    // Facing the sealing stone: mine it and go on.
+                    self.shelter = None;
+                    return Some(DO);
+                }
+                return Some(if world.item("energy") < 9 {
+                    SLEEP
+                } else {
+                    NOOP
+                });
+            }
+            Some(Shelter::Inside { .. }) => self.shelter = None,
+            Some(Shelter::Digging { dir, step }) => {
+                let (forward, dx, dy) = MOVES[dir];
+                let back = MOVES
+                    .iter()
+                    .find(|m| (m.1, m.2) == (-dx, -dy))
+                    .map_or(NOOP, |m| m.0);
+                let ahead = grid.at((CENTER.0 + dx, CENTER.1 + dy));
+                let open = matches!(ahead, semantic::GRASS | semantic::SAND | semantic::PATH);
+                let (action, ok) = match step {
+                    0 | 2 => (DO, ahead == semantic::STONE),
+                    1 | 3 => (forward, ahead == semantic::PATH),
+                    // In R: close its far end too if it is open.
+                    4 if open => (PLACE_STONE, world.item("stone") >= 1),
+                    4 => (NOOP, true),
+                    5 => (back, true),
+                    _ => (PLACE_STONE, open && world.item("stone") >= 1),
+                };
+                if !ok {
+                    self.shelter = None;
+                    return None;
+                }
+                self.shelter = if step >= 6 {
+                    Some(Shelter::Inside {
+                        at: (world.player_x, world.player_y),
+                    })
+                } else {
+                    Some(Shelter::Digging {
+                        dir,
+                        step: step + 1,
+                    })
+                };
+                return Some(action);
+            }
+            None => {}
+        }
+        if world.daylight >= NIGHT || starving {
+            return None;
+        }
+        if world.item("wood_pickaxe") == 0 {
+            return Some(self.make_pickaxe(grid, world));
+        }
+        let solid = |t: Tile| {
+            !matches!(
+                grid.at(t),
+                semantic::GRASS
+                    | semantic::SAND
+                    | semantic::PATH
+                    | semantic::ZOMBIE
+                    | semantic::SKELETON
+                    | semantic::COW
+                    | semantic::ARROW
+                    | semantic::PLANT
+                    | semantic::PLAYER
+            )
+        };
+        let pocket = |tile: Tile, ahead: Tile| {
+            let (dx, dy) = (ahead.0 - tile.0, ahead.1 - tile.1);
+            let q = ahead;
+            let r = (q.0 + dx, q.1 + dy);
+            let sides = |t: Tile| solid((t.0 + dy, t.1 + dx)) && solid((t.0 - dy, t.1 - dx));
+            grid.at(q) == semantic::STONE && grid.at(r) == semantic::STONE && sides(q) && sides(r)
+        };
+        match grid.search(pocket)? {
+            (Some(first), _) => Some(first),
+            (None, _) => {
+                self.shelter = Some(Shelter::Digging {
+                    dir: grid.facing(),
+                    step: 0,
+                });
+                self.shelter_step(grid, world)
+            }
+        }
     }
 
     fn pursue(&mut self, task: Task, grid: &Grid<'_>, world: &WorldState) -> u8 {
@@ -266,6 +386,7 @@ impl Policy for Expert {
         self.instruction_id = 0;
         self.task = None;
         self.need = None;
+        self.shelter = None;
     }
 
     fn act(&mut self, obs: &Observation<'_>) -> Result<Decision, PolicyError> {
