@@ -10,9 +10,6 @@ use crate::topic::Topic;
 /// Environment variable through which the supervisor hands the deployment name to children.
 pub const DEPLOYMENT_ENV: &str = "COI_DEPLOYMENT";
 
-/// Where iceoryx2 keeps the files of its services and nodes besides `/dev/shm`.
-const ICEORYX2_ROOT: &str = "/tmp/iceoryx2";
-
 /// Why a deployment or its node could not be opened.
 #[derive(Debug, thiserror::Error)]
 pub enum DeploymentError {
@@ -196,13 +193,14 @@ impl Deployment {
         Ok(true)
     }
 
-    /// Files of this deployment still present in `/dev/shm` and iceoryx2's root folder:
-    /// after a clean run, none.
+    /// Files of this deployment still present in `/dev/shm` and iceoryx2's root folder
+    /// (service and node records): after a clean run, none.
     pub fn leftover_files(&self) -> Vec<PathBuf> {
         let prefix = Self::prefix_of(&self.name);
+        let root = PathBuf::from(self.config.global.root_path().to_string());
         let mut found = Vec::new();
-        for dir in ["/dev/shm", ICEORYX2_ROOT] {
-            collect_prefixed(PathBuf::from(dir), &prefix, &mut found);
+        for dir in [PathBuf::from("/dev/shm"), root] {
+            collect_prefixed(dir, &prefix, &mut found);
         }
         found
     }

@@ -72,3 +72,22 @@ fn two_pipelines_at_once_each_see_only_their_own_frames() {
         "different seeds, different worlds"
     );
 }
+
+#[test]
+fn leftover_files_sees_a_live_deployment_and_release_clears_it() {
+    let d = Deployment::new(&deployment("leftover")).expect("deployment");
+    {
+        let node = d.node(Role::Probe).expect("node");
+        let _sender = d.sender::<Frame>(&node).expect("sender");
+        assert!(
+            !d.leftover_files().is_empty(),
+            "a live service must be visible"
+        );
+        assert!(
+            !d.release().expect("release"),
+            "release must refuse while a node lives"
+        );
+    }
+    assert!(d.release().expect("release"));
+    assert_eq!(d.leftover_files(), Vec::<std::path::PathBuf>::new());
+}
