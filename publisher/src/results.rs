@@ -52,8 +52,11 @@ pub struct EpisodeResult {
     pub missed_actions: u64,
     /// Actions the policy sent.
     pub actions: u64,
-    /// Actions sent without any goal (before the first goal arrived).
-    pub actions_without_goal: u64,
+    /// Actions sent before the policy held any goal (acting never waits for the first one).
+    pub actions_before_first_goal: u64,
+    /// Actions sent without a goal after the policy had held one (it keeps its last goal, so
+    /// this stays 0 even while the imaginator is down).
+    pub actions_that_lost_their_goal: u64,
     /// Distinct goals the policy acted on.
     pub goals_acted_on: u64,
     /// Goals published during the episode.

@@ -427,8 +427,10 @@ impl Session<'_> {
         while let Some(action) = self.ports.actions.receive()? {
             if let Some(ep) = self.episode.as_mut() {
                 ep.result.actions += 1;
-                if action.goal_seq == NO_GOAL {
-                    ep.result.actions_without_goal += 1;
+                if action.goal_seq == NO_GOAL && ep.last_goal_seq.is_none() {
+                    ep.result.actions_before_first_goal += 1;
+                } else if action.goal_seq == NO_GOAL {
+                    ep.result.actions_that_lost_their_goal += 1;
                 } else if ep.last_goal_seq != Some(action.goal_seq) {
                     ep.result.goals_acted_on += 1;
                     ep.last_goal_seq = Some(action.goal_seq);
@@ -569,7 +571,8 @@ impl Session<'_> {
                 steps: state.step,
                 missed_actions: 0,
                 actions: 0,
-                actions_without_goal: 0,
+                actions_before_first_goal: 0,
+                actions_that_lost_their_goal: 0,
                 goals_acted_on: 0,
                 goals: 0,
                 died: false,

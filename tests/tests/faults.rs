@@ -15,9 +15,10 @@ fn killing_the_imaginator_five_times_loses_no_frame_and_no_action() {
     let _lock = pipeline_lock();
     let dir = tempfile::tempdir().expect("tempdir");
     let name = deployment("kill-imaginator");
+    // A short, flat backoff: the kills come a fraction of a second apart at lockstep speed.
     let extra = format!(
-        "[imaginator]\ndelay_ms = 100\nevery = 25\n\n{}",
-        faults("imaginator-proc", &[300, 800, 1300, 1800, 2300])
+        "[imaginator]\ndelay_ms = 100\nevery = 25\n\n[restart]\nbackoff_ms = 20\nbackoff_max_ms = 100\n\n{}",
+        faults("imaginator-proc", &[300, 700, 1100, 1500, 1900])
     );
     let run = run_task(
         dir.path(),
@@ -62,8 +63,7 @@ fn killing_the_imaginator_five_times_loses_no_frame_and_no_action() {
     assert_eq!(rec.action_missed.sum(), 0);
 
     // The policy kept acting on its last goal while the imaginator was down.
-    let without_goal = ep["actions_without_goal"].as_u64().expect("count");
-    assert!(without_goal < 50, "{without_goal} actions had no goal");
+    assert_eq!(ep["actions_that_lost_their_goal"], 0, "{ep}");
     assert!(ep["goals_acted_on"].as_u64().expect("count") >= 6, "{ep}");
 
     assert_eq!(
