@@ -197,6 +197,8 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 .fill(id, bytes, coi_protocol::clock::monotonic_ns())
                 .context("refusing the instruction")?;
             sender.send(sample)?;
+            // Receivers map a publisher's memory when they next receive; stay until they have.
+            std::thread::sleep(std::time::Duration::from_millis(500));
             Ok(ExitCode::SUCCESS)
         }
     }

@@ -56,6 +56,8 @@ pub struct RunReport {
     pub restarts: Vec<(String, u32)>,
     /// Why the run failed, if it did.
     pub failure: Option<String>,
+    /// Inputs the processes refused (e.g. invalid instructions), in order, each once.
+    pub refusals: Vec<String>,
     /// Dead iceoryx2 nodes (SIGKILLed processes) whose resources the supervisor removed.
     pub dead_nodes_reaped: usize,
     /// Files of the deployment left in shared memory after the run (should be none).
@@ -123,7 +125,7 @@ struct Session<'a> {
     faults_fired: Vec<bool>,
     /// (kind, restart time ns, index of the Restart record in the current episode)
     awaiting_output: Vec<(ProcessKind, Option<u64>, usize)>,
-    refusals: BTreeSet<String>,
+    refusals: Vec<String>,
     bar: Option<ProgressBar>,
     dead_nodes_reaped: usize,
 }
@@ -155,7 +157,7 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunReport> {
         frames_seen: 0,
         faults_fired: vec![false; task.faults.len()],
         awaiting_output: Vec::new(),
-        refusals: BTreeSet::new(),
+        refusals: Vec::new(),
         bar: (opts.progress && std::io::stderr().is_terminal()).then(ProgressBar::hidden),
         dead_nodes_reaped: 0,
     };
@@ -177,6 +179,7 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunReport> {
         .collect();
     let frames_seen = session.frames_seen;
     let dead_nodes_reaped = session.dead_nodes_reaped;
+    let refusals = std::mem::take(&mut session.refusals);
     let episodes = std::mem::take(&mut session.done);
     drop(session);
     drop(ports);
@@ -189,6 +192,7 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunReport> {
         restarts,
         failure,
         leftover_files: deployment.leftover_files(),
+        refusals,
         dead_nodes_reaped,
         wall_s,
         frames_per_s: frames_seen as f64 / wall_s.max(1e-9),
@@ -401,7 +405,8 @@ impl Session<'_> {
             if message.starts_with("refused") {
                 let who = ProcessKind::from_u32(s.process).map_or("?", |k| k.name());
                 let line = format!("{who}: {message}");
-                if self.refusals.insert(line.clone()) {
+                if !self.refusals.contains(&line) {
+                    self.refusals.push(line.clone());
                     self.println(&line);
                     if let Some(ep) = self.episode.as_mut() {
                         ep.result.refusals.push(line);

@@ -55,10 +55,7 @@ fn coi_instruct_refuses_invalid_utf8_with_a_clear_message() {
 
 /// Writes raw bytes into a running deployment's instruction service, bypassing the sender's
 /// checks, as a buggy peer in another language could.
-fn send_raw(name: &str, id: u32, len: u32, bytes: &[u8]) {
-    let deployment = Deployment::new(name).expect("deployment");
-    let node = deployment.node(Role::Probe).expect("node");
-    let sender = deployment.sender::<Instruction>(&node).expect("sender");
+fn send_raw(sender: &coi_protocol::Sender<Instruction>, id: u32, len: u32, bytes: &[u8]) {
     let mut sample = sender.loan().expect("loan");
     let ins = sample.payload_mut();
     ins.id = id;
@@ -86,11 +83,33 @@ fn invalid_instructions_from_a_peer_are_refused_and_the_run_goes_on() {
         .arg(&task_path)
         .spawn()
         .expect("coi run");
-    // Wait until the pipeline runs (the env publishes frames), then inject.
-    std::thread::sleep(Duration::from_millis(1500));
-    send_raw(&name, 900, 3, b"ok\xff");
-    send_raw(&name, 901, 300, b"too long");
-    send_raw(&name, 902, 1, b" ");
+    // Wait until the env records its episode (frames flow), then inject.
+    let runs = dir.path().join("runs");
+    let recording_started = || {
+        std::fs::read_dir(&runs)
+            .into_iter()
+            .flatten()
+            .flatten()
+            .any(|run| !coi_recording::list_episodes(&run.path().join("episodes")).is_empty())
+    };
+    let wait_until = Instant::now() + Duration::from_secs(20);
+    while !recording_started() && Instant::now() < wait_until {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    assert!(recording_started(), "the pipeline did not start");
+    // The probe stays connected until the run ends: receivers map a publisher's memory when
+    // they next receive, so a publisher that vanished at once could take its samples along.
+    let probe = Deployment::new(&name).expect("deployment");
+    let node = probe.node(Role::Probe).expect("node");
+    let sender = probe.sender::<Instruction>(&node).expect("sender");
+    for (id, len, bytes) in [
+        (900, 3, &b"ok\xff"[..]),
+        (901, 300, b"too long"),
+        (902, 1, b" "),
+    ] {
+        send_raw(&sender, id, len, bytes);
+        std::thread::sleep(Duration::from_millis(100));
+    }
     let started = Instant::now();
     let status = coi.wait().expect("coi exit");
     assert!(
@@ -113,7 +132,7 @@ fn invalid_instructions_from_a_peer_are_refused_and_the_run_goes_on() {
         serde_json::json!([]),
         "something crashed: {ep}"
     );
-    let refusals: Vec<String> = ep["refusals"]
+    let refusals: Vec<String> = summary["refusals"]
         .as_array()
         .expect("refusals")
         .iter()
