@@ -8,10 +8,11 @@ use coi_protocol::iceoryx2::prelude::*;
 use coi_protocol::iceoryx2::sample_mut::SampleMut;
 use coi_protocol::iceoryx2::waitset::WaitSetRunResult;
 use coi_protocol::payload::{
-    Action, FRAME_BYTES, Frame, Instruction, NUM_ACTIONS, ProcessKind, ProcessState, Status,
-    WorldState,
+    Action, FRAME_BYTES, Frame, NUM_ACTIONS, ProcessKind, ProcessState, WorldState,
 };
-use coi_protocol::{Deployment, PortError, Receiver, Role, Sender};
+use coi_protocol::{
+    Counters, Deployment, Heartbeat, InstructionInbox, PortError, Receiver, Role, Sender,
+};
 use coi_recording::{EpisodeMeta, EpisodeWriter, StepRow, WriteError};
 use serde::{Deserialize, Serialize};
 
@@ -19,7 +20,6 @@ use crate::crafter::{Crafter, CrafterError};
 use crate::pacing::Pacing;
 use crate::rules::Rules;
 
-const HEARTBEAT: Duration = Duration::from_millis(250);
 const NOOP: u8 = 0;
 
 /// Everything the loop needs to know.
@@ -78,8 +78,8 @@ pub struct BridgePorts {
     frames: Sender<Frame>,
     states: Sender<WorldState>,
     actions: Receiver<Action>,
-    instructions: Receiver<Instruction>,
-    status: Sender<Status>,
+    instructions: InstructionInbox,
+    heartbeat: Heartbeat,
 }
 
 impl BridgePorts {
@@ -90,8 +90,8 @@ impl BridgePorts {
             frames: deployment.sender(&node)?,
             states: deployment.sender(&node)?,
             actions: deployment.receiver(&node, 8)?,
-            instructions: deployment.receiver(&node, 4)?,
-            status: deployment.sender(&node)?,
+            instructions: InstructionInbox::new(deployment.receiver(&node, 4)?),
+            heartbeat: Heartbeat::new(deployment.sender(&node)?, ProcessKind::EnvBridge),
             _node: node,
         })
     }
@@ -103,9 +103,6 @@ struct Loop<'a> {
     crafter: &'a Crafter,
     summary: RunSummary,
     instruction_id: u32,
-    instruction_text: Option<String>,
-    refused: u64,
-    last_heartbeat: Instant,
     episode: u64,
     step: u64,
 }
@@ -127,9 +124,6 @@ pub fn run(
         crafter,
         summary: RunSummary::default(),
         instruction_id: 0,
-        instruction_text: None,
-        refused: 0,
-        last_heartbeat: Instant::now() - HEARTBEAT,
         episode: 0,
         step: 0,
     };
@@ -150,7 +144,7 @@ pub fn run(
 impl Loop<'_> {
     fn run_all(&mut self) -> Result<(), BridgeError> {
         let actions = &self.ports.actions;
-        let instructions = &self.ports.instructions;
+        let instructions = self.ports.instructions.receiver();
         let waitset = WaitSetBuilder::new()
             .create::<ipc::Service>()
             .map_err(|e| BridgeError::WaitSet(format!("{e:?}")))?;
@@ -202,13 +196,18 @@ impl Loop<'_> {
         let mut flags = Frame::EPISODE_START;
         self.step = 0;
         let mut next_tick = Instant::now();
+        let mut noted = 0;
         loop {
             self.stamp(frame.payload_mut(), world.payload_mut(), flags, seed);
             pixels.copy_from_slice(&frame.payload_mut().pixels);
             *state = *world.payload_mut();
             self.send_frame(frame, world, flags)?;
-            if let (Some(w), Some(text)) = (writer.as_mut(), &self.instruction_text) {
-                w.note_instruction(self.instruction_id, text);
+            if let Some(w) = writer.as_mut()
+                && noted != self.instruction_id
+                && let Some((id, text)) = self.ports.instructions.current()
+            {
+                w.note_instruction(id, &text);
+                noted = id;
             }
             let end = flags & Frame::EPISODE_END != 0;
             let (action, missed) = if end {
@@ -286,7 +285,7 @@ impl Loop<'_> {
         frame.payload_mut().sent_ns = monotonic_ns();
         self.ports.frames.send(frame)?;
         self.summary.frames += 1;
-        if self.last_heartbeat.elapsed() >= HEARTBEAT || flags & Frame::EPISODE_END != 0 {
+        if self.ports.heartbeat.due() || flags & Frame::EPISODE_END != 0 {
             self.heartbeat(ProcessState::Running, "")?;
         }
         Ok(())
@@ -350,7 +349,7 @@ impl Loop<'_> {
             .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, timeout)
             .map_err(|e| BridgeError::WaitSet(format!("{e:?}")))?;
         self.receive_instructions()?;
-        if self.last_heartbeat.elapsed() >= HEARTBEAT {
+        if self.ports.heartbeat.due() {
             self.heartbeat(ProcessState::Running, "")?;
         }
         Ok(!matches!(
@@ -360,39 +359,22 @@ impl Loop<'_> {
     }
 
     fn receive_instructions(&mut self) -> Result<(), BridgeError> {
-        self.ports.instructions.drain_events()?;
-        while let Some(ins) = self.ports.instructions.receive()? {
-            match ins.text() {
-                Ok(text) => {
-                    self.instruction_id = ins.id;
-                    self.instruction_text = Some(text.to_string());
-                }
-                Err(e) => {
-                    self.refused += 1;
-                    let message = format!("refused instruction {}: {e}", ins.id);
-                    self.heartbeat(ProcessState::Running, &message)?;
-                }
-            }
+        for refusal in self.ports.instructions.poll()? {
+            self.heartbeat(ProcessState::Running, &refusal)?;
         }
+        self.instruction_id = self.ports.instructions.current_id().unwrap_or(0);
         Ok(())
     }
 
     fn heartbeat(&mut self, state: ProcessState, message: &str) -> Result<(), PortError> {
-        self.last_heartbeat = Instant::now();
-        let summary = &self.summary;
-        let (episode, step) = (self.episode, self.step);
-        self.ports.status.send_with(|s| {
-            s.sent_ns = monotonic_ns();
-            s.episode = episode;
-            s.step = step;
-            s.frames = summary.frames;
-            s.outputs = summary.frames;
-            s.misses = summary.misses;
-            s.process = ProcessKind::EnvBridge as u32;
-            s.state = state as u32;
-            s.pid = std::process::id();
-            s.set_message(message);
-        })
+        let counters = Counters {
+            episode: self.episode,
+            step: self.step,
+            frames: self.summary.frames,
+            outputs: self.summary.frames,
+            misses: self.summary.misses,
+        };
+        self.ports.heartbeat.send(state, &counters, message)
     }
 }
 

@@ -1,18 +1,15 @@
 //! The imaginator loop.
 
-use std::time::{Duration, Instant};
-
 use coi_protocol::clock::monotonic_ns;
 use coi_protocol::iceoryx2::prelude::*;
 use coi_protocol::iceoryx2::waitset::WaitSetRunResult;
-use coi_protocol::payload::{
-    Frame, Goal, Imagination, Instruction, ProcessKind, ProcessState, Status,
+use coi_protocol::payload::{Frame, GOAL_MAX_DIM, Goal, Imagination, ProcessKind, ProcessState};
+use coi_protocol::{
+    Counters, Deployment, DeploymentError, Heartbeat, InstructionInbox, PortError, Receiver, Role,
+    Sender,
 };
-use coi_protocol::{Deployment, DeploymentError, PortError, Receiver, Role, Sender};
 
 use crate::producer::{Output, ProduceError, Producer};
-
-const HEARTBEAT: Duration = Duration::from_millis(250);
 
 /// When to imagine.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -29,10 +26,10 @@ pub enum Schedule {
 pub struct ImaginatorPorts {
     _node: Node<ipc::Service>,
     frames: Receiver<Frame>,
-    instructions: Receiver<Instruction>,
+    instructions: InstructionInbox,
     imaginations: Sender<Imagination>,
     goals: Sender<Goal>,
-    status: Sender<Status>,
+    heartbeat: Heartbeat,
 }
 
 impl ImaginatorPorts {
@@ -41,10 +38,10 @@ impl ImaginatorPorts {
         let node = deployment.node(Role::Process(ProcessKind::Imaginator))?;
         Ok(Self {
             frames: deployment.receiver(&node, 1)?,
-            instructions: deployment.receiver(&node, 4)?,
+            instructions: InstructionInbox::new(deployment.receiver(&node, 4)?),
             imaginations: deployment.sender(&node)?,
             goals: deployment.sender(&node)?,
-            status: deployment.sender(&node)?,
+            heartbeat: Heartbeat::new(deployment.sender(&node)?, ProcessKind::Imaginator),
             _node: node,
         })
     }
@@ -66,14 +63,9 @@ pub enum ProcError {
 
 struct State<'a> {
     ports: &'a ImaginatorPorts,
-    instruction: Option<(u32, String)>,
     last_source: Option<(u64, u64)>,
     next_seq: u64,
-    produced: u64,
-    refused: u64,
-    frames: u64,
-    newest: (u64, u64),
-    last_heartbeat: Instant,
+    counters: Counters,
 }
 
 /// Imagines until a termination signal; returns the number of goals published.
@@ -86,27 +78,24 @@ pub fn run(
     let waitset = WaitSetBuilder::new()
         .create::<ipc::Service>()
         .map_err(|e| ws_err(&e))?;
-    let _frames = waitset
-        .attach_notification(&ports.frames)
-        .map_err(|e| ws_err(&e))?;
-    let _instructions = waitset
-        .attach_notification(&ports.instructions)
-        .map_err(|e| ws_err(&e))?;
-    let _tick = waitset.attach_interval(HEARTBEAT).map_err(|e| ws_err(&e))?;
     let mut st = State {
         ports,
-        instruction: None,
         last_source: None,
         // Sequence numbers start at the clock, so a restarted imaginator continues above
         // every goal its predecessors published.
         next_seq: monotonic_ns(),
-        produced: 0,
-        refused: 0,
-        frames: 0,
-        newest: (0, 0),
-        last_heartbeat: Instant::now() - HEARTBEAT,
+        counters: Counters::default(),
     };
-    st.heartbeat(ProcessState::Running, "")?;
+    let _frames = waitset
+        .attach_notification(&ports.frames)
+        .map_err(|e| ws_err(&e))?;
+    let _instructions = waitset
+        .attach_notification(ports.instructions.receiver())
+        .map_err(|e| ws_err(&e))?;
+    let _tick = waitset
+        .attach_interval(Heartbeat::PERIOD)
+        .map_err(|e| ws_err(&e))?;
+    st.report(ProcessState::Running, "")?;
     loop {
         let result = waitset
             .wait_and_process_once(|_| CallbackProgression::Continue)
@@ -115,21 +104,21 @@ pub fn run(
             result,
             WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
         ) {
-            st.heartbeat(ProcessState::Finished, "stopped by signal")?;
-            return Ok(st.produced);
+            st.report(ProcessState::Finished, "stopped by signal")?;
+            return Ok(st.counters.outputs);
         }
         st.receive_instructions()?;
-        ports.frames.drain_events()?;
-        if let Some(frame) = ports.frames.latest()? {
-            st.frames += 1;
-            st.newest = (frame.episode, frame.step);
+        st.ports.frames.drain_events()?;
+        if let Some(frame) = st.ports.frames.latest()? {
+            st.counters.frames += 1;
+            (st.counters.episode, st.counters.step) = (frame.episode, frame.step);
             if st.due(&frame, schedule) {
                 st.imagine(&frame, producer)?;
                 if schedule == Schedule::Continuous {
-                    // Wake again at once on the newest frame instead of waiting for one.
-                    ports.frames.drain_events()?;
-                    while let Some(next) = ports.frames.latest()? {
-                        st.newest = (next.episode, next.step);
+                    // Go on at once with the newest frame instead of waiting for the next one.
+                    st.ports.frames.drain_events()?;
+                    while let Some(next) = st.ports.frames.latest()? {
+                        (st.counters.episode, st.counters.step) = (next.episode, next.step);
                         st.receive_instructions()?;
                         st.imagine(&next, producer)?;
                     }
@@ -137,15 +126,15 @@ pub fn run(
             }
         }
         st.ports.goals.update_connections()?;
-        if st.last_heartbeat.elapsed() >= HEARTBEAT {
-            st.heartbeat(ProcessState::Running, "")?;
+        if st.ports.heartbeat.due() {
+            st.report(ProcessState::Running, "")?;
         }
     }
 }
 
 impl State<'_> {
     fn due(&self, frame: &Frame, schedule: Schedule) -> bool {
-        if self.instruction.is_none() || frame.is_end() {
+        if self.ports.instructions.current_id().is_none() || frame.is_end() {
             return false;
         }
         match (schedule, self.last_source) {
@@ -157,24 +146,19 @@ impl State<'_> {
     }
 
     fn receive_instructions(&mut self) -> Result<(), PortError> {
-        self.ports.instructions.drain_events()?;
-        while let Some(ins) = self.ports.instructions.receive()? {
-            match ins.text() {
-                Ok(text) => self.instruction = Some((ins.id, text.to_string())),
-                Err(e) => {
-                    self.refused += 1;
-                    self.heartbeat(
-                        ProcessState::Running,
-                        &format!("refused instruction {}: {e}", ins.id),
-                    )?;
-                }
-            }
+        for refusal in self.ports.instructions.poll()? {
+            self.report(ProcessState::Running, &refusal)?;
         }
         Ok(())
     }
 
+    fn report(&mut self, state: ProcessState, message: &str) -> Result<(), PortError> {
+        self.counters.misses = self.ports.instructions.refused();
+        self.ports.heartbeat.send(state, &self.counters, message)
+    }
+
     fn imagine(&mut self, frame: &Frame, producer: &mut dyn Producer) -> Result<(), ProcError> {
-        let Some((instruction_id, text)) = self.instruction.clone() else {
+        let Some((instruction_id, text)) = self.ports.instructions.current() else {
             return Ok(());
         };
         let started_ns = monotonic_ns();
@@ -206,30 +190,12 @@ impl State<'_> {
         g.source_step = frame.step;
         g.instruction_id = instruction_id;
         g.producer = kind;
-        g.dim = dim.min(coi_protocol::payload::GOAL_MAX_DIM) as u32;
+        g.dim = dim.min(GOAL_MAX_DIM) as u32;
         g.published_ns = monotonic_ns();
         self.ports.goals.send(goal)?;
         self.ports.imaginations.send(imagination)?;
-        self.produced += 1;
+        self.counters.outputs += 1;
         self.last_source = Some((frame.episode, frame.step));
         Ok(())
-    }
-
-    fn heartbeat(&mut self, state: ProcessState, message: &str) -> Result<(), PortError> {
-        self.last_heartbeat = Instant::now();
-        let (produced, refused, frames, (episode, step)) =
-            (self.produced, self.refused, self.frames, self.newest);
-        self.ports.status.send_with(|s| {
-            s.sent_ns = monotonic_ns();
-            s.episode = episode;
-            s.step = step;
-            s.frames = frames;
-            s.outputs = produced;
-            s.misses = refused;
-            s.process = ProcessKind::Imaginator as u32;
-            s.state = state as u32;
-            s.pid = std::process::id();
-            s.set_message(message);
-        })
     }
 }

@@ -67,8 +67,8 @@ fn run() -> anyhow::Result<()> {
     };
     let summary = coi_policy::proc::run(&ports, policy.as_mut(), config).context("acting")?;
     eprintln!(
-        "policy-proc: {} actions, {} instructions refused",
-        summary.actions, summary.refused
+        "policy-proc: {} actions, {} frames skipped without world state",
+        summary.actions, summary.skipped
     );
     Ok(())
 }

@@ -3,18 +3,17 @@
 use std::collections::VecDeque;
 use std::time::{Duration, Instant};
 
-use coi_protocol::clock::monotonic_ns;
 use coi_protocol::iceoryx2::prelude::*;
 use coi_protocol::iceoryx2::sample::Sample;
 use coi_protocol::iceoryx2::waitset::WaitSetRunResult;
-use coi_protocol::payload::{
-    Action, Frame, Goal, Instruction, NO_GOAL, ProcessKind, ProcessState, Status, WorldState,
+use coi_protocol::payload::{Action, Frame, Goal, NO_GOAL, ProcessKind, ProcessState, WorldState};
+use coi_protocol::{
+    Counters, Deployment, DeploymentError, Heartbeat, InstructionInbox, PortError, Receiver, Role,
+    Sender,
 };
-use coi_protocol::{Deployment, DeploymentError, PortError, Receiver, Role, Sender};
 
 use crate::policy::{Observation, Policy, PolicyError};
 
-const HEARTBEAT: Duration = Duration::from_millis(250);
 const WORLD_HISTORY: usize = 8;
 
 /// The policy process's ports.
@@ -24,9 +23,9 @@ pub struct PolicyPorts {
     frames: Receiver<Frame>,
     states: Receiver<WorldState>,
     goals: Receiver<Goal>,
-    instructions: Receiver<Instruction>,
+    instructions: InstructionInbox,
     actions: Sender<Action>,
-    status: Sender<Status>,
+    heartbeat: Heartbeat,
 }
 
 impl PolicyPorts {
@@ -37,9 +36,9 @@ impl PolicyPorts {
             frames: deployment.receiver(&node, 2)?,
             states: deployment.receiver(&node, 4)?,
             goals: deployment.receiver(&node, 2)?,
-            instructions: deployment.receiver(&node, 4)?,
+            instructions: InstructionInbox::new(deployment.receiver(&node, 4)?),
             actions: deployment.sender(&node)?,
-            status: deployment.sender(&node)?,
+            heartbeat: Heartbeat::new(deployment.sender(&node)?, ProcessKind::Policy),
             _node: node,
         })
     }
@@ -75,8 +74,6 @@ pub enum ProcError {
 pub struct ProcSummary {
     /// Frames acted on.
     pub actions: u64,
-    /// Instructions refused as invalid.
-    pub refused: u64,
     /// Frames skipped for want of their world state.
     pub skipped: u64,
 }
@@ -87,11 +84,8 @@ struct State<'a> {
     /// Recent world states, oldest first: a state newer than the frame being handled can
     /// already be there (the env sends the next state before the next frame).
     worlds: VecDeque<Box<WorldState>>,
-    instruction: Option<(u32, String)>,
     summary: ProcSummary,
-    frames: u64,
-    last: (u64, u64),
-    last_heartbeat: Instant,
+    counters: Counters,
 }
 
 /// Acts on frames until a termination signal.
@@ -111,18 +105,17 @@ pub fn run(
         .attach_notification(&ports.goals)
         .map_err(|e| ws_err(&e))?;
     let _instructions = waitset
-        .attach_notification(&ports.instructions)
+        .attach_notification(ports.instructions.receiver())
         .map_err(|e| ws_err(&e))?;
-    let _tick = waitset.attach_interval(HEARTBEAT).map_err(|e| ws_err(&e))?;
+    let _tick = waitset
+        .attach_interval(Heartbeat::PERIOD)
+        .map_err(|e| ws_err(&e))?;
     let mut st = State {
         ports,
         goal: None,
         worlds: VecDeque::new(),
-        instruction: None,
         summary: ProcSummary::default(),
-        frames: 0,
-        last: (0, 0),
-        last_heartbeat: Instant::now() - HEARTBEAT,
+        counters: Counters::default(),
     };
     st.heartbeat(ProcessState::Running, "")?;
     loop {
@@ -141,7 +134,7 @@ pub fn run(
         if let Some(frame) = ports.frames.latest()? {
             st.act(&frame, policy, config, &waitset)?;
         }
-        if st.last_heartbeat.elapsed() >= HEARTBEAT {
+        if ports.heartbeat.due() {
             st.heartbeat(ProcessState::Running, "")?;
         }
     }
@@ -153,18 +146,8 @@ impl State<'_> {
         if let Some(goal) = self.ports.goals.latest()? {
             self.goal = Some(goal);
         }
-        self.ports.instructions.drain_events()?;
-        while let Some(ins) = self.ports.instructions.receive()? {
-            match ins.text() {
-                Ok(text) => self.instruction = Some((ins.id, text.to_string())),
-                Err(e) => {
-                    self.summary.refused += 1;
-                    self.heartbeat(
-                        ProcessState::Running,
-                        &format!("refused instruction {}: {e}", ins.id),
-                    )?;
-                }
-            }
+        for refusal in self.ports.instructions.poll()? {
+            self.heartbeat(ProcessState::Running, &refusal)?;
         }
         Ok(())
     }
@@ -177,8 +160,8 @@ impl State<'_> {
         waitset: &WaitSet<ipc::Service>,
     ) -> Result<(), ProcError> {
         let received = Instant::now();
-        self.frames += 1;
-        self.last = (frame.episode, frame.step);
+        self.counters.frames += 1;
+        (self.counters.episode, self.counters.step) = (frame.episode, frame.step);
         if frame.is_end() {
             return Ok(());
         }
@@ -204,11 +187,12 @@ impl State<'_> {
             .iter()
             .find(|w| w.episode == frame.episode && w.step == frame.step)
             .map(|w| &**w);
+        let instruction = self.ports.instructions.current();
         let obs = Observation {
             frame,
             world,
             goal: self.goal.as_deref(),
-            instruction: self.instruction.as_ref().map(|(id, t)| (*id, t.as_str())),
+            instruction: instruction.as_ref().map(|(id, t)| (*id, t.as_str())),
         };
         let decision = match policy.act(&obs) {
             Ok(decision) => decision,
@@ -273,19 +257,8 @@ impl State<'_> {
     }
 
     fn heartbeat(&mut self, state: ProcessState, message: &str) -> Result<(), PortError> {
-        self.last_heartbeat = Instant::now();
-        let (summary, frames, (episode, step)) = (self.summary, self.frames, self.last);
-        self.ports.status.send_with(|s| {
-            s.sent_ns = monotonic_ns();
-            s.episode = episode;
-            s.step = step;
-            s.frames = frames;
-            s.outputs = summary.actions;
-            s.misses = summary.refused;
-            s.process = ProcessKind::Policy as u32;
-            s.state = state as u32;
-            s.pid = std::process::id();
-            s.set_message(message);
-        })
+        self.counters.outputs = self.summary.actions;
+        self.counters.misses = self.ports.instructions.refused();
+        self.ports.heartbeat.send(state, &self.counters, message)
     }
 }

@@ -8,11 +8,15 @@
 
 pub mod clock;
 mod deployment;
+mod heartbeat;
+mod inbox;
 pub mod payload;
 mod ports;
 mod topic;
 
 pub use deployment::{DEPLOYMENT_ENV, Deployment, DeploymentError, Role};
+pub use heartbeat::{Counters, Heartbeat};
+pub use inbox::InstructionInbox;
 pub use ports::{PortError, Receiver, Sender};
 pub use topic::Topic;
 

@@ -1,50 +1,19 @@
 //! Events: each step where an achievement counter or an inventory item increased.
 
+use std::sync::LazyLock;
+
 use coi_protocol::payload::{ACHIEVEMENTS, INVENTORY_ITEMS};
 
 /// Names of all event kinds: the 22 achievements (`collect_wood`, ...), then `gain_<item>` for
 /// each of the 16 inventory items (`gain_wood`, `gain_health`, ...). An event's kind is an
 /// index into this list.
-pub const EVENT_NAMES: [&str; 38] = [
-    "collect_coal",
-    "collect_diamond",
-    "collect_drink",
-    "collect_iron",
-    "collect_sapling",
-    "collect_stone",
-    "collect_wood",
-    "defeat_skeleton",
-    "defeat_zombie",
-    "eat_cow",
-    "eat_plant",
-    "make_iron_pickaxe",
-    "make_iron_sword",
-    "make_stone_pickaxe",
-    "make_stone_sword",
-    "make_wood_pickaxe",
-    "make_wood_sword",
-    "place_furnace",
-    "place_plant",
-    "place_stone",
-    "place_table",
-    "wake_up",
-    "gain_health",
-    "gain_food",
-    "gain_drink",
-    "gain_energy",
-    "gain_sapling",
-    "gain_wood",
-    "gain_stone",
-    "gain_coal",
-    "gain_iron",
-    "gain_diamond",
-    "gain_wood_pickaxe",
-    "gain_stone_pickaxe",
-    "gain_iron_pickaxe",
-    "gain_wood_sword",
-    "gain_stone_sword",
-    "gain_iron_sword",
-];
+pub static EVENT_NAMES: LazyLock<Vec<String>> = LazyLock::new(|| {
+    ACHIEVEMENTS
+        .iter()
+        .map(|a| a.to_string())
+        .chain(INVENTORY_ITEMS.iter().map(|i| format!("gain_{i}")))
+        .collect()
+});
 
 /// One event: at `step` the counter of kind `kind` rose by `amount`.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -60,7 +29,7 @@ pub struct Event {
 impl Event {
     /// The event's name.
     pub fn name(&self) -> &'static str {
-        EVENT_NAMES[self.kind as usize]
+        EVENT_NAMES[self.kind as usize].as_str()
     }
 }
 
@@ -94,13 +63,11 @@ mod tests {
     use super::*;
 
     #[test]
-    fn names_line_up_with_the_protocol() {
-        for (i, name) in ACHIEVEMENTS.iter().enumerate() {
-            assert_eq!(EVENT_NAMES[i], *name);
-        }
-        for (i, item) in INVENTORY_ITEMS.iter().enumerate() {
-            assert_eq!(EVENT_NAMES[ACHIEVEMENTS.len() + i], format!("gain_{item}"));
-        }
+    fn kinds_index_the_names() {
+        assert_eq!(EVENT_NAMES.len(), 38);
+        assert_eq!(EVENT_NAMES[6], "collect_wood");
+        assert_eq!(EVENT_NAMES[22], "gain_health");
+        assert_eq!(EVENT_NAMES[27], "gain_wood");
     }
 
     #[test]

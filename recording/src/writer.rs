@@ -112,7 +112,7 @@ impl EpisodeWriter {
         meta.steps = 0;
         meta.chunks = 0;
         meta.complete = false;
-        meta.event_names = EVENT_NAMES.iter().map(|s| s.to_string()).collect();
+        meta.event_names = EVENT_NAMES.clone();
         write_meta(dir, &meta)?;
         let (jobs, queue) = bounded::<Job>(2);
         let thread_dir = dir.to_path_buf();

@@ -1,0 +1,75 @@
+//! Every process reports the same way: a `Status` on a period and whenever something
+//! noteworthy happens.
+
+use std::cell::Cell;
+use std::time::{Duration, Instant};
+
+use crate::clock::monotonic_ns;
+use crate::payload::{ProcessKind, ProcessState, Status};
+use crate::ports::{PortError, Sender};
+
+/// Counters a process reports in its heartbeat (see [`Status`] for their meaning per process).
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Counters {
+    /// Current (or newest seen) episode.
+    pub episode: u64,
+    /// Newest step handled.
+    pub step: u64,
+    /// Frames handled.
+    pub frames: u64,
+    /// Outputs sent (frames, actions or goals).
+    pub outputs: u64,
+    /// Misses (env-bridge) or refused inputs (others).
+    pub misses: u64,
+}
+
+/// Sends one process's `Status`.
+#[derive(Debug)]
+pub struct Heartbeat {
+    sender: Sender<Status>,
+    kind: ProcessKind,
+    // A Cell: the heartbeat sits among ports that a WaitSet borrows for the whole loop.
+    last: Cell<Option<Instant>>,
+}
+
+impl Heartbeat {
+    /// How often a heartbeat is due.
+    pub const PERIOD: Duration = Duration::from_millis(250);
+
+    /// A heartbeat for `kind` on `sender`.
+    pub fn new(sender: Sender<Status>, kind: ProcessKind) -> Self {
+        Self {
+            sender,
+            kind,
+            last: Cell::new(None),
+        }
+    }
+
+    /// Whether [`Self::PERIOD`] has passed since the last one.
+    pub fn due(&self) -> bool {
+        self.last.get().is_none_or(|t| t.elapsed() >= Self::PERIOD)
+    }
+
+    /// Sends a status now.
+    pub fn send(
+        &self,
+        state: ProcessState,
+        counters: &Counters,
+        message: &str,
+    ) -> Result<(), PortError> {
+        self.last.set(Some(Instant::now()));
+        let kind = self.kind;
+        self.sender.send_with(|s| {
+            s.sent_ns = monotonic_ns();
+            s.episode = counters.episode;
+            s.step = counters.step;
+            s.frames = counters.frames;
+            s.outputs = counters.outputs;
+            s.misses = counters.misses;
+            s.process = kind as u32;
+            s.state = state as u32;
+            s.pid = std::process::id();
+            s.set_message(message);
+        })
+    }
+}
