@@ -92,7 +92,8 @@ fn run() -> anyhow::Result<()> {
 }
 
 /// Raw Crafter speed in this process: render + state extraction, the bridge's per-step work
-/// without shared memory. Actions cycle through all 17 so the player moves and acts.
+/// without shared memory. Actions cycle through the four moves and `do`, the mix a task-following
+/// policy mostly sends (sleeping renders a darkened, noisier view and would skew the figure).
 fn bench_steps(crafter: &Crafter, seed: u64, steps: u64) -> anyhow::Result<()> {
     use coi_protocol::payload::{FRAME_BYTES, WorldState};
     let mut pixels = Box::new([0u8; FRAME_BYTES]);
@@ -102,7 +103,7 @@ fn bench_steps(crafter: &Crafter, seed: u64, steps: u64) -> anyhow::Result<()> {
     let start = std::time::Instant::now();
     let mut resets = 0;
     for i in 0..steps {
-        let action = ((i * 7) % 17) as u8;
+        let action = [1, 3, 2, 4, 5][(i % 5) as usize];
         if crafter.step(action, &mut pixels, &mut state)?.done {
             crafter.reset(seed + i, &mut pixels, &mut state)?;
             resets += 1;

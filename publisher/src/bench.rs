@@ -56,7 +56,9 @@ fn raw_crafter(config: BenchConfig, bin_dir: &Path) -> anyhow::Result<()> {
     );
     let v: serde_json::Value =
         serde_json::from_slice(&out.stdout).context("parsing env-bridge's figures")?;
-    println!("\n## Raw Crafter, in-process (render + state, no IPC, no recording)");
+    println!(
+        "\n## Raw Crafter, in-process (render + state, no IPC, no recording; evaluation rules, as below)"
+    );
     println!(
         "{} steps in {:.2} s: {:.0} steps/s",
         v["steps"],
