@@ -2,6 +2,8 @@
 //! counts as done.
 
 use coi_protocol::payload::WorldState;
+
+use crate::phrasings::Phrasings;
 use serde::{Deserialize, Serialize};
 
 /// Tiles from the segment's start position that count as "explored".
@@ -60,9 +62,27 @@ impl Task {
         }
     }
 
-    /// The task an instruction asks for, by keywords (first match wins, most specific first),
-    /// or `None` if it names no known task.
+    /// The event name that measures the task: its achievement, or `explore`.
+    pub fn event(self) -> &'static str {
+        self.achievement().unwrap_or("explore")
+    }
+
+    /// The task measured by an event name.
+    pub fn from_event(event: &str) -> Option<Task> {
+        Task::ALL.into_iter().find(|t| t.event() == event)
+    }
+
+    /// The task an instruction asks for: a known phrasing (`instructions/phrasings.toml`)
+    /// first, else keywords (first match wins, most specific first); `None` if it names no
+    /// known task.
     pub fn from_instruction(text: &str) -> Option<Task> {
+        if let Some(task) = Phrasings::builtin()
+            .ok()
+            .and_then(|p| p.event_of(text))
+            .and_then(Task::from_event)
+        {
+            return Some(task);
+        }
         let t = text.to_lowercase();
         let has = |words: &[&str]| words.iter().any(|w| t.contains(w));
         let placing = has(&["place", "put", "build", "set down", "lay"]);
@@ -78,7 +98,7 @@ impl Task {
             Task::CollectSapling
         } else if has(&["wood", "tree", "log", "chop", "lumber", "timber"]) {
             Task::CollectWood
-        } else if has(&["drink", "water", "thirst"]) {
+        } else if has(&["drink", "water", "thirst", "sip", "hydrate"]) {
             Task::CollectDrink
         } else if has(&["cow", "beef", "eat", "hunt", "food"]) {
             Task::EatCow
