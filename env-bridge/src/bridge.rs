@@ -210,8 +210,8 @@ impl Loop<'_> {
                 noted = id;
             }
             let end = flags & Frame::EPISODE_END != 0;
-            let (action, missed) = if end {
-                (None, false)
+            let (action, missed, perturbed) = if end {
+                (None, false, false)
             } else {
                 let answer = match self.config.pacing {
                     Pacing::Lockstep { deadline_ms } => {
@@ -224,8 +224,8 @@ impl Loop<'_> {
                     }
                 };
                 match answer {
-                    Some(Some(a)) => (Some(a), false),
-                    Some(None) => (Some(NOOP), true),
+                    Some(Some((a, perturbed))) => (Some(a), false, perturbed),
+                    Some(None) => (Some(NOOP), true, false),
                     None => return Ok(Wake::Stop),
                 }
             };
@@ -236,7 +236,7 @@ impl Loop<'_> {
                     state: &state,
                     action,
                     missed,
-                    perturbed: false,
+                    perturbed,
                     instruction_id: self.instruction_id,
                 })?;
             }
@@ -297,12 +297,15 @@ impl Loop<'_> {
         &mut self,
         waitset: &WaitSet<ipc::Service>,
         deadline: Instant,
-    ) -> Result<Option<Option<u8>>, BridgeError> {
+    ) -> Result<Option<Option<(u8, bool)>>, BridgeError> {
         loop {
             self.ports.actions.drain_events()?;
             while let Some(a) = self.ports.actions.receive()? {
                 if a.episode == self.episode && a.step == self.step {
-                    return Ok(Some(Some(sanitize(a.action))));
+                    return Ok(Some(Some((
+                        sanitize(a.action),
+                        a.flags & Action::PERTURBED != 0,
+                    ))));
                 }
             }
             let now = Instant::now();
@@ -320,13 +323,13 @@ impl Loop<'_> {
         &mut self,
         waitset: &WaitSet<ipc::Service>,
         tick: Instant,
-    ) -> Result<Option<Option<u8>>, BridgeError> {
+    ) -> Result<Option<Option<(u8, bool)>>, BridgeError> {
         let mut newest = None;
         loop {
             self.ports.actions.drain_events()?;
             while let Some(a) = self.ports.actions.receive()? {
                 if a.episode == self.episode {
-                    newest = Some(sanitize(a.action));
+                    newest = Some((sanitize(a.action), a.flags & Action::PERTURBED != 0));
                 }
             }
             let now = Instant::now();

@@ -5,7 +5,7 @@ use std::time::Duration;
 use anyhow::Context;
 use clap::{Parser, ValueEnum};
 use coi_policy::Policy;
-use coi_policy::policies::{Expert, ExpertConfig, RandomPolicy};
+use coi_policy::policies::{Expert, ExpertConfig, Perturbed, RandomPolicy};
 use coi_policy::proc::{PolicyConfig, PolicyPorts};
 use coi_protocol::Deployment;
 
@@ -30,6 +30,9 @@ struct Args {
     /// Random: seed.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Share of steps (0..1) replaced by bursts of random actions, recorded as perturbed.
+    #[arg(long, default_value_t = 0.0)]
+    perturb: f64,
     /// Synchronous baseline: every k frames wait for the goal imagined from that frame.
     #[arg(long)]
     sync_every: Option<u64>,
@@ -59,6 +62,9 @@ fn run() -> anyhow::Result<()> {
         })),
         Kind::Random => Box::new(RandomPolicy::new(args.seed)),
     };
+    if args.perturb > 0.0 {
+        policy = Box::new(Perturbed::new(policy, args.perturb, args.seed));
+    }
     let deployment = Deployment::from_env().context("opening the deployment")?;
     let ports = PolicyPorts::open(&deployment).context("opening the policy's ports")?;
     let config = PolicyConfig {

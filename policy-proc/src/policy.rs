@@ -24,6 +24,8 @@ pub struct Decision {
     /// Action logits, for policies that have them (a learned policy with classifier-free
     /// guidance reports the guided logits).
     pub logits: Option<[f32; NUM_ACTIONS]>,
+    /// The action replaces the policy's choice on purpose (see `policies::Perturbed`).
+    pub perturbed: bool,
 }
 
 impl Decision {
@@ -32,6 +34,7 @@ impl Decision {
         Self {
             action,
             logits: None,
+            perturbed: false,
         }
     }
 }

@@ -215,6 +215,11 @@ impl State<'_> {
             a.decide_ns = decide_ns;
             a.action = decision.action;
             a.source = source;
+            a.flags = if decision.perturbed {
+                Action::PERTURBED
+            } else {
+                0
+            };
         })?;
         self.summary.actions += 1;
         Ok(())

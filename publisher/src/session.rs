@@ -239,6 +239,9 @@ fn proc_args(
             if let Some(k) = task.policy.sync_every {
                 push("--sync-every", k.to_string());
             }
+            if task.policy.perturb > 0.0 {
+                push("--perturb", task.policy.perturb.to_string());
+            }
             if task.policy.expert.survival {
                 args.push("--survival".into());
             }

@@ -70,6 +70,9 @@ pub struct PolicySpec {
     /// Synchronous baseline: wait for the goal imagined from every k-th frame.
     #[serde(default)]
     pub sync_every: Option<u64>,
+    /// Share of steps replaced by bursts of random actions (data collection).
+    #[serde(default)]
+    pub perturb: f64,
 }
 
 /// Policy plugins.

@@ -40,6 +40,13 @@ pub struct Action {
     pub action: u8,
     /// [`ActionSource`] as its `u8` value.
     pub source: u8,
+    /// Bit flags: [`Action::PERTURBED`].
+    pub flags: u8,
     /// Padding, always 0.
-    pub reserved: [u8; 6],
+    pub reserved: [u8; 5],
+}
+
+impl Action {
+    /// The action is a deliberate perturbation (data collection), not the policy's choice.
+    pub const PERTURBED: u8 = 1;
 }
