@@ -3,6 +3,7 @@
 mod bench;
 mod expert_table;
 mod results;
+mod schedule;
 mod session;
 mod supervisor;
 mod task;

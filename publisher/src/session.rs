@@ -21,8 +21,9 @@ use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 
 use crate::results::{EpisodeResult, Restart, Segment, Strip};
+use crate::schedule::Schedule;
 use crate::supervisor::{Event, Supervisor, kind_by_name};
-use crate::task::{PolicyKind, TaskFile};
+use crate::task::{InstructionSpec, PolicyKind, TaskFile};
 
 const TICK: Duration = Duration::from_millis(50);
 const READY_TIMEOUT: Duration = Duration::from_secs(5);
@@ -97,6 +98,7 @@ impl Ports {
 
 struct SegmentState {
     index: usize,
+    spec: InstructionSpec,
     start: Box<WorldState>,
     started: bool,
     success_step: Option<u64>,
@@ -114,6 +116,7 @@ struct EpisodeState {
 
 struct Session<'a> {
     task: &'a TaskFile,
+    schedule: Schedule,
     ports: &'a Ports,
     run_dir: PathBuf,
     next_instruction_id: u32,
@@ -147,6 +150,7 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunReport> {
     let ports = Ports::open(&deployment).context("opening the supervisor's ports")?;
     let mut session = Session {
         task,
+        schedule: Schedule::new(task),
         ports: &ports,
         run_dir: run_dir.clone(),
         next_instruction_id: 1,
@@ -161,7 +165,8 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunReport> {
         bar: (opts.progress && std::io::stderr().is_terminal()).then(ProgressBar::hidden),
         dead_nodes_reaped: 0,
     };
-    session.publish_instruction(0)?;
+    let first = session.schedule.first(task.first_episode)?.1;
+    session.publish_instruction(&first.text)?;
     let mut supervisor = Supervisor::new(&opts.deployment, task.restart);
     let failure = match session.supervise(&mut supervisor, opts, &deployment) {
         Ok(failure) => failure,
@@ -219,7 +224,10 @@ fn proc_args(
         ProcessKind::EnvBridge => {
             push("--seed", task.seed.to_string());
             push("--episodes", task.episodes.to_string());
-            push("--first-episode", first_episode.to_string());
+            push(
+                "--first-episode",
+                first_episode.max(task.first_episode).to_string(),
+            );
             push("--rules", serde_json::to_string(&task.rules)?);
             push("--pacing", serde_json::to_string(&task.pacing)?);
             if task.record {
@@ -503,7 +511,7 @@ impl Session<'_> {
             *seg.start = *state;
             seg.started = true;
         }
-        let spec = &self.task.instructions[seg.index];
+        let spec = &seg.spec;
         let task = Task::from_instruction(&spec.text);
         if seg.success_step.is_none() && task.is_some_and(|t| t.succeeded(&seg.start, state)) {
             seg.success_step = Some(state.step - seg.start.step);
@@ -515,18 +523,18 @@ impl Session<'_> {
                     >= spec.count.unwrap_or(1)
             })
             || (spec.until_success && seg.success_step.is_some());
-        if switch && seg.index + 1 < self.task.instructions.len() {
-            let next = seg.index + 1;
+        if switch && let Some((index, spec)) = self.schedule.next(seg.index, &seg.spec)? {
             self.close_segment();
+            self.publish_instruction(&spec.text)?;
             if let Some(ep) = self.episode.as_mut() {
                 ep.segment = SegmentState {
-                    index: next,
+                    index,
+                    spec,
                     start: Box::new(*state),
                     started: true,
                     success_step: None,
                 };
             }
-            self.publish_instruction(next)?;
         }
         Ok(())
     }
@@ -571,6 +579,7 @@ impl Session<'_> {
     }
 
     fn start_episode(&mut self, state: &WorldState) -> anyhow::Result<()> {
+        let (index, spec) = self.schedule.first(state.episode)?;
         self.episode = Some(EpisodeState {
             result: EpisodeResult {
                 episode: state.episode,
@@ -594,7 +603,8 @@ impl Session<'_> {
             misses_at_start: self.env_misses,
             strip: Strip::default(),
             segment: SegmentState {
-                index: 0,
+                index,
+                spec: spec.clone(),
                 start: Box::new(*state),
                 started: true,
                 success_step: None,
@@ -615,9 +625,9 @@ impl Session<'_> {
             bar.reset_eta();
             bar.set_draw_target(indicatif::ProgressDrawTarget::stderr());
         }
-        if state.episode > 0 || !self.done.is_empty() {
+        if state.episode > self.task.first_episode || !self.done.is_empty() {
             // Every episode starts the schedule from its first instruction.
-            self.publish_instruction(0)?;
+            self.publish_instruction(&spec.text)?;
         }
         Ok(())
     }
@@ -630,7 +640,7 @@ impl Session<'_> {
             return;
         };
         let seg = &ep.segment;
-        let spec = &self.task.instructions[seg.index];
+        let spec = &seg.spec;
         let task = Task::from_instruction(&spec.text);
         ep.result.segments.push(Segment {
             instruction: spec.text.clone(),
@@ -682,8 +692,7 @@ impl Session<'_> {
         Ok(())
     }
 
-    fn publish_instruction(&mut self, index: usize) -> anyhow::Result<()> {
-        let text = self.task.instructions[index].text.clone();
+    fn publish_instruction(&mut self, text: &str) -> anyhow::Result<()> {
         let id = self.next_instruction_id;
         self.next_instruction_id += 1;
         let mut sample = self.ports.instructions.loan()?;
@@ -704,7 +713,7 @@ impl Session<'_> {
         let restarts: u32 = supervisor.restarts().iter().map(|(_, n)| n).sum();
         bar.set_message(format!(
             "{:?} | goals {} | misses {} | restarts {restarts}",
-            self.task.instructions[ep.segment.index].text,
+            ep.segment.spec.text,
             ep.result.goals,
             self.env_misses.saturating_sub(ep.misses_at_start),
         ));

@@ -32,7 +32,14 @@ pub struct TaskFile {
     #[serde(default)]
     pub imaginator: ImaginatorSpec,
     /// Instructions in order; the schedule restarts with every episode.
+    #[serde(default)]
     pub instructions: Vec<InstructionSpec>,
+    /// Instead of `instructions`: a random sequence of train phrasings.
+    #[serde(default)]
+    pub random_schedule: Option<RandomSchedule>,
+    /// Index of the first episode (a resumed collection skips the episodes it has).
+    #[serde(default)]
+    pub first_episode: u64,
     /// Restart policy of the supervised processes.
     #[serde(default)]
     pub restart: RestartPolicy,
@@ -149,6 +156,26 @@ pub struct InstructionSpec {
     pub until_success: bool,
 }
 
+/// A random instruction sequence: each instruction is a random train phrasing of a random
+/// event, in force until its task succeeds or `timeout` frames pass.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct RandomSchedule {
+    /// Events to draw from (default: every task the expert knows).
+    #[serde(default = "crate::schedule::expert_events")]
+    pub events: Vec<String>,
+    /// Frames before an unfinished instruction gives way.
+    #[serde(default = "timeout")]
+    pub timeout: u64,
+    /// Seed of the draws (mixed with the episode index).
+    #[serde(default)]
+    pub seed: u64,
+}
+
+fn timeout() -> u64 {
+    150
+}
+
 /// Restart policy of a supervised process (as dora's `restart_policy`).
 #[derive(Debug, Clone, Copy, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
@@ -203,9 +230,18 @@ impl TaskFile {
     /// Refuses what cannot run: invalid instructions, unknown processes.
     pub fn check(&self) -> anyhow::Result<()> {
         anyhow::ensure!(
-            !self.instructions.is_empty(),
-            "the task has no instructions"
+            !self.instructions.is_empty() || self.random_schedule.is_some(),
+            "the task has no instructions (and no random_schedule)"
         );
+        if let Some(random) = &self.random_schedule {
+            let phrasings = coi_policy::Phrasings::builtin()?;
+            for event in &random.events {
+                anyhow::ensure!(
+                    phrasings.of(event).is_some(),
+                    "random_schedule: event {event:?} has no phrasings"
+                );
+            }
+        }
         for (i, ins) in self.instructions.iter().enumerate() {
             coi_protocol::payload::Instruction::validate(ins.text.as_bytes())
                 .with_context(|| format!("instruction {} ({:?})", i + 1, ins.text))?;
