@@ -8,7 +8,7 @@ use coi_protocol::iceoryx2::prelude::*;
 use coi_protocol::iceoryx2::sample_mut::SampleMut;
 use coi_protocol::iceoryx2::waitset::WaitSetRunResult;
 use coi_protocol::payload::{
-    Action, FRAME_BYTES, Frame, NUM_ACTIONS, ProcessKind, ProcessState, WorldState,
+    Action, FRAME_BYTES, Frame, NUM_ACTIONS, ProcessKind, ProcessState, Tick, WorldState,
 };
 use coi_protocol::{
     Counters, Deployment, Heartbeat, InstructionInbox, PortError, Receiver, Role, Sender,
@@ -21,6 +21,10 @@ use crate::pacing::Pacing;
 use crate::rules::Rules;
 
 const NOOP: u8 = 0;
+/// How long a supervised env waits for the first instruction (the supervisor publishes it
+/// before it starts any process, so this only guards against a missing supervisor).
+const FIRST_INSTRUCTION_TIMEOUT: Duration = Duration::from_secs(30);
+const FIRST_INSTRUCTION_POLL: Duration = Duration::from_millis(20);
 
 /// Everything the loop needs to know.
 #[derive(Debug, Clone, Serialize, Deserialize)]
@@ -39,6 +43,9 @@ pub struct BridgeConfig {
     pub record_dir: Option<PathBuf>,
     /// Steps per chunk file.
     pub chunk_steps: usize,
+    /// Lockstep only: also wait (within the same deadline) for the supervisor's `Tick` of
+    /// each step, so instruction switches land on the same step in every run.
+    pub await_supervisor: bool,
 }
 
 /// Why the loop stopped early.
@@ -56,6 +63,9 @@ pub enum BridgeError {
     /// The WaitSet failed.
     #[error("waitset: {0}")]
     WaitSet(String),
+    /// `await_supervisor` and no instruction came.
+    #[error("no instruction from the supervisor within {0:?}")]
+    NoInstruction(Duration),
 }
 
 /// What a finished (or stopped) run did.
@@ -67,6 +77,8 @@ pub struct RunSummary {
     pub frames: u64,
     /// Frames whose action missed the deadline.
     pub misses: u64,
+    /// Steps that went on without the supervisor's tick (`await_supervisor` only).
+    pub missed_ticks: u64,
     /// True if a termination signal stopped the run.
     pub interrupted: bool,
 }
@@ -78,6 +90,7 @@ pub struct BridgePorts {
     frames: Sender<Frame>,
     states: Sender<WorldState>,
     actions: Receiver<Action>,
+    ticks: Receiver<Tick>,
     instructions: InstructionInbox,
     heartbeat: Heartbeat,
 }
@@ -90,6 +103,7 @@ impl BridgePorts {
             frames: deployment.sender(&node)?,
             states: deployment.sender(&node)?,
             actions: deployment.receiver(&node, 8)?,
+            ticks: deployment.receiver(&node, 8)?,
             instructions: InstructionInbox::new(deployment.receiver(&node, 4)?),
             heartbeat: Heartbeat::new(deployment.sender(&node)?, ProcessKind::EnvBridge),
             _node: node,
@@ -151,10 +165,17 @@ impl Loop<'_> {
         let _actions_guard = waitset
             .attach_notification(actions)
             .map_err(|e| BridgeError::WaitSet(format!("{e:?}")))?;
+        let _ticks_guard = waitset
+            .attach_notification(&self.ports.ticks)
+            .map_err(|e| BridgeError::WaitSet(format!("{e:?}")))?;
         let _instructions_guard = waitset
             .attach_notification(instructions)
             .map_err(|e| BridgeError::WaitSet(format!("{e:?}")))?;
         self.receive_instructions()?;
+        if self.config.await_supervisor && !self.await_first_instruction(&waitset)? {
+            self.summary.interrupted = true;
+            return Ok(());
+        }
         for episode in self.config.first_episode..self.config.episodes {
             self.episode = episode;
             if let Wake::Stop = self.run_episode(&waitset)? {
@@ -199,6 +220,7 @@ impl Loop<'_> {
         let mut noted = 0;
         loop {
             self.stamp(frame.payload_mut(), world.payload_mut(), flags, seed);
+            let rendered_under = self.instruction_id;
             pixels.copy_from_slice(&frame.payload_mut().pixels);
             *state = *world.payload_mut();
             self.send_frame(frame, world, flags)?;
@@ -211,12 +233,21 @@ impl Loop<'_> {
             }
             let end = flags & Frame::EPISODE_END != 0;
             let (action, missed, perturbed) = if end {
+                if self.config.await_supervisor
+                    && let Pacing::Lockstep { deadline_ms } = self.config.pacing
+                {
+                    // The next episode's first instruction comes before this tick.
+                    let deadline = Instant::now() + Duration::from_millis(deadline_ms);
+                    if self.await_answer(waitset, deadline, false)?.is_none() {
+                        return Ok(Wake::Stop);
+                    }
+                }
                 (None, false, false)
             } else {
                 let answer = match self.config.pacing {
                     Pacing::Lockstep { deadline_ms } => {
                         let deadline = Instant::now() + Duration::from_millis(deadline_ms);
-                        self.await_action(waitset, deadline)?
+                        self.await_answer(waitset, deadline, true)?
                     }
                     Pacing::RealTime { .. } => {
                         next_tick += self.config.pacing.period().unwrap_or_default();
@@ -237,7 +268,7 @@ impl Loop<'_> {
                     action,
                     missed,
                     perturbed,
-                    instruction_id: self.instruction_id,
+                    instruction_id: rendered_under,
                 })?;
             }
             let Some(action) = action else {
@@ -291,26 +322,37 @@ impl Loop<'_> {
         Ok(())
     }
 
-    /// Waits for the action answering the current frame. `Some(None)`: deadline passed;
-    /// `None`: termination requested.
-    fn await_action(
+    /// Waits for the action answering the current frame (unless `need_action` is false) and,
+    /// with `await_supervisor`, the supervisor's tick of it. `Some(None)`: no action by the deadline; `None`: termination
+    /// requested.
+    fn await_answer(
         &mut self,
         waitset: &WaitSet<ipc::Service>,
         deadline: Instant,
+        need_action: bool,
     ) -> Result<Option<Option<(u8, bool)>>, BridgeError> {
+        let mut action = None;
+        let mut ticked = !self.config.await_supervisor;
         loop {
             self.ports.actions.drain_events()?;
             while let Some(a) = self.ports.actions.receive()? {
                 if a.episode == self.episode && a.step == self.step {
-                    return Ok(Some(Some((
-                        sanitize(a.action),
-                        a.flags & Action::PERTURBED != 0,
-                    ))));
+                    action = Some((sanitize(a.action), a.flags & Action::PERTURBED != 0));
                 }
+            }
+            self.ports.ticks.drain_events()?;
+            while let Some(t) = self.ports.ticks.receive()? {
+                ticked |= (t.episode, t.step) >= (self.episode, self.step);
+            }
+            if ticked && (action.is_some() || !need_action) {
+                // The supervisor's instruction switch (sent before its tick) is in the inbox.
+                self.receive_instructions()?;
+                return Ok(Some(action));
             }
             let now = Instant::now();
             if now >= deadline {
-                return Ok(Some(None));
+                self.summary.missed_ticks += u64::from(!ticked);
+                return Ok(Some(action));
             }
             if !self.wait(waitset, deadline - now)? {
                 return Ok(None);
@@ -359,6 +401,26 @@ impl Loop<'_> {
             result,
             WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
         ))
+    }
+
+    /// Waits until the supervisor's first instruction is in, so that the first frame is
+    /// rendered under it in every run. False: termination requested.
+    fn await_first_instruction(
+        &mut self,
+        waitset: &WaitSet<ipc::Service>,
+    ) -> Result<bool, BridgeError> {
+        let deadline = Instant::now() + FIRST_INSTRUCTION_TIMEOUT;
+        while self.ports.instructions.current_id().is_none() {
+            let now = Instant::now();
+            if now >= deadline {
+                return Err(BridgeError::NoInstruction(FIRST_INSTRUCTION_TIMEOUT));
+            }
+            // History reaches a new subscriber without an event: poll, don't just wait.
+            if !self.wait(waitset, (deadline - now).min(FIRST_INSTRUCTION_POLL))? {
+                return Ok(false);
+            }
+        }
+        Ok(true)
     }
 
     fn receive_instructions(&mut self) -> Result<(), BridgeError> {

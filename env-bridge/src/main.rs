@@ -34,6 +34,9 @@ struct Args {
     /// Steps per recorded chunk file.
     #[arg(long, default_value_t = 64)]
     chunk_steps: usize,
+    /// Lockstep: also wait for the supervisor's tick of each step (deterministic schedules).
+    #[arg(long)]
+    await_supervisor: bool,
     /// Benchmark only: step Crafter N times in-process (no IPC, no recording), print steps/s
     /// as JSON and exit.
     #[arg(long)]
@@ -68,6 +71,7 @@ fn run() -> anyhow::Result<()> {
         pacing,
         record_dir: args.record_dir,
         chunk_steps: args.chunk_steps,
+        await_supervisor: args.await_supervisor,
     };
     let python = PythonEnv::locate().map_err(|detail| CrafterError::Missing { detail })?;
     let crafter = Crafter::open(&python, &config.rules).context("starting Crafter")?;
@@ -78,10 +82,11 @@ fn run() -> anyhow::Result<()> {
     let ports = BridgePorts::open(&deployment).context("opening the bridge's ports")?;
     let summary = coi_env_bridge::run(&ports, &crafter, &config).context("running episodes")?;
     eprintln!(
-        "env-bridge: {} episodes, {} frames, {} missed actions{}",
+        "env-bridge: {} episodes, {} frames, {} missed actions, {} missed ticks{}",
         summary.episodes,
         summary.frames,
         summary.misses,
+        summary.missed_ticks,
         if summary.interrupted {
             " (stopped by signal)"
         } else {

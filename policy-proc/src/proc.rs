@@ -129,9 +129,11 @@ pub fn run(
             st.heartbeat(ProcessState::Finished, "stopped by signal")?;
             return Ok(st.summary);
         }
-        st.receive_side_inputs()?;
         ports.frames.drain_events()?;
-        if let Some(frame) = ports.frames.latest()? {
+        let frame = ports.frames.latest()?;
+        // After taking the frame: the instruction it was rendered under is in the queue now.
+        st.receive_side_inputs()?;
+        if let Some(frame) = frame {
             st.act(&frame, policy, config, &waitset)?;
         }
         if ports.heartbeat.due() {
@@ -187,7 +189,8 @@ impl State<'_> {
             .iter()
             .find(|w| w.episode == frame.episode && w.step == frame.step)
             .map(|w| &**w);
-        let instruction = self.ports.instructions.current();
+        // The instruction the frame was rendered under, not a newer one that overtook it.
+        let instruction = self.ports.instructions.for_frame(frame.instruction_id);
         let obs = Observation {
             frame,
             world,

@@ -1,16 +1,21 @@
 //! The instruction in force, from a receiver that checks every sample it gets.
 
 use std::cell::{Cell, RefCell};
+use std::collections::VecDeque;
 
 use crate::payload::Instruction;
 use crate::ports::{PortError, Receiver};
 
-/// Keeps the newest valid instruction; invalid ones are refused and reported. Interior
+/// Instructions kept for lookup by id, so that a frame can be paired with the instruction it
+/// was rendered under even when a newer one has arrived since.
+const RECENT: usize = 16;
+
+/// Keeps the newest valid instructions; invalid ones are refused and reported. Interior
 /// mutability: the inbox sits among ports that a WaitSet borrows for the whole loop.
 #[derive(Debug)]
 pub struct InstructionInbox {
     receiver: Receiver<Instruction>,
-    current: RefCell<Option<(u32, String)>>,
+    recent: RefCell<VecDeque<(u32, String)>>,
     refused: Cell<u64>,
 }
 
@@ -19,7 +24,7 @@ impl InstructionInbox {
     pub fn new(receiver: Receiver<Instruction>) -> Self {
         Self {
             receiver,
-            current: RefCell::new(None),
+            recent: RefCell::new(VecDeque::new()),
             refused: Cell::new(0),
         }
     }
@@ -36,7 +41,13 @@ impl InstructionInbox {
         let mut refusals = Vec::new();
         while let Some(ins) = self.receiver.receive()? {
             match ins.text() {
-                Ok(text) => *self.current.borrow_mut() = Some((ins.id, text.to_string())),
+                Ok(text) => {
+                    let mut recent = self.recent.borrow_mut();
+                    if recent.len() == RECENT {
+                        recent.pop_front();
+                    }
+                    recent.push_back((ins.id, text.to_string()));
+                }
                 Err(e) => {
                     self.refused.set(self.refused.get() + 1);
                     refusals.push(format!("refused instruction {}: {e}", ins.id));
@@ -46,14 +57,26 @@ impl InstructionInbox {
         Ok(refusals)
     }
 
-    /// The instruction in force: (id, text).
+    /// The newest instruction: (id, text).
     pub fn current(&self) -> Option<(u32, String)> {
-        self.current.borrow().clone()
+        self.recent.borrow().back().cloned()
     }
 
-    /// Id of the instruction in force.
+    /// Id of the newest instruction.
     pub fn current_id(&self) -> Option<u32> {
-        self.current.borrow().as_ref().map(|(id, _)| *id)
+        self.recent.borrow().back().map(|(id, _)| *id)
+    }
+
+    /// The instruction a frame was rendered under (`Frame::instruction_id`), if it is among
+    /// the recent ones; else the newest (the env may not have had any yet).
+    pub fn for_frame(&self, instruction_id: u32) -> Option<(u32, String)> {
+        let recent = self.recent.borrow();
+        recent
+            .iter()
+            .rev()
+            .find(|(id, _)| *id == instruction_id)
+            .or(recent.back())
+            .cloned()
     }
 
     /// How many samples were refused so far.

@@ -9,7 +9,7 @@ use core::fmt::Debug;
 
 use iceoryx2::prelude::*;
 
-use crate::payload::{Action, Frame, Goal, Imagination, Instruction, Status, WorldState};
+use crate::payload::{Action, Frame, Goal, Imagination, Instruction, Status, Tick, WorldState};
 
 /// A payload type with its service name and sizing.
 pub trait Topic: Debug + ZeroCopySend + PlacementDefault + 'static {
@@ -61,4 +61,9 @@ impl Topic for Status {
     const SERVICE: &'static str = "status";
     const MAX_BUFFER: usize = 16;
     const MAX_PUBLISHERS: usize = 8;
+}
+
+impl Topic for Tick {
+    const SERVICE: &'static str = "tick";
+    const MAX_BUFFER: usize = 8;
 }

@@ -14,7 +14,7 @@ use coi_protocol::iceoryx2::prelude::*;
 use coi_protocol::iceoryx2::waitset::{WaitSetAttachmentError, WaitSetRunResult};
 use coi_protocol::payload::{
     Action, FRAME_BYTES, Frame, Goal, Imagination, Instruction, NO_GOAL, ProcessKind, ProcessState,
-    Status, WorldState,
+    Status, Tick, WorldState,
 };
 use coi_protocol::{Deployment, Receiver, Role, Sender};
 use indicatif::{ProgressBar, ProgressStyle};
@@ -72,6 +72,7 @@ pub struct RunReport {
 struct Ports {
     _node: Node<ipc::Service>,
     instructions: Sender<Instruction>,
+    ticks: Sender<Tick>,
     status: Receiver<Status>,
     frames: Receiver<Frame>,
     states: Receiver<WorldState>,
@@ -85,6 +86,7 @@ impl Ports {
         let node = deployment.node(Role::Supervisor)?;
         Ok(Self {
             instructions: deployment.sender(&node)?,
+            ticks: deployment.sender(&node)?,
             status: deployment.receiver(&node, 16)?,
             frames: deployment.receiver(&node, 4)?,
             states: deployment.receiver(&node, 4)?,
@@ -131,6 +133,8 @@ struct Session<'a> {
     refusals: Vec<String>,
     bar: Option<ProgressBar>,
     dead_nodes_reaped: usize,
+    /// Episode whose first instruction was already published ahead of its first frame.
+    first_published_for: Option<u64>,
 }
 
 /// Runs a task to the end (all episodes) and returns the report.
@@ -164,6 +168,7 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunReport> {
         refusals: Vec::new(),
         bar: (opts.progress && std::io::stderr().is_terminal()).then(ProgressBar::hidden),
         dead_nodes_reaped: 0,
+        first_published_for: None,
     };
     let first = session.schedule.first(task.first_episode)?.1;
     session.publish_instruction(&first.text)?;
@@ -235,6 +240,9 @@ fn proc_args(
                     "--record-dir",
                     run_dir.join("episodes").display().to_string(),
                 );
+            }
+            if task.sync_schedule {
+                args.push("--await-supervisor".into());
             }
         }
         ProcessKind::Policy => {
@@ -429,6 +437,11 @@ impl Session<'_> {
             self.on_state(&state, supervisor)?;
         }
         while let Some(frame) = self.ports.frames.receive()? {
+            // The env sends a step's state before its frame: handle any state that arrived
+            // meanwhile first, so the frame's tick follows its state's instruction switch.
+            while let Some(state) = self.ports.states.receive()? {
+                self.on_state(&state, supervisor)?;
+            }
             self.on_frame(&frame)?;
         }
         while let Some(im) = self.ports.imaginations.receive()? {
@@ -552,6 +565,17 @@ impl Session<'_> {
 
     fn on_frame(&mut self, frame: &Frame) -> anyhow::Result<()> {
         self.frames_seen += 1;
+        self.record_frame(frame)?;
+        if self.task.sync_schedule {
+            self.ports.ticks.send_with(|t| {
+                t.episode = frame.episode;
+                t.step = frame.step;
+            })?;
+        }
+        Ok(())
+    }
+
+    fn record_frame(&mut self, frame: &Frame) -> anyhow::Result<()> {
         let every = self.task.strip_every.max(1);
         let imagination = self.imagination.as_deref();
         let Some(ep) = self
@@ -574,6 +598,13 @@ impl Session<'_> {
         if frame.is_end() {
             ep.result.died = frame.flags & Frame::PLAYER_DIED != 0;
             self.finish_episode()?;
+            let next = frame.episode + 1;
+            if next < self.task.episodes {
+                // The next episode's first instruction goes out before its first frame.
+                let (_, spec) = self.schedule.first(next)?;
+                self.publish_instruction(&spec.text)?;
+                self.first_published_for = Some(next);
+            }
         }
         Ok(())
     }
@@ -625,7 +656,9 @@ impl Session<'_> {
             bar.reset_eta();
             bar.set_draw_target(indicatif::ProgressDrawTarget::stderr());
         }
-        if state.episode > self.task.first_episode || !self.done.is_empty() {
+        if (state.episode > self.task.first_episode || !self.done.is_empty())
+            && self.first_published_for != Some(state.episode)
+        {
             // Every episode starts the schedule from its first instruction.
             self.publish_instruction(&spec.text)?;
         }

@@ -7,6 +7,7 @@
 
 use std::ffi::OsString;
 use std::fs::{File, OpenOptions};
+use std::os::unix::process::CommandExt;
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
@@ -269,7 +270,19 @@ fn spawn(deployment: &str, p: &Supervised) -> anyhow::Result<Child> {
         .open(&p.log)
         .with_context(|| format!("opening log {}", p.log.display()))?;
     let err: File = log.try_clone().context("duplicating a log handle")?;
-    Command::new(&p.program)
+    let mut command = Command::new(&p.program);
+    // SAFETY: prctl(2) only, async-signal-safe, between fork and exec. A child must not
+    // outlive the thread that supervises it (a killed `coi` would leave it acting).
+    unsafe {
+        command.pre_exec(|| {
+            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL) == 0 {
+                Ok(())
+            } else {
+                Err(std::io::Error::last_os_error())
+            }
+        });
+    }
+    command
         .args(&p.args)
         .env(coi_protocol::DEPLOYMENT_ENV, deployment)
         .stdin(Stdio::null())

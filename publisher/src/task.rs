@@ -40,6 +40,10 @@ pub struct TaskFile {
     /// Index of the first episode (a resumed collection skips the episodes it has).
     #[serde(default)]
     pub first_episode: u64,
+    /// Lockstep only: env-bridge waits each step until the supervisor has handled it, so that
+    /// instruction switches land on the same step and a run repeats exactly (data collection).
+    #[serde(default)]
+    pub sync_schedule: bool,
     /// Restart policy of the supervised processes.
     #[serde(default)]
     pub restart: RestartPolicy,

@@ -1,13 +1,14 @@
-//! A random instruction schedule: train phrasings only, switching on success or timeout,
-//! the same sequence for the same seed.
+//! A random instruction schedule: train phrasings only, switching on success or timeout;
+//! with `sync_schedule` the same seed repeats the whole run exactly.
 
 use coi_policy::Phrasings;
 use coi_recording::Episode;
-use coi_tests::{deployment, pipeline_lock, run_task};
+use coi_tests::{Run, deployment, pipeline_lock, run_task};
 
 const TASK: &str = r#"name = "random-schedule"
 seed = 1020
 episodes = 2
+sync_schedule = true
 [rules]
 peaceful = true
 survival_loss = false
@@ -15,6 +16,7 @@ constant_daylight = true
 episode_length = 400
 [policy]
 kind = "expert"
+perturb = 0.1
 [imaginator]
 enabled = false
 [random_schedule]
@@ -22,34 +24,37 @@ timeout = 60
 seed = 5
 "#;
 
-fn segments(run: &coi_tests::Run, episode: usize) -> Vec<(String, bool)> {
+/// (instruction, succeeded) per segment of an episode.
+fn segments(run: &Run, episode: usize) -> Vec<(String, bool)> {
     run.episode(episode)["segments"]
         .as_array()
         .expect("segments")
         .iter()
         .map(|s| {
-            (
-                s["instruction"].as_str().expect("text").to_string(),
-                s["steps_to_success"].is_u64(),
-            )
+            let text = s["instruction"].as_str().expect("text").to_string();
+            (text, s["steps_to_success"].is_u64())
         })
         .collect()
 }
 
 #[test]
-fn a_random_schedule_uses_train_phrasings_and_repeats_for_a_seed() {
+fn a_random_schedule_uses_train_phrasings_and_repeats_exactly_for_a_seed() {
     let _lock = pipeline_lock();
     let phrasings = Phrasings::builtin().expect("phrasings");
-    let mut sequences = Vec::new();
+    let mut schedules = Vec::new();
+    let mut recordings = Vec::new();
     for i in 0..2 {
         let dir = tempfile::tempdir().expect("tempdir");
         let run = run_task(dir.path(), TASK, &deployment(&format!("sched{i}")));
         assert!(run.output.status.success(), "{}", run.stderr());
-        let mut per_run = Vec::new();
-        for episode in 0..2 {
-            let segs = segments(&run, episode);
+        let per_episode: Vec<_> = (0..2).map(|e| segments(&run, e)).collect();
+        for segs in &per_episode {
             assert!(segs.len() >= 4, "too few switches: {segs:?}");
-            for (text, _) in &segs {
+            assert!(
+                segs.iter().filter(|s| s.1).count() >= 3,
+                "few successes: {segs:?}"
+            );
+            for (text, _) in segs {
                 assert!(
                     phrasings.event_of(text).is_some(),
                     "{text:?} is no phrasing"
@@ -65,36 +70,37 @@ fn a_random_schedule_uses_train_phrasings_and_repeats_for_a_seed() {
                     phrasings.event_of(&pair[1].0)
                 );
             }
-            assert!(
-                segs.iter().filter(|s| s.1).count() >= 3,
-                "few successes: {segs:?}"
-            );
-            per_run.push(segs);
         }
         assert_ne!(
-            per_run[0], per_run[1],
+            per_episode[0], per_episode[1],
             "two episodes drew the same sequence"
         );
+        let mut recorded = Vec::new();
+        assert_eq!(run.recordings().len(), 2, "both episodes recorded");
         for dir in run.recordings() {
-            let meta = Episode::load(&dir).expect("recording").meta;
+            let rec = Episode::load(&dir).expect("recording");
             assert!(
-                meta.instructions
+                rec.meta
+                    .instructions
                     .values()
                     .all(|t| !phrasings.is_held_out(t))
             );
+            assert_eq!(rec.action_missed.sum(), 0);
+            assert!(
+                rec.perturbed.iter().any(|&p| p == 1),
+                "no perturbed step recorded"
+            );
+            recorded.push((rec.frame, rec.action, rec.perturbed, rec.instruction_id));
         }
-        sequences.push(per_run);
+        schedules.push(per_episode);
+        recordings.push(recorded);
     }
-    // The draws repeat for a seed. (When each switch happens depends on when the supervisor
-    // sees the success, so the lengths of the sequences may differ.)
-    for episode in 0..2 {
-        let (a, b) = (&sequences[0][episode], &sequences[1][episode]);
-        let n = a.len().min(b.len());
-        let texts = |s: &[(String, bool)]| s.iter().map(|x| x.0.clone()).collect::<Vec<_>>();
-        assert_eq!(
-            texts(&a[..n]),
-            texts(&b[..n]),
-            "the same seed must draw the same instructions"
-        );
-    }
+    assert_eq!(
+        schedules[0], schedules[1],
+        "the same seed must repeat the schedule"
+    );
+    assert!(
+        recordings[0] == recordings[1],
+        "the same seed must record the same episodes"
+    );
 }

@@ -13,6 +13,7 @@ mod goal;
 mod imagination;
 mod instruction;
 mod status;
+mod tick;
 mod world_state;
 
 pub use action::{Action, ActionSource, NO_GOAL, NUM_ACTIONS};
@@ -21,4 +22,5 @@ pub use goal::{GOAL_MAX_DIM, Goal, GoalProducer};
 pub use imagination::Imagination;
 pub use instruction::{INSTRUCTION_MAX_BYTES, Instruction, InstructionError};
 pub use status::{ProcessKind, ProcessState, STATUS_MESSAGE_BYTES, Status};
+pub use tick::Tick;
 pub use world_state::{ACHIEVEMENTS, INVENTORY_ITEMS, SEMANTIC_SIZE, WorldState, semantic};
