@@ -87,6 +87,9 @@ fn acting_rate(config: BenchConfig, bin_dir: &Path) -> anyhow::Result<()> {
                 deployment: format!("bench{}-{delay_ms}-{sync}", std::process::id()),
                 bin_dir: bin_dir.to_path_buf(),
                 progress: false,
+                run_dir: None,
+                frame_counter: None,
+                log_episodes: true,
             })?;
             if let Some(failure) = &report.failure {
                 anyhow::bail!("benchmark run failed: {failure}");

@@ -47,6 +47,9 @@ text = "{}"
             deployment: format!("table{}", std::process::id()),
             bin_dir: bin_dir.to_path_buf(),
             progress: false,
+            run_dir: None,
+            frame_counter: None,
+            log_episodes: true,
         })?;
         if let Some(failure) = report.failure {
             anyhow::bail!("{}: {failure}", task.instruction());

@@ -1,6 +1,8 @@
 //! `coi`: the one command of a coi deployment.
 
 mod bench;
+mod collect;
+mod data;
 mod expert_table;
 mod results;
 mod schedule;
@@ -14,6 +16,7 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use clap::{Parser, Subcommand};
+use coi_dataset::{DriftConfig, Split, Variant};
 
 /// Chain-of-Imagination agents as separate processes over iceoryx2 shared memory.
 #[derive(Debug, Parser)]
@@ -78,6 +81,66 @@ enum Command {
         #[arg(long)]
         socket: PathBuf,
     },
+    /// Record expert play for training (resumable: run it again to continue).
+    Collect {
+        /// Dataset folder.
+        #[arg(long, default_value = "data/play")]
+        out: PathBuf,
+        /// A TOML file of collection settings (fields of the collection config; see
+        /// docs/data.md); flags below override it.
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// At least this many frames.
+        #[arg(long)]
+        frames: Option<u64>,
+        /// At least this many world seeds (one episode each).
+        #[arg(long)]
+        min_seeds: Option<u64>,
+        /// Steps per episode.
+        #[arg(long)]
+        episode_length: Option<u32>,
+        /// Episodes per block (one session).
+        #[arg(long)]
+        block_episodes: Option<u64>,
+        /// Master seed.
+        #[arg(long)]
+        master_seed: Option<u64>,
+        /// Share of perturbed steps.
+        #[arg(long)]
+        perturb: Option<f64>,
+        /// Sessions in parallel (default: one per core).
+        #[arg(long)]
+        jobs: Option<usize>,
+    },
+    /// Goal Drift Collection: index events and build the triplets of every variant.
+    Drift {
+        /// Dataset folder.
+        #[arg(long, default_value = "data/play")]
+        data: PathBuf,
+        /// Smallest drift (steps).
+        #[arg(long, default_value_t = DriftConfig::default().k_min)]
+        k_min: u32,
+        /// Largest drift (steps).
+        #[arg(long, default_value_t = DriftConfig::default().k_max)]
+        k_max: u32,
+        /// Backward drifts per event.
+        #[arg(long, default_value_t = DriftConfig::default().backward)]
+        backward: u32,
+        /// Drift of the fixed-timestep ablation.
+        #[arg(long, default_value_t = DriftConfig::default().fixed_k)]
+        fixed_k: u32,
+        /// Seed of the k draws.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Threads (default: one per core).
+        #[arg(long)]
+        jobs: Option<usize>,
+    },
+    /// Look at a dataset.
+    Data {
+        #[command(subcommand)]
+        command: DataCommand,
+    },
     /// Publish one instruction into a running deployment.
     Instruct {
         /// Deployment name.
@@ -89,6 +152,44 @@ enum Command {
         /// The text (1..=256 bytes of UTF-8).
         text: OsString,
     },
+}
+
+#[derive(Debug, Subcommand)]
+enum DataCommand {
+    /// Frames, episodes, events per kind, triplets per variant, k distribution, disk size.
+    Stats {
+        /// Dataset folder.
+        #[arg(long, default_value = "data/play")]
+        data: PathBuf,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// A contact sheet of random triplets (observation | sub-goal, instruction, k) as PNG.
+    Sheet {
+        /// Dataset folder.
+        #[arg(long, default_value = "data/play")]
+        data: PathBuf,
+        /// Triplets on the sheet.
+        #[arg(long, default_value_t = 24)]
+        count: usize,
+        /// goal_drift, backward_only, forward_only or backward_once_fixed.
+        #[arg(long, default_value = "goal_drift")]
+        variant: String,
+        /// train, validation or test.
+        #[arg(long, default_value = "train")]
+        split: String,
+        /// Seed of the draw.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Output file (default: <data>/sheets/<variant>-<split>-seed<seed>.png).
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+}
+
+fn cores() -> usize {
+    std::thread::available_parallelism().map_or(1, usize::from)
 }
 
 fn main() -> ExitCode {
@@ -135,6 +236,107 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             expert_table::expert_table(seeds, first_seed, steps, &bin_dir()?)?;
             Ok(ExitCode::SUCCESS)
         }
+        Command::Collect {
+            out,
+            config,
+            frames,
+            min_seeds,
+            episode_length,
+            block_episodes,
+            master_seed,
+            perturb,
+            jobs,
+        } => {
+            let mut cfg = match config {
+                Some(path) => {
+                    let text = std::fs::read_to_string(&path)
+                        .with_context(|| format!("reading {}", path.display()))?;
+                    toml::from_str(&text).with_context(|| format!("parsing {}", path.display()))?
+                }
+                None => collect::CollectConfig::default(),
+            };
+            cfg.frames = frames.unwrap_or(cfg.frames);
+            cfg.min_seeds = min_seeds.unwrap_or(cfg.min_seeds);
+            cfg.episode_length = episode_length.unwrap_or(cfg.episode_length);
+            cfg.block_episodes = block_episodes.unwrap_or(cfg.block_episodes);
+            cfg.master_seed = master_seed.unwrap_or(cfg.master_seed);
+            cfg.perturb = perturb.unwrap_or(cfg.perturb);
+            let summary = collect::collect(&collect::CollectOptions {
+                out: out.clone(),
+                config: cfg,
+                jobs: jobs.unwrap_or_else(cores),
+                bin_dir: bin_dir()?,
+            })?;
+            eprintln!(
+                "collect: {} frames, {} episodes ({} died) in {} blocks; this run: {} blocks in {:.0} s, {:.0} frames/s; {:.1} MB in {}",
+                summary.frames,
+                summary.episodes,
+                summary.died,
+                summary.blocks,
+                summary.blocks_run,
+                summary.wall_s,
+                summary.frames_per_s,
+                summary.disk_bytes as f64 / 1e6,
+                out.display()
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Drift {
+            data: root,
+            k_min,
+            k_max,
+            backward,
+            fixed_k,
+            seed,
+            jobs,
+        } => {
+            let cfg = DriftConfig {
+                k_min,
+                k_max,
+                backward,
+                fixed_k,
+                seed,
+            };
+            data::drift(&root, &cfg, jobs.unwrap_or_else(cores))?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Data { command } => {
+            match command {
+                DataCommand::Stats { data: root, json } => {
+                    let stats = data::stats(&root)?;
+                    if json {
+                        println!("{}", serde_json::to_string_pretty(&stats)?);
+                    } else {
+                        data::print_stats(&stats);
+                    }
+                }
+                DataCommand::Sheet {
+                    data: root,
+                    count,
+                    variant,
+                    split,
+                    seed,
+                    out,
+                } => {
+                    let variant = Variant::from_name(&variant)
+                        .with_context(|| format!("no variant {variant:?}"))?;
+                    let split = Split::ALL
+                        .into_iter()
+                        .find(|s| s.name() == split)
+                        .with_context(|| format!("no split {split:?}"))?;
+                    let path = data::sheet(&data::SheetOptions {
+                        root,
+                        count,
+                        variant,
+                        split,
+                        seed,
+                        out,
+                    })?;
+                    eprintln!("sheet: {}", path.display());
+                }
+            }
+            Ok(ExitCode::SUCCESS)
+        }
         Command::BenchPeer {
             transport,
             deployment,
@@ -160,6 +362,9 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 deployment,
                 bin_dir,
                 progress: !quiet,
+                run_dir: None,
+                frame_counter: None,
+                log_episodes: true,
             })?;
             eprintln!(
                 "coi: {} episodes in {:.1} s ({:.0} frames/s); results in {}",

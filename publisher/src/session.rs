@@ -5,6 +5,8 @@ use std::collections::BTreeSet;
 use std::ffi::OsString;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
@@ -42,6 +44,12 @@ pub struct RunOptions {
     pub bin_dir: PathBuf,
     /// Show a live progress bar (on a terminal).
     pub progress: bool,
+    /// The run folder itself (default: `<out_dir>/<name>-<time>`).
+    pub run_dir: Option<PathBuf>,
+    /// Counts every frame the run sees (for a caller's own progress display).
+    pub frame_counter: Option<Arc<AtomicU64>>,
+    /// Print a line per finished episode.
+    pub log_episodes: bool,
 }
 
 /// What a run produced.
@@ -133,6 +141,8 @@ struct Session<'a> {
     refusals: Vec<String>,
     bar: Option<ProgressBar>,
     dead_nodes_reaped: usize,
+    frame_counter: Option<Arc<AtomicU64>>,
+    log_episodes: bool,
     /// Episode whose first instruction was already published ahead of its first frame.
     first_published_for: Option<u64>,
 }
@@ -144,7 +154,10 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunReport> {
     let stamp = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
         .map_or(0, |d| d.as_millis());
-    let run_dir = opts.out_dir.join(format!("{}-{stamp}", task.name));
+    let run_dir = opts
+        .run_dir
+        .clone()
+        .unwrap_or_else(|| opts.out_dir.join(format!("{}-{stamp}", task.name)));
     for sub in ["logs", "results", "episodes"] {
         std::fs::create_dir_all(run_dir.join(sub))
             .with_context(|| format!("creating {}", run_dir.display()))?;
@@ -169,6 +182,8 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunReport> {
         bar: (opts.progress && std::io::stderr().is_terminal()).then(ProgressBar::hidden),
         dead_nodes_reaped: 0,
         first_published_for: None,
+        frame_counter: opts.frame_counter.clone(),
+        log_episodes: opts.log_episodes,
     };
     let first = session.schedule.first(task.first_episode)?.1;
     session.publish_instruction(&first.text)?;
@@ -565,6 +580,9 @@ impl Session<'_> {
 
     fn on_frame(&mut self, frame: &Frame) -> anyhow::Result<()> {
         self.frames_seen += 1;
+        if let Some(counter) = &self.frame_counter {
+            counter.fetch_add(1, Ordering::Relaxed);
+        }
         self.record_frame(frame)?;
         if self.task.sync_schedule {
             self.ports.ticks.send_with(|t| {
@@ -710,6 +728,10 @@ impl Session<'_> {
                 None => format!("{:?} not done", s.instruction),
             })
             .collect();
+        if !self.log_episodes {
+            self.done.push(ep.result);
+            return Ok(());
+        }
         self.println(&format!(
             "episode {} seed {}: {} steps, {} goals, {} missed actions, {} restarts{} | {}",
             r.episode,

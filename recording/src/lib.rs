@@ -19,7 +19,9 @@ mod meta;
 mod reader;
 mod writer;
 
-pub use events::{EVENT_NAMES, Event, detect_events};
+pub use events::{
+    EVENT_NAMES, EXPLORE, EXPLORE_MILESTONE, Event, detect_events, explore_kind, explore_milestones,
+};
 pub use meta::{EpisodeMeta, META_FILE};
 pub use reader::{Episode, ReadError, list_episodes};
 pub use writer::{EpisodeWriter, StepRow, WriteError};

@@ -102,6 +102,16 @@ impl Episode {
     /// Reads the episode in `dir`: its metadata and every chunk file present (a chunk may be
     /// on disk before the metadata that counts it).
     pub fn load(dir: &Path) -> Result<Self, ReadError> {
+        Self::load_with(dir, true)
+    }
+
+    /// As [`Episode::load`] but without `frame` and `semantic` (left with 0 rows): for
+    /// indexing, which needs only the small per-step arrays and the events.
+    pub fn load_without_images(dir: &Path) -> Result<Self, ReadError> {
+        Self::load_with(dir, false)
+    }
+
+    fn load_with(dir: &Path, images: bool) -> Result<Self, ReadError> {
         let meta_path = dir.join(META_FILE);
         let text = std::fs::read(&meta_path).map_err(|source| ReadError::Io {
             path: meta_path.clone(),
@@ -130,7 +140,7 @@ impl Episode {
                 }
                 break;
             }
-            let arrays = read_chunk(&path)?;
+            let arrays = read_chunk(&path, images)?;
             let first = arrays.step.first().copied();
             if first != Some(next_step) {
                 return Err(ReadError::Chunk {
@@ -213,7 +223,7 @@ fn cat<A: Clone, D: Dimension + ndarray::RemoveAxis>(
     concatenate(Axis(0), &parts).unwrap_or_else(|_| unreachable!("shapes checked on read"))
 }
 
-fn read_chunk(path: &Path) -> Result<ChunkArrays, ReadError> {
+fn read_chunk(path: &Path, images: bool) -> Result<ChunkArrays, ReadError> {
     let bad = |detail: String| ReadError::Chunk {
         path: path.to_path_buf(),
         detail,
@@ -231,7 +241,11 @@ fn read_chunk(path: &Path) -> Result<ChunkArrays, ReadError> {
     }
     let arrays = ChunkArrays {
         step: get(&mut npz, "step").map_err(bad)?,
-        frame: get(&mut npz, "frame").map_err(bad)?,
+        frame: if images {
+            get(&mut npz, "frame").map_err(bad)?
+        } else {
+            Array4::zeros((0, 64, 64, 3))
+        },
         action: get(&mut npz, "action").map_err(bad)?,
         action_missed: get(&mut npz, "action_missed").map_err(bad)?,
         perturbed: get(&mut npz, "perturbed").map_err(bad)?,
@@ -242,12 +256,16 @@ fn read_chunk(path: &Path) -> Result<ChunkArrays, ReadError> {
         daylight: get(&mut npz, "daylight").map_err(bad)?,
         inventory: get(&mut npz, "inventory").map_err(bad)?,
         achievements: get(&mut npz, "achievements").map_err(bad)?,
-        semantic: get(&mut npz, "semantic").map_err(bad)?,
+        semantic: if images {
+            get(&mut npz, "semantic").map_err(bad)?
+        } else {
+            Array3::zeros((0, 64, 64))
+        },
         event_step: get(&mut npz, "event_step").map_err(bad)?,
         event_kind: get(&mut npz, "event_kind").map_err(bad)?,
         event_amount: get(&mut npz, "event_amount").map_err(bad)?,
     };
-    check_chunk(&arrays).map_err(bad)?;
+    check_chunk(&arrays, images).map_err(bad)?;
     Ok(arrays)
 }
 
@@ -255,13 +273,18 @@ fn rows<S: Data, D: Dimension>(a: &ArrayBase<S, D>) -> usize {
     a.shape()[0]
 }
 
-fn check_chunk(c: &ChunkArrays) -> Result<(), String> {
+fn check_chunk(c: &ChunkArrays, images: bool) -> Result<(), String> {
     let n = c.step.len();
+    let image_rows = if images { n } else { 0 };
     if n == 0 {
         return Err("no steps".into());
     }
     let per_step = [
-        ("frame", rows(&c.frame), c.frame.shape() == [n, 64, 64, 3]),
+        (
+            "frame",
+            rows(&c.frame) + n - image_rows,
+            c.frame.shape()[1..] == [64, 64, 3],
+        ),
         ("action", rows(&c.action), true),
         ("action_missed", rows(&c.action_missed), true),
         ("perturbed", rows(&c.perturbed), true),
@@ -286,7 +309,7 @@ fn check_chunk(c: &ChunkArrays) -> Result<(), String> {
         ),
         (
             "semantic",
-            rows(&c.semantic),
+            rows(&c.semantic) + n - image_rows,
             c.semantic.shape()[1..] == [64, 64],
         ),
     ];

@@ -1,0 +1,22 @@
+//! The play dataset every model of coi trains on.
+//!
+//! `coi collect` records expert play (see [`layout`] for the folders); `coi drift` indexes it:
+//! events per step (recorded counters plus the derived `explore`), Goal Drift triplets
+//! ([`drift`], the paper's Algorithm 1 and its ablations) and the episode list with splits
+//! ([`seeds`]). Triplets and hindsight pairs ([`hindsight`]) are indices into the recorded
+//! episodes; no frame is copied. [`Dataset`] reads it all back; the Python package
+//! `training/coi_training` reads the same files.
+
+pub mod drift;
+pub mod hindsight;
+pub mod index;
+pub mod layout;
+mod reader;
+pub mod seeds;
+
+pub use drift::{DriftConfig, Triplet, Variant};
+pub use hindsight::{HindsightConfig, HindsightPair};
+pub use index::{EpisodeEntry, IndexError};
+pub use layout::DataDir;
+pub use reader::{Batch, Dataset, FrameStore};
+pub use seeds::{EVALUATION_SEEDS, Split, SplitShares};
