@@ -3,7 +3,8 @@
 #   ./setup.sh            install + build + one episode (tasks/expert-wood.toml)
 #   ./setup.sh --no-run   install + build only (used by ./test.sh)
 # What it installs: libclang (iceoryx2's bindgen needs it) through apt when absent, and a
-# local Python venv .venv with the pinned packages of requirements.txt (crafter + numba).
+# local Python venv .venv with the pinned packages of requirements.txt (crafter + numba), with
+# the training package on its path.
 set -euo pipefail
 cd "$(dirname "$0")"
 
@@ -34,6 +35,11 @@ if ! .venv/bin/python -c 'import crafter, numba' 2>/dev/null \
   say "installing Python packages into .venv"
   .venv/bin/pip install --quiet --disable-pip-version-check -r requirements.txt
 fi
+
+# The training package (training/coi_training) is importable from the venv without a build
+# step: a .pth file puts its folder on the venv's path.
+site=$(.venv/bin/python -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')
+echo "$PWD/training" > "$site/coi_training.pth"
 
 say "building coi (release)"
 cargo build --release --bins --quiet
