@@ -362,11 +362,12 @@ fn run_blocks(
     bar.set_position(done_frames);
     bar.reset_eta();
     let finished = AtomicU64::new(0);
+    let started = Instant::now();
     std::thread::scope(|scope| {
         let workers: Vec<_> = (0..opts.jobs.max(1).min(todo.len()))
             .map(|worker| {
                 let (queue, failure, stop, counter) = (&queue, &failure, &stop, &counter);
-                let (bar, finished) = (&bar, &finished);
+                let (bar, finished, started) = (&bar, &finished, &started);
                 scope.spawn(move || {
                     while !stop.load(Ordering::Relaxed) {
                         let Some(block) = queue.lock().pop_front() else {
@@ -378,7 +379,16 @@ fn run_blocks(
                                 if terminal {
                                     bar.set_message(format!("{n}/{} blocks", todo.len()));
                                 } else {
-                                    eprintln!("collect: {}", describe(&done));
+                                    // No terminal (CI, a log file): one line per block.
+                                    let frames = counter.load(Ordering::Relaxed);
+                                    let rate = frames as f64 / started.elapsed().as_secs_f64();
+                                    let left = planned.saturating_sub(done_frames + frames);
+                                    eprintln!(
+                                        "collect: {} | {n}/{} blocks, {rate:.0} frames/s, ETA {:.0} s",
+                                        describe(&done),
+                                        todo.len(),
+                                        left as f64 / rate.max(1e-9)
+                                    );
                                 }
                             }
                             Err(e) => {
