@@ -12,6 +12,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::drift::{DriftConfig, Dropped, Triplet, Variant, drift_episode};
 use crate::layout::DataDir;
+use crate::parallel::par_map;
 use crate::seeds::Split;
 
 /// Why the index could not be built or read. Every variant names the file.
@@ -125,7 +126,7 @@ pub fn build(data: &DataDir, cfg: &DriftConfig, jobs: usize) -> Result<DriftRepo
         .map(|i| i as u8)
         .collect();
     let dirs = list_episodes(&data.blocks());
-    let loaded = load_all(&dirs, jobs.max(1));
+    let loaded = par_map(&dirs, jobs, |d| Episode::load_without_images(d));
     let mut entries = Vec::new();
     let mut skipped = Vec::new();
     let mut events = EventColumns::default();
@@ -234,26 +235,6 @@ pub fn episode_events(episode: &Episode) -> Vec<(u32, u8, u32)> {
         .collect();
     out.sort_by_key(|&(s, k, _)| (s, k));
     out
-}
-
-fn load_all(dirs: &[PathBuf], jobs: usize) -> Vec<Result<Episode, coi_recording::ReadError>> {
-    let per = dirs.len().div_ceil(jobs).max(1);
-    std::thread::scope(|scope| {
-        let handles: Vec<_> = dirs
-            .chunks(per)
-            .map(|part| {
-                scope.spawn(move || {
-                    part.iter()
-                        .map(|d| Episode::load_without_images(d))
-                        .collect::<Vec<_>>()
-                })
-            })
-            .collect();
-        handles
-            .into_iter()
-            .flat_map(|h| h.join().unwrap_or_default())
-            .collect()
-    })
 }
 
 /// Column-wise events.

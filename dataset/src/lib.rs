@@ -11,6 +11,7 @@ pub mod drift;
 pub mod hindsight;
 pub mod index;
 pub mod layout;
+mod parallel;
 mod reader;
 pub mod seeds;
 

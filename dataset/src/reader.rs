@@ -8,6 +8,7 @@ use crate::drift::{Triplet, Variant};
 use crate::hindsight::{HindsightConfig, HindsightPair, hindsight_pairs};
 use crate::index::{DriftReport, EpisodeEntry, EventColumns, IndexError, read_json, read_triplets};
 use crate::layout::DataDir;
+use crate::parallel::par_map;
 use crate::seeds::Split;
 
 /// An indexed dataset (after `coi drift`).
@@ -132,23 +133,7 @@ impl FrameStore {
         let n = data.episodes.len();
         let mut frames = vec![None; n];
         let mut actions = vec![None; n];
-        let per = episodes.len().div_ceil(jobs.max(1)).max(1);
-        let loaded: Vec<Result<(u32, Episode), ReadError>> = std::thread::scope(|scope| {
-            let handles: Vec<_> = episodes
-                .chunks(per)
-                .map(|part| {
-                    scope.spawn(move || {
-                        part.iter()
-                            .map(|&i| data.load_episode(i).map(|e| (i, e)))
-                            .collect::<Vec<_>>()
-                    })
-                })
-                .collect();
-            handles
-                .into_iter()
-                .flat_map(|h| h.join().unwrap_or_default())
-                .collect()
-        });
+        let loaded = par_map(episodes, jobs, |&i| data.load_episode(i).map(|e| (i, e)));
         for result in loaded {
             let (i, e) = result?;
             frames[i as usize] = Some(e.frame);

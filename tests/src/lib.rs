@@ -121,3 +121,22 @@ text = "collect stone"
 {extra}"#
     )
 }
+
+/// Runs `script` with the project venv's Python (`training/` on its path) and `args`, and
+/// parses the JSON it prints.
+pub fn python_json(script: &str, args: &[&Path]) -> serde_json::Value {
+    let venv = coi_env_bridge::PythonEnv::locate().expect("the project venv (./setup.sh)");
+    let training = Path::new(env!("CARGO_MANIFEST_DIR")).join("../training");
+    let out = Command::new(venv.root.join("bin/python"))
+        .args(["-c", script])
+        .args(args)
+        .env("PYTHONPATH", training)
+        .output()
+        .expect("starting python");
+    assert!(
+        out.status.success(),
+        "python failed: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).expect("python printed no JSON")
+}

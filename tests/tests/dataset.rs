@@ -9,10 +9,9 @@ use std::time::{Duration, Instant};
 use coi_dataset::drift::Triplet;
 use coi_dataset::index::{SplitsFile, episode_events, read_json};
 use coi_dataset::{Dataset, EVALUATION_SEEDS, HindsightConfig, Split, Variant};
-use coi_env_bridge::PythonEnv;
 use coi_policy::Phrasings;
 use coi_recording::{EVENT_NAMES, Episode, list_episodes};
-use coi_tests::{bin_dir, pipeline_lock};
+use coi_tests::{bin_dir, pipeline_lock, python_json};
 
 const COLLECT: [&str; 10] = [
     "--frames",
@@ -264,25 +263,8 @@ out["skipped"] = d.frames("train").skipped
 print(json.dumps(out))
 "#;
 
-fn python(script: &str, root: &Path) -> serde_json::Value {
-    let venv = PythonEnv::locate().expect("venv");
-    let training = Path::new(env!("CARGO_MANIFEST_DIR")).join("../training");
-    let out = Command::new(venv.root.join("bin/python"))
-        .args(["-c", script])
-        .arg(root)
-        .env("PYTHONPATH", training)
-        .output()
-        .expect("python");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    serde_json::from_slice(&out.stdout).expect("json")
-}
-
 fn check_python_reader(ds: &Dataset) {
-    let py = python(PY_CHECK, &ds.dir.root);
+    let py = python_json(PY_CHECK, &[&ds.dir.root]);
     for v in Variant::ALL {
         for s in Split::ALL {
             assert_eq!(
@@ -337,7 +319,7 @@ fn check_damaged_episode(root: &Path) {
 
     // The index still lists the episode: the Python cache build meets the damage itself.
     let _ = std::fs::remove_dir_all(root.join("cache"));
-    let py = python(PY_CHECK, root);
+    let py = python_json(PY_CHECK, &[root]);
     let skipped = py["skipped"].as_array().expect("skipped");
     assert_eq!(skipped.len(), 1, "{skipped:?}");
     assert!(

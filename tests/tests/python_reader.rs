@@ -1,10 +1,7 @@
 //! numpy reads a recording with no custom parser and sees what the Rust reader sees.
 
-use std::process::Command;
-
-use coi_env_bridge::PythonEnv;
 use coi_recording::Episode;
-use coi_tests::{deployment, expert_task, pipeline_lock, run_task};
+use coi_tests::{deployment, expert_task, pipeline_lock, python_json, run_task};
 
 const READ: &str = r#"
 import glob, json, sys
@@ -33,18 +30,7 @@ fn numpy_reads_what_rust_reads() {
     assert!(run.output.status.success(), "{}", run.stderr());
     let episode_dir = &run.recordings()[0];
     let rust = Episode::load(episode_dir).expect("rust reader");
-    let venv = PythonEnv::locate().expect("venv");
-    let out = Command::new(venv.root.join("bin/python"))
-        .args(["-c", READ])
-        .arg(episode_dir)
-        .output()
-        .expect("python");
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let py: serde_json::Value = serde_json::from_slice(&out.stdout).expect("json");
+    let py = python_json(READ, &[episode_dir]);
     assert_eq!(py["steps"], rust.len());
     assert_eq!(py["frame_shape"], serde_json::json!([121, 64, 64, 3]));
     let rust_sum: u64 = rust.frame.iter().map(|&v| u64::from(v)).sum();
