@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use coi_dataset::drift::Triplet;
 use coi_dataset::index::{SplitsFile, episode_events, read_json};
-use coi_dataset::{Dataset, EVALUATION_SEEDS, HindsightConfig, Split, Variant};
+use coi_dataset::{Dataset, EVALUATION_SEEDS, FrameStore, HindsightConfig, Split, Variant};
 use coi_policy::Phrasings;
 use coi_recording::{EVENT_NAMES, Episode, list_episodes};
 use coi_tests::{bin_dir, pipeline_lock, python_json};
@@ -239,6 +239,29 @@ fn check_hindsight(ds: &Dataset) {
         if let Some(g) = p.goal {
             assert!(g > p.step && g < e.steps && g - p.step <= cfg.gap_max);
         }
+    }
+    // Batches gather the frames the pairs name.
+    let first = pairs[0].episode;
+    let store = FrameStore::load(ds, &[first], 2).expect("frame store");
+    let some: Vec<_> = pairs
+        .iter()
+        .filter(|p| p.episode == first)
+        .take(8)
+        .copied()
+        .collect();
+    let batch = store.batch(&some).expect("batch of loaded episodes");
+    let e = ds.load_episode(first).expect("episode");
+    for (row, p) in some.iter().enumerate() {
+        let frame = |t: u32| e.frame.index_axis(ndarray::Axis(0), t as usize).to_owned();
+        assert_eq!(batch.obs.index_axis(ndarray::Axis(0), row), frame(p.step));
+        assert_eq!(
+            i16::from(batch.has_goal[row] == 1),
+            i16::from(p.goal.is_some())
+        );
+        if let Some(g) = p.goal {
+            assert_eq!(batch.goal.index_axis(ndarray::Axis(0), row), frame(g));
+        }
+        assert_eq!(batch.action[row], e.action[p.step as usize]);
     }
 }
 

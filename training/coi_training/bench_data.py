@@ -44,7 +44,7 @@ def main() -> None:
     t = time.perf_counter()
     for _ in range(args.batches):
         rows = rng.integers(0, n, size=args.batch)
-        obs, goal, action, has_goal = data.hindsight_batch(args.split, pairs, rows)
+        obs, goal, action, has_goal, expert = data.hindsight_batch(args.split, pairs, rows)
     dt = time.perf_counter() - t
     print(f"hindsight batches {args.batches / dt:8.1f} /s of {args.batch}  "
           f"({2 * args.batches * args.batch / dt:,.0f} frames/s)")

@@ -97,7 +97,8 @@ class FrameCache:
         frames_path = cache / f"{split}-frames.u8"
         manifest_path = cache / f"{split}-manifest.json"
         manifest = None
-        if manifest_path.exists() and frames_path.exists():
+        extras = [cache / f"{split}-{name}.npy" for name in ("actions", "perturbed")]
+        if manifest_path.exists() and frames_path.exists() and all(p.exists() for p in extras):
             manifest = json.loads(manifest_path.read_text())
             if manifest.get("key") != [list(k) for k in key]:
                 manifest = None
@@ -106,6 +107,8 @@ class FrameCache:
         total = manifest["frames"]
         self.frames = np.memmap(frames_path, dtype=np.uint8, mode="r", shape=(total, *FRAME_SHAPE))
         self.actions = np.load(cache / f"{split}-actions.npy", mmap_mode="r")
+        # 1 where the recorded action was a perturbation: a state to learn from, not a label.
+        self.perturbed = np.load(cache / f"{split}-perturbed.npy", mmap_mode="r")
         # Row of each episode's first frame; -1 where the episode could not be read.
         self.offset = np.full(len(data.episode_list), -1, dtype=np.int64)
         for k, v in manifest["offset"].items():
@@ -121,10 +124,11 @@ class FrameCache:
         tmp = frames_path.with_suffix(".tmp")
         out = np.memmap(tmp, dtype=np.uint8, mode="w+", shape=(max(total, 1), *FRAME_SHAPE))
         actions = np.full(max(total, 1), -1, dtype=np.int16)
+        perturbed = np.zeros(max(total, 1), dtype=np.uint8)
         offset, skipped, at = {}, [], 0
         for e in episodes:
             try:
-                arrays = load_episode_arrays(data.root / e.path, ("frame", "action"))
+                arrays = load_episode_arrays(data.root / e.path, ("frame", "action", "perturbed"))
             except DatasetError as err:
                 print(f"coi_training: skipping episode {e.path}: {err}", file=sys.stderr)
                 skipped.append({"path": e.path, "reason": str(err)})
@@ -136,12 +140,14 @@ class FrameCache:
                 continue
             out[at : at + e.steps] = arrays["frame"]
             actions[at : at + e.steps] = arrays["action"]
+            perturbed[at : at + e.steps] = arrays["perturbed"]
             offset[e.index] = at
             at += e.steps
         out.flush()
         del out
         os.replace(tmp, frames_path)
         np.save(cache / f"{split}-actions.npy", actions)
+        np.save(cache / f"{split}-perturbed.npy", perturbed)
         manifest = {"key": [list(k) for k in key], "frames": max(total, 1), "offset": offset, "skipped": skipped}
         manifest_path.write_text(json.dumps(manifest))
         return json.loads(manifest_path.read_text())
@@ -224,7 +230,8 @@ class PlayData:
         return self._caches[split]
 
     def hindsight_batch(self, split: str, pairs: dict[str, np.ndarray], rows: np.ndarray):
-        """(obs uint8 [B,64,64,3], goal uint8 [B,64,64,3], action int16 [B], has_goal bool [B])."""
+        """(obs uint8 [B,64,64,3], goal uint8 [B,64,64,3], action int16 [B], has_goal bool [B],
+        expert bool [B]: the action is the expert's, not a perturbation or the missing last one)."""
         cache = self.frames(split)
         ep, step, goal = pairs["episode"][rows], pairs["step"][rows], pairs["goal"][rows]
         keep = cache.has(ep)
@@ -234,7 +241,9 @@ class PlayData:
         goal_rows = cache.rows(ep, np.where(has_goal, goal, step))
         goal_frames = cache.frames[goal_rows]
         goal_frames[~has_goal] = 0
-        return cache.frames[obs_rows], goal_frames, np.asarray(cache.actions[obs_rows]), has_goal
+        action = np.asarray(cache.actions[obs_rows])
+        expert = (np.asarray(cache.perturbed[obs_rows]) == 0) & (action >= 0)
+        return cache.frames[obs_rows], goal_frames, action, has_goal, expert
 
     def triplet_batch(self, split: str, triplets: dict[str, np.ndarray], rows: np.ndarray, rng: np.random.Generator):
         """(obs, sub-goal, instruction texts, k) for the given triplet rows; a random train phrasing each."""
