@@ -5,6 +5,8 @@ Embedded into the env-bridge binary and run by its Python interpreter. It only i
 Rust side can copy it straight into shared memory.
 """
 
+import copy
+
 import numpy as np
 
 import crafter
@@ -123,6 +125,22 @@ class Bridge:
         return (px, py, int(player.facing[0]), int(player.facing[1]),
                 int(bool(player.sleeping)), float(world.daylight), inventory, achievements,
                 window)
+
+    def fork(self):
+        """An independent copy of this world, to step without touching it (the oracle).
+        The rule hooks are closures over their env, so the copy gets its own."""
+        env = self.env
+        hooks = env._balance_chunk, env._update_time
+        del env._balance_chunk, env._update_time
+        try:
+            # Textures are read-only and large: share them.
+            copied = copy.deepcopy(env, {id(env._textures): env._textures})
+        finally:
+            env._balance_chunk, env._update_time = hooks
+        other = copy.copy(self)
+        other.env = copied
+        other._install_rules()
+        return other
 
     def world_size(self):
         return tuple(int(v) for v in self.env._world.area)

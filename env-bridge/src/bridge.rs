@@ -8,7 +8,8 @@ use coi_protocol::iceoryx2::prelude::*;
 use coi_protocol::iceoryx2::sample_mut::SampleMut;
 use coi_protocol::iceoryx2::waitset::WaitSetRunResult;
 use coi_protocol::payload::{
-    Action, FRAME_BYTES, Frame, NUM_ACTIONS, ProcessKind, ProcessState, Tick, WorldState,
+    Action, FRAME_BYTES, Frame, NUM_ACTIONS, OracleFrame, ProcessKind, ProcessState, Tick,
+    WorldState,
 };
 use coi_protocol::{
     Counters, Deployment, Heartbeat, InstructionInbox, PortError, Receiver, Role, Sender,
@@ -17,6 +18,7 @@ use coi_recording::{EpisodeMeta, EpisodeWriter, StepRow, WriteError};
 use serde::{Deserialize, Serialize};
 
 use crate::crafter::{Crafter, CrafterError};
+use crate::oracle::{OracleConfig, look_ahead};
 use crate::pacing::Pacing;
 use crate::rules::Rules;
 
@@ -46,6 +48,8 @@ pub struct BridgeConfig {
     /// Lockstep only: also wait (within the same deadline) for the supervisor's `Tick` of
     /// each step, so instruction switches land on the same step in every run.
     pub await_supervisor: bool,
+    /// Evaluation only: publish the privileged oracle's look-ahead frames.
+    pub oracle: Option<OracleConfig>,
 }
 
 /// Why the loop stopped early.
@@ -93,13 +97,22 @@ pub struct BridgePorts {
     ticks: Receiver<Tick>,
     instructions: InstructionInbox,
     heartbeat: Heartbeat,
+    oracle: Option<Sender<OracleFrame>>,
 }
 
 impl BridgePorts {
-    /// Opens the bridge's node and ports in `deployment`.
-    pub fn open(deployment: &Deployment) -> Result<Self, coi_protocol::DeploymentError> {
+    /// Opens the bridge's node and ports in `deployment` (the oracle's only with `oracle`).
+    pub fn open(
+        deployment: &Deployment,
+        oracle: bool,
+    ) -> Result<Self, coi_protocol::DeploymentError> {
         let node = deployment.node(Role::Process(ProcessKind::EnvBridge))?;
         Ok(Self {
+            oracle: if oracle {
+                Some(deployment.sender(&node)?)
+            } else {
+                None
+            },
             frames: deployment.sender(&node)?,
             states: deployment.sender(&node)?,
             actions: deployment.receiver(&node, 8)?,
@@ -223,6 +236,13 @@ impl Loop<'_> {
             let rendered_under = self.instruction_id;
             pixels.copy_from_slice(&frame.payload_mut().pixels);
             *state = *world.payload_mut();
+            if let Some(oracle) = self.config.oracle
+                && self.step.is_multiple_of(oracle.every.max(1))
+                && flags & Frame::EPISODE_END == 0
+            {
+                // Before the frame goes out, so a goal producer woken by it finds its oracle.
+                self.publish_oracle(frame.payload_mut(), &state, oracle.horizon)?;
+            }
             self.send_frame(frame, world, flags)?;
             if let Some(w) = writer.as_mut()
                 && noted != self.instruction_id
@@ -303,6 +323,34 @@ impl Loop<'_> {
         f.rendered_ns = monotonic_ns();
         f.flags = flags;
         f.instruction_id = self.instruction_id;
+    }
+
+    fn publish_oracle(
+        &mut self,
+        frame: &Frame,
+        state: &WorldState,
+        horizon: u64,
+    ) -> Result<(), BridgeError> {
+        let Some(port) = &self.ports.oracle else {
+            return Ok(());
+        };
+        let instruction = self.ports.instructions.for_frame(self.instruction_id);
+        let mut sample = port.loan()?;
+        let out = sample.payload_mut();
+        out.steps = look_ahead(
+            self.crafter,
+            frame,
+            state,
+            instruction.as_ref().map(|(id, t)| (*id, t.as_str())),
+            horizon,
+            &mut out.pixels,
+        )?;
+        out.source_episode = self.episode;
+        out.source_step = self.step;
+        out.instruction_id = self.instruction_id;
+        out.reserved = 0;
+        port.send(sample)?;
+        Ok(())
     }
 
     fn send_frame(

@@ -160,6 +160,22 @@ impl Crafter {
         Ok(())
     }
 
+    /// An independent copy of the world as it is now (for the oracle): stepping it leaves
+    /// this one untouched.
+    pub fn fork(&self) -> Result<Self, CrafterError> {
+        Python::attach(|py| {
+            let bridge = self
+                .bridge
+                .bind(py)
+                .call_method0("fork")
+                .map_err(|e| CrafterError::from_py(py, e))?;
+            Ok(Self {
+                bridge: bridge.unbind(),
+                world_size: self.world_size,
+            })
+        })
+    }
+
     /// World size in tiles.
     pub fn world_size(&self) -> (u32, u32) {
         self.world_size

@@ -6,12 +6,14 @@
 
 pub mod bridge;
 pub mod crafter;
+pub mod oracle;
 pub mod pacing;
 pub mod python_env;
 pub mod rules;
 
 pub use bridge::{BridgeConfig, BridgePorts, RunSummary, run};
 pub use crafter::{Crafter, CrafterError, StepOutcome};
+pub use oracle::OracleConfig;
 pub use pacing::Pacing;
 pub use python_env::{PythonEnv, SETUP_COMMAND};
 pub use rules::Rules;

@@ -37,6 +37,9 @@ struct Args {
     /// Lockstep: also wait for the supervisor's tick of each step (deterministic schedules).
     #[arg(long)]
     await_supervisor: bool,
+    /// Evaluation only: publish the oracle's look-ahead as JSON, e.g. {"every":25,"horizon":25}.
+    #[arg(long)]
+    oracle: Option<String>,
     /// Benchmark only: step Crafter N times in-process (no IPC, no recording), print steps/s
     /// as JSON and exit.
     #[arg(long)]
@@ -72,6 +75,12 @@ fn run() -> anyhow::Result<()> {
         record_dir: args.record_dir,
         chunk_steps: args.chunk_steps,
         await_supervisor: args.await_supervisor,
+        oracle: args
+            .oracle
+            .as_deref()
+            .map(serde_json::from_str)
+            .transpose()
+            .context("parsing --oracle")?,
     };
     let python = PythonEnv::locate().map_err(|detail| CrafterError::Missing { detail })?;
     let crafter = Crafter::open(&python, &config.rules).context("starting Crafter")?;
@@ -79,7 +88,8 @@ fn run() -> anyhow::Result<()> {
         return bench_steps(&crafter, config.seed, steps);
     }
     let deployment = Deployment::from_env().context("opening the deployment")?;
-    let ports = BridgePorts::open(&deployment).context("opening the bridge's ports")?;
+    let ports = BridgePorts::open(&deployment, config.oracle.is_some())
+        .context("opening the bridge's ports")?;
     let summary = coi_env_bridge::run(&ports, &crafter, &config).context("running episodes")?;
     eprintln!(
         "env-bridge: {} episodes, {} frames, {} missed actions, {} missed ticks{}",

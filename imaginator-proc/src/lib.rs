@@ -2,6 +2,7 @@
 //! most every k frames (or back to back in continuous mode), and publishes `Imagination` +
 //! `Goal`. Acting never waits for it.
 
+pub mod baselines;
 pub mod delay;
 pub mod proc;
 pub mod producer;

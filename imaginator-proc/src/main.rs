@@ -1,11 +1,16 @@
 //! imaginator-proc binary: build the producer plugin and the ports, then run.
 
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
 use std::time::Duration;
 
 use anyhow::Context;
 use clap::{Parser, ValueEnum};
+use coi_imaginator::Producer;
+use coi_imaginator::baselines::{MemoryProducer, Noise, OracleProducer, TextPriorProducer};
 use coi_imaginator::delay::Delay;
 use coi_imaginator::proc::{ImaginatorPorts, Schedule};
+use coi_models::{TextEncoder, WeightsError};
 use coi_protocol::Deployment;
 
 /// Which goal producer runs.
@@ -13,6 +18,14 @@ use coi_protocol::Deployment;
 enum Kind {
     /// Stand-in for tests and benchmarks: burn CPU for --delay-ms, then echo the frame.
     Delay,
+    /// Random goal embeddings (the paper's "random noise" row).
+    Noise,
+    /// STEVE-1(text): a CVAE from the instruction's text embedding to a goal embedding.
+    TextPrior,
+    /// Multi-Modal Memory: retrieved goal of the closest instruction and observation.
+    Memory,
+    /// Evaluation only: φ of the expert's look-ahead frame from env-bridge (`--oracle`).
+    Oracle,
 }
 
 /// Produces goals for a coi deployment (`COI_DEPLOYMENT` names it).
@@ -30,35 +43,94 @@ struct Args {
     /// Imagine back to back instead of every k frames.
     #[arg(long)]
     continuous: bool,
+    /// Folder of the learned weights (policy_net, text_prior, memory).
+    #[arg(long, default_value = "models/weights")]
+    weights_dir: PathBuf,
+    /// Folder of all-MiniLM-L6-v2 (default: from the project venv).
+    #[arg(long)]
+    minilm: Option<PathBuf>,
+    /// Seed of the noise producer.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
 }
 
-fn main() -> std::process::ExitCode {
+/// Exit status for a problem a restart cannot fix (bad weights); the supervisor does not retry.
+const EXIT_SETUP: u8 = 78;
+
+fn main() -> ExitCode {
     coi_protocol::iceoryx2::prelude::set_log_level_from_env_or(
         coi_protocol::iceoryx2::prelude::LogLevel::Error,
     );
     match run() {
-        Ok(()) => std::process::ExitCode::SUCCESS,
+        Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             eprintln!("imaginator-proc: error: {e:#}");
-            std::process::ExitCode::FAILURE
+            // Bad weights: refuse to start, and say it is not worth a restart.
+            let setup = e
+                .chain()
+                .any(|c| c.downcast_ref::<WeightsError>().is_some());
+            ExitCode::from(if setup { EXIT_SETUP } else { 1 })
         }
     }
 }
 
+fn minilm_dir(args: &Args) -> anyhow::Result<PathBuf> {
+    match &args.minilm {
+        Some(dir) => Ok(dir.clone()),
+        None => TextEncoder::default_dir().context(
+            "all-MiniLM-L6-v2 not found in the project venv (./setup.sh), or pass --minilm",
+        ),
+    }
+}
+
+fn noise_std(card: &Path) -> anyhow::Result<(usize, f32)> {
+    let text = std::fs::read(card).with_context(|| format!("reading {}", card.display()))?;
+    let v: serde_json::Value =
+        serde_json::from_slice(&text).with_context(|| format!("parsing {}", card.display()))?;
+    let dim = v["config"]["goal_dim"]
+        .as_u64()
+        .with_context(|| format!("{}: no config.goal_dim", card.display()))?;
+    let std = v["goal_embedding_std"]
+        .as_f64()
+        .with_context(|| format!("{}: no goal_embedding_std", card.display()))?;
+    Ok((dim as usize, std as f32))
+}
+
 fn run() -> anyhow::Result<()> {
     let args = Args::parse();
-    let mut producer = match args.producer {
-        Kind::Delay => Delay::new(Duration::from_millis(args.delay_ms)),
+    let deployment = Deployment::from_env().context("opening the deployment")?;
+    let ports = ImaginatorPorts::open(&deployment).context("opening the imaginator's ports")?;
+    let w = &args.weights_dir;
+    let policy_net = w.join("policy_net.safetensors");
+    let mut producer: Box<dyn Producer> = match args.producer {
+        Kind::Delay => Box::new(Delay::new(Duration::from_millis(args.delay_ms))),
+        Kind::Noise => {
+            let (dim, std) = noise_std(&policy_net.with_extension("json"))?;
+            Box::new(Noise::new(dim, std, args.seed))
+        }
+        Kind::TextPrior => Box::new(TextPriorProducer::open(
+            &minilm_dir(&args)?,
+            &w.join("text_prior.safetensors"),
+        )?),
+        Kind::Memory => Box::new(MemoryProducer::open(
+            &minilm_dir(&args)?,
+            &policy_net,
+            &w.join("memory.safetensors"),
+        )?),
+        Kind::Oracle => {
+            let frames = ports
+                .extra_receiver(&deployment, 2)
+                .context("opening the oracle's service")?;
+            Box::new(OracleProducer::open(&policy_net, frames)?)
+        }
     };
     let schedule = if args.continuous {
         Schedule::Continuous
     } else {
         Schedule::Every(args.every.max(1))
     };
-    let deployment = Deployment::from_env().context("opening the deployment")?;
-    let ports = ImaginatorPorts::open(&deployment).context("opening the imaginator's ports")?;
     let produced =
-        coi_imaginator::proc::run(&ports, &mut producer, schedule).context("imagining")?;
+        coi_imaginator::proc::run(&ports, producer.as_mut(), schedule).context("imagining")?;
     eprintln!("imaginator-proc: {produced} goals published");
     Ok(())
 }

@@ -45,6 +45,16 @@ impl ImaginatorPorts {
             _node: node,
         })
     }
+
+    /// One more receiver on the imaginator's node, for a producer that reads a service of
+    /// its own (the oracle's look-ahead frames).
+    pub fn extra_receiver<T: coi_protocol::Topic>(
+        &self,
+        deployment: &Deployment,
+        buffer: usize,
+    ) -> Result<Receiver<T>, DeploymentError> {
+        Ok(deployment.receiver(&self._node, buffer)?)
+    }
 }
 
 /// Why the loop stopped.

@@ -1,11 +1,13 @@
 //! policy-proc binary: build the policy plugin and the ports, then run.
 
+use std::path::PathBuf;
+use std::process::ExitCode;
 use std::time::Duration;
 
 use anyhow::Context;
 use clap::{Parser, ValueEnum};
 use coi_policy::Policy;
-use coi_policy::policies::{Expert, ExpertConfig, Perturbed, RandomPolicy};
+use coi_policy::policies::{Expert, ExpertConfig, Learned, LearnedConfig, Perturbed, RandomPolicy};
 use coi_policy::proc::{PolicyConfig, PolicyPorts};
 use coi_protocol::Deployment;
 
@@ -16,6 +18,8 @@ enum Kind {
     Expert,
     /// Uniformly random actions.
     Random,
+    /// The learned PolicyNet on frame + newest goal embedding (candle).
+    PolicyNet,
 }
 
 /// Acts on every frame of a coi deployment (`COI_DEPLOYMENT` names it).
@@ -39,28 +43,55 @@ struct Args {
     /// Longest synchronous wait in milliseconds.
     #[arg(long, default_value_t = 5000)]
     sync_timeout_ms: u64,
+    /// PolicyNet: the weights (`.safetensors` with its `.json` card beside it).
+    #[arg(long, default_value = "models/weights/policy_net.safetensors")]
+    weights: PathBuf,
+    /// PolicyNet: classifier-free guidance scale.
+    #[arg(long, default_value_t = 1.0)]
+    guidance: f64,
+    /// PolicyNet: take the most likely action instead of sampling.
+    #[arg(long)]
+    greedy: bool,
 }
 
-fn main() -> std::process::ExitCode {
+/// Exit status for a problem a restart cannot fix (bad weights); the supervisor does not retry.
+const EXIT_SETUP: u8 = 78;
+
+fn main() -> ExitCode {
     coi_protocol::iceoryx2::prelude::set_log_level_from_env_or(
         coi_protocol::iceoryx2::prelude::LogLevel::Error,
     );
     match run() {
-        Ok(()) => std::process::ExitCode::SUCCESS,
+        Ok(code) => code,
         Err(e) => {
             eprintln!("policy-proc: error: {e:#}");
-            std::process::ExitCode::FAILURE
+            ExitCode::FAILURE
         }
     }
 }
 
-fn run() -> anyhow::Result<()> {
+fn run() -> anyhow::Result<ExitCode> {
     let args = Args::parse();
     let mut policy: Box<dyn Policy> = match args.policy {
         Kind::Expert => Box::new(Expert::new(ExpertConfig {
             survival: args.survival,
         })),
         Kind::Random => Box::new(RandomPolicy::new(args.seed)),
+        Kind::PolicyNet => {
+            let cfg = LearnedConfig {
+                guidance: args.guidance,
+                greedy: args.greedy,
+                seed: args.seed,
+            };
+            match Learned::open(&args.weights, cfg) {
+                Ok(p) => Box::new(p),
+                Err(e) => {
+                    // Refuse to start rather than act on garbage.
+                    eprintln!("policy-proc: error: refusing to start: {e}");
+                    return Ok(ExitCode::from(EXIT_SETUP));
+                }
+            }
+        }
     };
     if args.perturb > 0.0 {
         policy = Box::new(Perturbed::new(policy, args.perturb, args.seed));
@@ -76,5 +107,5 @@ fn run() -> anyhow::Result<()> {
         "policy-proc: {} actions, {} frames skipped without world state",
         summary.actions, summary.skipped
     );
-    Ok(())
+    Ok(ExitCode::SUCCESS)
 }

@@ -9,7 +9,9 @@ use core::fmt::Debug;
 
 use iceoryx2::prelude::*;
 
-use crate::payload::{Action, Frame, Goal, Imagination, Instruction, Status, Tick, WorldState};
+use crate::payload::{
+    Action, Frame, Goal, Imagination, Instruction, OracleFrame, Status, Tick, WorldState,
+};
 
 /// A payload type with its service name and sizing.
 pub trait Topic: Debug + ZeroCopySend + PlacementDefault + 'static {
@@ -49,6 +51,11 @@ impl Topic for Imagination {
 
 impl Topic for Goal {
     const SERVICE: &'static str = "goal";
+    const HISTORY: usize = 1;
+}
+
+impl Topic for OracleFrame {
+    const SERVICE: &'static str = "oracle";
     const HISTORY: usize = 1;
 }
 

@@ -13,6 +13,7 @@ use rand::{Rng, SeedableRng, rngs::SmallRng};
 use serde::Serialize;
 
 use crate::collect::dir_bytes;
+use crate::draw;
 
 /// Builds the index (`coi drift`) and prints what it did.
 pub fn drift(root: &Path, cfg: &DriftConfig, jobs: usize) -> anyhow::Result<()> {
@@ -267,9 +268,10 @@ pub fn sheet(opts: &SheetOptions) -> anyhow::Result<PathBuf> {
                 1 => "forward".to_string(),
                 d => format!("backward {}", -d),
             };
-            draw_text(&mut img, x, y + TILE + 3, &text, Rgb([255, 255, 255]));
+            let max = ((CELL_W - 2 * GAP) / 8) as usize;
+            draw::text(&mut img, x, y + TILE + 3, &text, Rgb([255, 255, 255]), max);
             let info = format!("k={} {drift} t={}", t.k, t.obs);
-            draw_text(&mut img, x, y + TILE + 13, &info, Rgb([170, 200, 255]));
+            draw::text(&mut img, x, y + TILE + 13, &info, Rgb([170, 200, 255]), max);
         }
     }
     let out = opts.out.clone().unwrap_or_else(|| {
@@ -295,26 +297,6 @@ fn blit(img: &mut RgbImage, frames: &ndarray::Array4<u8>, t: usize, x0: u32, y0:
             let (fy, fx) = ((y / SCALE) as usize, (x / SCALE) as usize);
             let px = [0, 1, 2].map(|c| frames[[t, fy, fx, c]]);
             img.put_pixel(x0 + x, y0 + y, Rgb(px));
-        }
-    }
-}
-
-/// 8×8 bitmap text, clipped to the cell width.
-fn draw_text(img: &mut RgbImage, x0: u32, y0: u32, text: &str, color: Rgb<u8>) {
-    let max_chars = ((CELL_W - 2 * GAP) / 8) as usize;
-    for (i, ch) in text.chars().take(max_chars).enumerate() {
-        let Some(glyph) = font8x8::legacy::BASIC_LEGACY.get(ch as usize) else {
-            continue;
-        };
-        for (row, bits) in glyph.iter().enumerate() {
-            for col in 0..8 {
-                if bits & (1 << col) != 0 {
-                    let (x, y) = (x0 + i as u32 * 8 + col, y0 + row as u32);
-                    if x < img.width() && y < img.height() {
-                        img.put_pixel(x, y, color);
-                    }
-                }
-            }
         }
     }
 }

@@ -3,12 +3,16 @@
 mod bench;
 mod collect;
 mod data;
+mod draw;
+mod eval;
+mod eval_chart;
 mod expert_table;
 mod results;
 mod schedule;
 mod session;
 mod supervisor;
 mod task;
+mod train;
 
 use std::ffi::OsString;
 use std::path::PathBuf;
@@ -133,6 +137,47 @@ enum Command {
         #[arg(long, default_value_t = 0)]
         seed: u64,
         /// Threads (default: one per core).
+        #[arg(long)]
+        jobs: Option<usize>,
+    },
+    /// Train a model (PyTorch, in the project venv); arguments after the model go to the
+    /// trainer (see `coi train <model> -- --help`).
+    Train {
+        /// Which model.
+        #[arg(value_enum)]
+        model: train::Model,
+        /// Passed to the trainer.
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
+        args: Vec<String>,
+    },
+    /// The programmatic evaluation: tasks × methods × seeds through the runtime; writes
+    /// eval.json, eval.md and eval.png (resumable: run it again to continue).
+    Eval {
+        /// Output folder.
+        #[arg(long, default_value = "runs/eval")]
+        out: PathBuf,
+        /// Tasks (default: all).
+        #[arg(long, value_enum, value_delimiter = ',')]
+        tasks: Vec<eval::EvalTask>,
+        /// Methods (default: all).
+        #[arg(long, value_enum, value_delimiter = ',')]
+        methods: Vec<eval::Method>,
+        /// Seeds per task and method.
+        #[arg(long, default_value_t = 10)]
+        seeds: u64,
+        /// First seed (in the evaluation range).
+        #[arg(long, default_value_t = 0)]
+        first_seed: u64,
+        /// Steps per episode.
+        #[arg(long, default_value_t = 1000)]
+        steps: u32,
+        /// A new goal every k frames (and the oracle's look-ahead).
+        #[arg(long, default_value_t = 10)]
+        every: u64,
+        /// PolicyNet classifier-free guidance scale.
+        #[arg(long, default_value_t = 1.0)]
+        guidance: f64,
+        /// Sessions in parallel (default: one per core).
         #[arg(long)]
         jobs: Option<usize>,
     },
@@ -298,6 +343,45 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 seed,
             };
             data::drift(&root, &cfg, jobs.unwrap_or_else(cores))?;
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Train { model, args } => train::train(model, &args),
+        Command::Eval {
+            out,
+            tasks,
+            methods,
+            seeds,
+            first_seed,
+            steps,
+            every,
+            guidance,
+            jobs,
+        } => {
+            let config = eval::EvalConfig {
+                tasks: if tasks.is_empty() {
+                    eval::EvalTask::ALL.to_vec()
+                } else {
+                    tasks
+                },
+                methods: if methods.is_empty() {
+                    eval::Method::ALL.to_vec()
+                } else {
+                    methods
+                },
+                seeds,
+                first_seed,
+                steps,
+                every,
+                guidance,
+            };
+            eval::eval(&eval::EvalOptions {
+                out: out.clone(),
+                config: config.clone(),
+                jobs: jobs.unwrap_or_else(cores),
+                bin_dir: bin_dir()?,
+            })?;
+            print!("{}", std::fs::read_to_string(out.join("eval.md"))?);
+            eprintln!("eval: results in {}", out.display());
             Ok(ExitCode::SUCCESS)
         }
         Command::Data { command } => {

@@ -229,6 +229,11 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunReport> {
     Ok(report)
 }
 
+/// `path` from the working directory (processes may be started elsewhere).
+fn absolute(path: &Path) -> PathBuf {
+    std::path::absolute(path).unwrap_or_else(|_| path.to_path_buf())
+}
+
 fn proc_args(
     task: &TaskFile,
     kind: ProcessKind,
@@ -236,22 +241,24 @@ fn proc_args(
     run_dir: &Path,
 ) -> anyhow::Result<Vec<OsString>> {
     let mut args: Vec<OsString> = Vec::new();
-    let mut push = |a: &str, v: String| {
+    fn push(args: &mut Vec<OsString>, a: &str, v: String) {
         args.push(a.into());
         args.push(v.into());
-    };
+    }
     match kind {
         ProcessKind::EnvBridge => {
-            push("--seed", task.seed.to_string());
-            push("--episodes", task.episodes.to_string());
+            push(&mut args, "--seed", task.seed.to_string());
+            push(&mut args, "--episodes", task.episodes.to_string());
             push(
+                &mut args,
                 "--first-episode",
                 first_episode.max(task.first_episode).to_string(),
             );
-            push("--rules", serde_json::to_string(&task.rules)?);
-            push("--pacing", serde_json::to_string(&task.pacing)?);
+            push(&mut args, "--rules", serde_json::to_string(&task.rules)?);
+            push(&mut args, "--pacing", serde_json::to_string(&task.pacing)?);
             if task.record {
                 push(
+                    &mut args,
                     "--record-dir",
                     run_dir.join("episodes").display().to_string(),
                 );
@@ -259,29 +266,55 @@ fn proc_args(
             if task.sync_schedule {
                 args.push("--await-supervisor".into());
             }
+            if let Some(oracle) = &task.oracle {
+                push(&mut args, "--oracle", serde_json::to_string(oracle)?);
+            }
         }
         ProcessKind::Policy => {
             let kind = match task.policy.kind {
                 PolicyKind::Expert => "expert",
                 PolicyKind::Random => "random",
+                PolicyKind::PolicyNet => "policy-net",
             };
-            push("--policy", kind.to_string());
-            push("--seed", task.seed.to_string());
+            push(&mut args, "--policy", kind.to_string());
+            push(&mut args, "--seed", task.seed.to_string());
             if let Some(k) = task.policy.sync_every {
-                push("--sync-every", k.to_string());
+                push(&mut args, "--sync-every", k.to_string());
             }
             if task.policy.perturb > 0.0 {
-                push("--perturb", task.policy.perturb.to_string());
+                push(&mut args, "--perturb", task.policy.perturb.to_string());
             }
             if task.policy.expert.survival {
                 args.push("--survival".into());
             }
+            let weights = task
+                .policy
+                .weights
+                .clone()
+                .unwrap_or_else(|| task.weights_dir.join("policy_net.safetensors"));
+            push(
+                &mut args,
+                "--weights",
+                absolute(&weights).display().to_string(),
+            );
+            if let Some(g) = task.policy.guidance {
+                push(&mut args, "--guidance", g.to_string());
+            }
+            if task.policy.greedy {
+                args.push("--greedy".into());
+            }
         }
         ProcessKind::Imaginator => {
             let spec = &task.imaginator;
-            push("--producer", spec.producer.clone());
-            push("--delay-ms", spec.delay_ms.to_string());
-            push("--every", spec.every.to_string());
+            push(&mut args, "--producer", spec.producer.clone());
+            push(&mut args, "--delay-ms", spec.delay_ms.to_string());
+            push(&mut args, "--every", spec.every.to_string());
+            push(
+                &mut args,
+                "--weights-dir",
+                absolute(&task.weights_dir).display().to_string(),
+            );
+            push(&mut args, "--seed", task.seed.to_string());
             if spec.continuous {
                 args.push("--continuous".into());
             }

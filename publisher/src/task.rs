@@ -44,6 +44,12 @@ pub struct TaskFile {
     /// instruction switches land on the same step and a run repeats exactly (data collection).
     #[serde(default)]
     pub sync_schedule: bool,
+    /// Folder of the learned weights (relative paths from the working directory).
+    #[serde(default = "weights_dir")]
+    pub weights_dir: std::path::PathBuf,
+    /// Evaluation only: env-bridge publishes the oracle's look-ahead frames.
+    #[serde(default)]
+    pub oracle: Option<coi_env_bridge::OracleConfig>,
     /// Restart policy of the supervised processes.
     #[serde(default)]
     pub restart: RestartPolicy,
@@ -84,6 +90,15 @@ pub struct PolicySpec {
     /// Share of steps replaced by bursts of random actions (data collection).
     #[serde(default)]
     pub perturb: f64,
+    /// PolicyNet weights (default: `policy_net.safetensors` in the task's `weights_dir`).
+    #[serde(default)]
+    pub weights: Option<std::path::PathBuf>,
+    /// PolicyNet classifier-free guidance scale.
+    #[serde(default)]
+    pub guidance: Option<f64>,
+    /// PolicyNet: most likely action instead of sampling.
+    #[serde(default)]
+    pub greedy: bool,
 }
 
 /// Policy plugins.
@@ -95,6 +110,8 @@ pub enum PolicyKind {
     Expert,
     /// Random actions.
     Random,
+    /// The learned PolicyNet (candle).
+    PolicyNet,
 }
 
 /// Which goal producer imaginator-proc runs.
@@ -174,6 +191,10 @@ pub struct RandomSchedule {
     /// Seed of the draws (mixed with the episode index).
     #[serde(default)]
     pub seed: u64,
+}
+
+fn weights_dir() -> std::path::PathBuf {
+    "models/weights".into()
 }
 
 fn timeout() -> u64 {

@@ -1,0 +1,54 @@
+//! The privileged oracle for evaluation: from the current state, the frame the scripted
+//! expert reaches `horizon` steps later, made by stepping a copy of the world (the upper
+//! bound of what a perfect Imaginator could give a PolicyNet).
+
+use coi_policy::policies::{Expert, ExpertConfig};
+use coi_policy::{Observation, Policy};
+use coi_protocol::payload::{FRAME_BYTES, Frame, WorldState};
+
+use crate::crafter::{Crafter, CrafterError};
+
+/// When and how far the oracle looks ahead.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub struct OracleConfig {
+    /// Make an oracle frame on every step that is a multiple of this.
+    pub every: u64,
+    /// Expert steps on the copy.
+    pub horizon: u64,
+}
+
+/// Rolls the expert forward on a copy of `crafter` from `frame`/`state` under `instruction`;
+/// writes the last frame into `out` and returns the steps taken (fewer if the copy's episode
+/// ends first).
+pub fn look_ahead(
+    crafter: &Crafter,
+    frame: &Frame,
+    state: &WorldState,
+    instruction: Option<(u32, &str)>,
+    horizon: u64,
+    out: &mut [u8; FRAME_BYTES],
+) -> Result<u64, CrafterError> {
+    let fork = crafter.fork()?;
+    let mut expert = Expert::new(ExpertConfig { survival: true });
+    let mut frame = Box::new(*frame);
+    let mut state = Box::new(*state);
+    out.copy_from_slice(&frame.pixels);
+    for taken in 0..horizon {
+        let obs = Observation {
+            frame: &frame,
+            world: Some(&state),
+            goal: None,
+            instruction,
+        };
+        let Ok(decision) = expert.act(&obs) else {
+            return Ok(taken);
+        };
+        let outcome = fork.step(decision.action, &mut frame.pixels, &mut state)?;
+        frame.step += 1;
+        out.copy_from_slice(&frame.pixels);
+        if outcome.done {
+            return Ok(taken + 1);
+        }
+    }
+    Ok(horizon)
+}

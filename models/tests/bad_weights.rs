@@ -1,0 +1,101 @@
+//! A bad weights file is refused with an error that names the file and the tensor.
+
+use std::collections::HashMap;
+use std::path::{Path, PathBuf};
+
+use candle_core::{Device, Tensor};
+use coi_models::{PolicyNet, WeightsError};
+
+fn committed() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("weights/policy_net.safetensors")
+}
+
+/// Writes `tensors` as `<dir>/policy_net.safetensors` with the committed config beside it.
+fn write(dir: &Path, tensors: &HashMap<String, Tensor>) -> PathBuf {
+    let path = dir.join("policy_net.safetensors");
+    candle_core::safetensors::save(tensors, &path).expect("saving");
+    std::fs::copy(
+        committed().with_extension("json"),
+        path.with_extension("json"),
+    )
+    .expect("config");
+    path
+}
+
+fn tensors() -> HashMap<String, Tensor> {
+    candle_core::safetensors::load(committed(), &Device::Cpu).expect("committed weights")
+}
+
+fn refused(path: &Path) -> String {
+    let err = PolicyNet::open(path).expect_err("a bad file must be refused");
+    let text = err.to_string();
+    assert!(text.contains(&path.display().to_string()), "{text}");
+    text
+}
+
+#[test]
+fn missing_file() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = dir.path().join("policy_net.safetensors");
+    assert!(matches!(
+        PolicyNet::open(&path),
+        Err(WeightsError::Io { .. })
+    ));
+    refused(&path);
+}
+
+#[test]
+fn truncated_file() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let path = write(dir.path(), &tensors());
+    let bytes = std::fs::read(&path).expect("read");
+    std::fs::write(&path, &bytes[..bytes.len() * 2 / 3]).expect("truncate");
+    let text = refused(&path);
+    assert!(text.contains("not a valid safetensors file"), "{text}");
+}
+
+#[test]
+fn missing_tensor() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut t = tensors();
+    t.remove("head.fc2.weight");
+    let text = refused(&write(dir.path(), &t));
+    assert!(text.contains("head.fc2.weight"), "{text}");
+}
+
+#[test]
+fn wrong_shape() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut t = tensors();
+    t.insert(
+        "head.fc1.bias".into(),
+        Tensor::zeros(7, candle_core::DType::F32, &Device::Cpu).expect("zeros"),
+    );
+    let text = refused(&write(dir.path(), &t));
+    assert!(
+        text.contains("head.fc1.bias") || text.contains("shape"),
+        "{text}"
+    );
+}
+
+#[test]
+fn not_finite() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut t = tensors();
+    let bias = &t["goal_encoder.proj.bias"];
+    let mut values = bias
+        .to_dtype(candle_core::DType::F32)
+        .and_then(|b| b.to_vec1::<f32>())
+        .expect("bias");
+    values[3] = f32::NAN;
+    t.insert(
+        "goal_encoder.proj.bias".into(),
+        Tensor::new(values, &Device::Cpu).expect("tensor"),
+    );
+    let path = write(dir.path(), &t);
+    let err = PolicyNet::open(&path).expect_err("NaN refused");
+    assert!(
+        matches!(&err, WeightsError::NotFinite { tensor, .. } if tensor == "goal_encoder.proj.bias")
+    );
+    refused(&path);
+}

@@ -1,0 +1,535 @@
+//! `coi eval`: the programmatic evaluation in the manner of the paper's Table 10, on Crafter,
+//! through the real runtime. Every (task, method) pair is one `coi run` session over the same
+//! evaluation seeds; sessions run in parallel (one per core) and a finished pair is kept, so
+//! an interrupted evaluation resumes.
+
+use std::collections::BTreeMap;
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::{Duration, Instant};
+
+use anyhow::{Context, bail};
+use coi_dataset::EVALUATION_SEEDS;
+use coi_dataset::index::{read_json, write_json};
+use coi_env_bridge::{OracleConfig, Rules};
+use coi_recording::{Episode, list_episodes};
+use indicatif::{ProgressBar, ProgressStyle};
+use parking_lot::Mutex;
+use serde::{Deserialize, Serialize};
+
+use crate::session::{self, RunOptions};
+use crate::task::TaskFile;
+
+/// An evaluation task.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize, clap::ValueEnum,
+)]
+#[serde(rename_all = "kebab-case")]
+pub enum EvalTask {
+    /// Go explore: the largest distance from spawn, in a world too large for its edge to cap it.
+    Explore,
+    /// Collect saplings.
+    Sapling,
+    /// Chop trees.
+    Wood,
+    /// Drink water.
+    Drink,
+    /// Mine stone, starting with a wood pickaxe.
+    Stone,
+}
+
+impl EvalTask {
+    /// All tasks, in table order.
+    pub const ALL: [EvalTask; 5] = [
+        Self::Explore,
+        Self::Sapling,
+        Self::Wood,
+        Self::Drink,
+        Self::Stone,
+    ];
+
+    /// Its name in files and tables.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Explore => "explore",
+            Self::Sapling => "collect sapling",
+            Self::Wood => "collect wood",
+            Self::Drink => "drink water",
+            Self::Stone => "collect stone",
+        }
+    }
+
+    fn slug(self) -> &'static str {
+        match self {
+            Self::Explore => "explore",
+            Self::Sapling => "sapling",
+            Self::Wood => "wood",
+            Self::Drink => "drink",
+            Self::Stone => "stone",
+        }
+    }
+
+    /// The instruction given (a train phrasing of the event).
+    pub fn instruction(self) -> &'static str {
+        match self {
+            Self::Explore => "go explore",
+            Self::Sapling => "collect a sapling",
+            Self::Wood => "chop a tree",
+            Self::Drink => "drink water",
+            Self::Stone => "collect stone",
+        }
+    }
+
+    /// The achievement counted, or None for explore (distance).
+    fn achievement(self) -> Option<&'static str> {
+        match self {
+            Self::Explore => None,
+            Self::Sapling => Some("collect_sapling"),
+            Self::Wood => Some("collect_wood"),
+            Self::Drink => Some("collect_drink"),
+            Self::Stone => Some("collect_stone"),
+        }
+    }
+
+    /// The evaluation rules (peaceful, no survival loss, constant daylight) for this task.
+    fn rules(self, steps: u32) -> Rules {
+        let mut rules = Rules {
+            episode_length: steps,
+            ..Rules::evaluation()
+        };
+        match self {
+            // 1000 steps could walk ~500 tiles in theory; the expert's exploring covers far
+            // less, and 192 tiles (96 from spawn) is beyond what any method reached here.
+            Self::Explore => rules.world_size = [192, 192],
+            Self::Stone => {
+                rules.start_inventory.insert("wood_pickaxe".into(), 1);
+            }
+            _ => {}
+        }
+        rules
+    }
+
+    /// Units gained in a recorded episode: the achievement's counter, or the largest
+    /// straight-line distance from spawn in tiles.
+    fn units(self, e: &Episode) -> f64 {
+        match self.achievement() {
+            Some(name) => {
+                let Some(col) = coi_protocol::payload::ACHIEVEMENTS
+                    .iter()
+                    .position(|a| *a == name)
+                else {
+                    return 0.0;
+                };
+                let n = e.len() - 1;
+                f64::from(e.achievements[[n, col]].saturating_sub(e.achievements[[0, col]]))
+            }
+            None => {
+                let (x0, y0) = (e.player_pos[[0, 0]], e.player_pos[[0, 1]]);
+                e.player_pos
+                    .outer_iter()
+                    .map(|p| f64::from(p[0] - x0).hypot(f64::from(p[1] - y0)))
+                    .fold(0.0, f64::max)
+            }
+        }
+    }
+}
+
+/// A method: who acts, and who makes its goals.
+#[derive(
+    Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize, clap::ValueEnum,
+)]
+#[serde(rename_all = "kebab-case")]
+pub enum Method {
+    /// The scripted expert on privileged state (upper bound).
+    Expert,
+    /// PolicyNet with the oracle's look-ahead goals (what a perfect Imaginator would give).
+    Oracle,
+    /// PolicyNet with STEVE-1(text) prior goals.
+    TextPrior,
+    /// PolicyNet with Multi-Modal Memory goals.
+    Memory,
+    /// PolicyNet with random goal embeddings.
+    Noise,
+    /// PolicyNet with no goal at all.
+    Unconditional,
+    /// Uniformly random actions.
+    Random,
+}
+
+impl Method {
+    /// All methods, in table order.
+    pub const ALL: [Method; 7] = [
+        Self::Expert,
+        Self::Oracle,
+        Self::TextPrior,
+        Self::Memory,
+        Self::Noise,
+        Self::Unconditional,
+        Self::Random,
+    ];
+
+    /// Its name in files and tables.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Expert => "expert",
+            Self::Oracle => "policy-net + oracle",
+            Self::TextPrior => "policy-net + text-prior",
+            Self::Memory => "policy-net + memory",
+            Self::Noise => "policy-net + noise",
+            Self::Unconditional => "policy-net, no goal",
+            Self::Random => "random",
+        }
+    }
+
+    fn slug(self) -> &'static str {
+        match self {
+            Self::Expert => "expert",
+            Self::Oracle => "oracle",
+            Self::TextPrior => "text-prior",
+            Self::Memory => "memory",
+            Self::Noise => "noise",
+            Self::Unconditional => "unconditional",
+            Self::Random => "random",
+        }
+    }
+
+    fn producer(self) -> Option<&'static str> {
+        match self {
+            Self::Oracle => Some("oracle"),
+            Self::TextPrior => Some("text-prior"),
+            Self::Memory => Some("memory"),
+            Self::Noise => Some("noise"),
+            _ => None,
+        }
+    }
+}
+
+/// Settings of an evaluation.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct EvalConfig {
+    /// Tasks.
+    pub tasks: Vec<EvalTask>,
+    /// Methods.
+    pub methods: Vec<Method>,
+    /// Episodes (seeds) per task and method.
+    pub seeds: u64,
+    /// First seed (inside the evaluation range).
+    pub first_seed: u64,
+    /// Steps per episode.
+    pub steps: u32,
+    /// A new goal every k frames (and the oracle's look-ahead).
+    pub every: u64,
+    /// PolicyNet classifier-free guidance scale.
+    pub guidance: f64,
+}
+
+/// Options of one invocation.
+#[derive(Debug, Clone)]
+pub struct EvalOptions {
+    /// Output folder.
+    pub out: PathBuf,
+    /// What to evaluate.
+    pub config: EvalConfig,
+    /// Sessions in parallel.
+    pub jobs: usize,
+    /// Folder of the binaries.
+    pub bin_dir: PathBuf,
+}
+
+/// The result of one (task, method) pair.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Cell {
+    /// Task.
+    pub task: EvalTask,
+    /// Method.
+    pub method: Method,
+    /// Units per seed, in seed order.
+    pub units: Vec<f64>,
+    /// Mean units.
+    pub mean: f64,
+    /// Half-width of the 95% confidence interval of the mean (Student t).
+    pub ci95: f64,
+    /// Seconds the session took.
+    pub wall_s: f64,
+}
+
+fn cell_dir(out: &Path, task: EvalTask, method: Method) -> PathBuf {
+    out.join(format!("{}-{}", task.slug(), method.slug()))
+}
+
+fn task_file(cfg: &EvalConfig, task: EvalTask, method: Method) -> anyhow::Result<TaskFile> {
+    let policy = match method {
+        Method::Expert => serde_json::json!({"kind": "expert", "survival": true}),
+        Method::Random => serde_json::json!({"kind": "random"}),
+        _ => serde_json::json!({"kind": "policy-net", "guidance": cfg.guidance}),
+    };
+    let imaginator = match method.producer() {
+        Some(p) => serde_json::json!({"enabled": true, "producer": p, "every": cfg.every}),
+        None => serde_json::json!({"enabled": false}),
+    };
+    let oracle = (method == Method::Oracle).then_some(OracleConfig {
+        every: cfg.every,
+        horizon: cfg.every,
+    });
+    let task = serde_json::json!({
+        "name": format!("eval-{}-{}", task.slug(), method.slug()),
+        "seed": cfg.first_seed,
+        "episodes": cfg.seeds,
+        "rules": task.rules(cfg.steps),
+        "policy": policy,
+        "imaginator": imaginator,
+        "oracle": oracle,
+        "instructions": [{"text": task.instruction()}],
+        "strip_every": 25,
+    });
+    serde_json::from_value(task).context("building an evaluation task")
+}
+
+/// Student t quantile (two-sided 95%) for `n − 1` degrees of freedom.
+fn t95(n: usize) -> f64 {
+    const T: [f64; 10] = [
+        12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228,
+    ];
+    match n {
+        0 | 1 => f64::NAN,
+        2..=11 => T[n - 2],
+        _ => 1.96 + 2.4 / n as f64,
+    }
+}
+
+/// Mean and 95% CI half-width.
+pub fn mean_ci(values: &[f64]) -> (f64, f64) {
+    let n = values.len();
+    if n == 0 {
+        return (f64::NAN, f64::NAN);
+    }
+    let mean = values.iter().sum::<f64>() / n as f64;
+    if n < 2 {
+        return (mean, f64::NAN);
+    }
+    let var = values.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / (n - 1) as f64;
+    (mean, t95(n) * (var / n as f64).sqrt())
+}
+
+fn run_cell(
+    opts: &EvalOptions,
+    task: EvalTask,
+    method: Method,
+    worker: usize,
+    counter: &Arc<AtomicU64>,
+) -> anyhow::Result<Cell> {
+    let started = Instant::now();
+    let dir = cell_dir(&opts.out, task, method);
+    if dir.exists() {
+        std::fs::remove_dir_all(&dir).with_context(|| format!("removing {}", dir.display()))?;
+    }
+    let report = session::run(&RunOptions {
+        task: task_file(&opts.config, task, method)?,
+        out_dir: opts.out.clone(),
+        deployment: format!("eval{}w{worker}", std::process::id()),
+        bin_dir: opts.bin_dir.clone(),
+        progress: false,
+        run_dir: Some(dir.clone()),
+        frame_counter: Some(counter.clone()),
+        log_episodes: false,
+    })?;
+    if let Some(why) = report.failure {
+        bail!(
+            "{} / {} failed: {why} (logs in {})",
+            task.name(),
+            method.name(),
+            dir.join("logs").display()
+        );
+    }
+    let mut units = Vec::new();
+    for ep_dir in list_episodes(&dir.join("episodes")) {
+        let e = Episode::load_without_images(&ep_dir)?;
+        units.push(task.units(&e));
+    }
+    if units.len() as u64 != opts.config.seeds {
+        bail!(
+            "{} / {}: {} episodes recorded, {} planned",
+            task.name(),
+            method.name(),
+            units.len(),
+            opts.config.seeds
+        );
+    }
+    let (mean, ci95) = mean_ci(&units);
+    let cell = Cell {
+        task,
+        method,
+        units,
+        mean,
+        ci95,
+        wall_s: started.elapsed().as_secs_f64(),
+    };
+    write_json(&dir.join("cell.json"), &cell)?;
+    Ok(cell)
+}
+
+/// Runs (or resumes) the evaluation and writes `eval.json`, `eval.md` and `eval.png`.
+pub fn eval(opts: &EvalOptions) -> anyhow::Result<Vec<Cell>> {
+    let cfg = &opts.config;
+    if !EVALUATION_SEEDS.contains(&cfg.first_seed)
+        || !EVALUATION_SEEDS.contains(&(cfg.first_seed + cfg.seeds - 1))
+    {
+        bail!("evaluation seeds must lie in {EVALUATION_SEEDS:?}");
+    }
+    std::fs::create_dir_all(&opts.out)
+        .with_context(|| format!("creating {}", opts.out.display()))?;
+    let stored = opts.out.join("config.json");
+    if stored.exists() {
+        let old: EvalConfig = read_json(&stored)?;
+        if (
+            old.seeds,
+            old.first_seed,
+            old.steps,
+            old.every,
+            old.guidance,
+        ) != (
+            cfg.seeds,
+            cfg.first_seed,
+            cfg.steps,
+            cfg.every,
+            cfg.guidance,
+        ) {
+            bail!(
+                "{} holds an evaluation with other settings; use another --out",
+                opts.out.display()
+            );
+        }
+    }
+    write_json(&stored, cfg)?;
+    let pairs: Vec<(EvalTask, Method)> = cfg
+        .tasks
+        .iter()
+        .flat_map(|t| cfg.methods.iter().map(move |m| (*t, *m)))
+        .collect();
+    let done: Vec<Cell> = pairs
+        .iter()
+        .filter_map(|(t, m)| read_json::<Cell>(&cell_dir(&opts.out, *t, *m).join("cell.json")).ok())
+        .collect();
+    let todo: Vec<(EvalTask, Method)> = pairs
+        .iter()
+        .filter(|(t, m)| !done.iter().any(|c| c.task == *t && c.method == *m))
+        .copied()
+        .collect();
+    let frames_per_cell = cfg.seeds * (u64::from(cfg.steps) + 1);
+    let bar = if std::io::stderr().is_terminal() {
+        ProgressBar::new(todo.len() as u64 * frames_per_cell)
+    } else {
+        ProgressBar::hidden()
+    };
+    bar.set_style(
+        ProgressStyle::with_template(
+            "{spinner} eval [{bar:30}] {human_pos}/{human_len} frames {per_sec} ETA {eta} | {msg}",
+        )
+        .unwrap_or_else(|_| ProgressStyle::default_bar()),
+    );
+    let counter = Arc::new(AtomicU64::new(0));
+    let queue = Mutex::new(todo.clone());
+    let results = Mutex::new(done);
+    let failure: Mutex<Option<anyhow::Error>> = Mutex::new(None);
+    std::thread::scope(|scope| {
+        let workers: Vec<_> = (0..opts.jobs.max(1).min(todo.len().max(1)))
+            .map(|worker| {
+                let (queue, results, failure, counter, bar) =
+                    (&queue, &results, &failure, &counter, &bar);
+                scope.spawn(move || {
+                    loop {
+                        let next = queue.lock().pop();
+                        let Some((task, method)) = next else { return };
+                        match run_cell(opts, task, method, worker, counter) {
+                            Ok(cell) => {
+                                let line = format!(
+                                    "{} / {}: {:.2} ± {:.2} in {:.0} s",
+                                    task.name(),
+                                    method.name(),
+                                    cell.mean,
+                                    cell.ci95,
+                                    cell.wall_s
+                                );
+                                if bar.is_hidden() {
+                                    eprintln!("eval: {line}");
+                                } else {
+                                    bar.println(line);
+                                }
+                                results.lock().push(cell);
+                            }
+                            Err(e) => {
+                                failure.lock().get_or_insert(e);
+                                queue.lock().clear();
+                                return;
+                            }
+                        }
+                    }
+                })
+            })
+            .collect();
+        while !workers.iter().all(|w| w.is_finished()) {
+            std::thread::sleep(Duration::from_millis(250));
+            bar.set_position(counter.load(Ordering::Relaxed));
+        }
+    });
+    bar.finish_and_clear();
+    if let Some(e) = failure.into_inner() {
+        return Err(e);
+    }
+    let mut cells = results.into_inner();
+    cells.sort_by_key(|c| (c.task, c.method));
+    write_json(&opts.out.join("eval.json"), &cells)?;
+    let table = markdown(cfg, &cells);
+    std::fs::write(opts.out.join("eval.md"), &table).context("writing eval.md")?;
+    crate::eval_chart::chart(&cells, &cfg.tasks, &cfg.methods, &opts.out.join("eval.png"))?;
+    Ok(cells)
+}
+
+/// The table: one row per method, one column per task, "mean ± ci".
+pub fn markdown(cfg: &EvalConfig, cells: &[Cell]) -> String {
+    let mut s = format!(
+        "Units gained in {} steps (explore: largest distance from spawn, tiles), mean ± 95% CI over {} seeds \
+         ({}..{}), evaluation rules; a new goal every {} frames, guidance {}.\n\n| method |",
+        cfg.steps,
+        cfg.seeds,
+        cfg.first_seed,
+        cfg.first_seed + cfg.seeds,
+        cfg.every,
+        cfg.guidance
+    );
+    for t in &cfg.tasks {
+        s += &format!(" {} |", t.name());
+    }
+    s += "\n|---|";
+    s += &"---|".repeat(cfg.tasks.len());
+    s += "\n";
+    let by: BTreeMap<(EvalTask, Method), &Cell> =
+        cells.iter().map(|c| ((c.task, c.method), c)).collect();
+    for m in &cfg.methods {
+        s += &format!("| {} |", m.name());
+        for t in &cfg.tasks {
+            match by.get(&(*t, *m)) {
+                Some(c) => s += &format!(" {:.2} ± {:.2} |", c.mean, c.ci95),
+                None => s += " – |",
+            }
+        }
+        s += "\n";
+    }
+    s
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn confidence_interval_of_known_values() {
+        let (m, ci) = mean_ci(&[1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0, 8.0, 9.0, 10.0]);
+        assert_eq!(m, 5.5);
+        // sd = 3.0277, se = 0.9574, t(9) = 2.262
+        assert!((ci - 2.1658).abs() < 1e-3, "{ci}");
+        assert!(mean_ci(&[3.0]).1.is_nan());
+    }
+}

@@ -1,0 +1,57 @@
+//! `coi train <model>`: runs the PyTorch trainer of the `training/` package in the project's
+//! venv, so nobody has to remember the Python invocation.
+
+use std::process::{Command, ExitCode};
+
+use anyhow::{Context, bail};
+use coi_env_bridge::PythonEnv;
+
+/// What can be trained, and the module that trains it.
+#[derive(Debug, Clone, Copy, clap::ValueEnum)]
+pub enum Model {
+    /// The goal-conditioned PolicyNet and its goal encoder (behaviour cloning, hindsight goals).
+    PolicyNet,
+    /// The all-MiniLM-L6-v2 embeddings of every instruction phrasing (a cache, no training).
+    InstructionEmbeddings,
+    /// The text-only goal prior (CVAE text → goal embedding); needs the PolicyNet.
+    TextPrior,
+    /// The multi-modal memory of the `memory` baseline; needs the PolicyNet.
+    Memory,
+}
+
+impl Model {
+    fn module(self) -> &'static str {
+        match self {
+            Model::PolicyNet => "coi_training.train_policy",
+            Model::InstructionEmbeddings => "coi_training.embed_instructions",
+            Model::TextPrior => "coi_training.train_text_prior",
+            Model::Memory => "coi_training.build_memory",
+        }
+    }
+}
+
+/// Runs the trainer of `model` with `args` passed through; returns its exit status.
+pub fn train(model: Model, args: &[String]) -> anyhow::Result<ExitCode> {
+    let venv = PythonEnv::locate().map_err(anyhow::Error::msg)?;
+    let python = venv.root.join("bin/python");
+    let has_torch = Command::new(&python)
+        .args(["-c", "import torch, safetensors, tokenizers"])
+        .status()
+        .with_context(|| format!("starting {}", python.display()))?;
+    if !has_torch.success() {
+        bail!(
+            "the training packages are not installed in {}: run ./setup.sh --training",
+            venv.root.display()
+        );
+    }
+    let status = Command::new(&python)
+        .arg("-m")
+        .arg(model.module())
+        .args(args)
+        .status()
+        .with_context(|| format!("running {}", model.module()))?;
+    Ok(match status.code() {
+        Some(0) => ExitCode::SUCCESS,
+        _ => ExitCode::FAILURE,
+    })
+}

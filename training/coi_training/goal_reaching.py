@@ -1,0 +1,149 @@
+"""The PolicyNet's goal-reaching curve: from held-out states, give it the true frame Δ steps
+ahead and count how often it reaches a matching state within 2Δ steps.
+
+    python -m coi_training.goal_reaching --data data/play --weights models/weights
+
+A held-out state is step t of a test-split episode, rebuilt by replaying the recorded actions
+from the seed (Crafter is deterministic here; a replay whose frame differs from the recording
+is dropped and counted). *Matching* means: the player within 1 tile (Chebyshev) of its
+position at t+Δ and the same non-vital inventory (items, tools; health/food/drink/energy
+ignored). The same rollouts run with no goal (zero embedding) as the chance level, and with
+several guidance scales. Writes JSON and a PNG chart.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from .data import PlayData, load_episode_arrays
+from .goals import load_policy_net
+from .policy_net import guided_logits
+
+VITALS = 4  # health, food, drink, energy come first in Crafter's inventory order
+
+
+def bridge_module():
+    sys.path.insert(0, str(Path(__file__).resolve().parents[2] / "env-bridge" / "python"))
+    import coi_crafter
+
+    return coi_crafter
+
+
+def make_bridge(mod, rules):
+    return mod.Bridge(tuple(rules["world_size"]), rules["episode_length"], rules["peaceful"], rules["survival_loss"],
+                      rules["constant_daylight"], rules.get("start_inventory", {}))
+
+
+def state_of(bridge):
+    s = bridge.state()
+    return (s[0], s[1]), np.asarray(s[6])
+
+
+@torch.no_grad()
+def rollout(net, bridge, obs, goal_emb, budget, target_pos, target_inv, scale, rng):
+    """Steps the policy up to ``budget`` times; True as soon as the state matches."""
+    for _ in range(budget):
+        logits = guided_logits(net, torch.from_numpy(obs[None].copy()), goal_emb, scale)[0]
+        p = torch.softmax(logits, 0).numpy().astype(np.float64)
+        action = int(rng.choice(len(p), p=p / p.sum()))
+        obs, done, _dead = bridge.step(action)
+        pos, inv = state_of(bridge)
+        if max(abs(pos[0] - target_pos[0]), abs(pos[1] - target_pos[1])) <= 1 and \
+                np.array_equal(inv[VITALS:], target_inv[VITALS:]):
+            return True
+        if done:
+            return False
+    return False
+
+
+def chart(result, path):
+    from PIL import Image, ImageDraw
+
+    w, h, m = 640, 360, 50
+    img = Image.new("RGB", (w, h), "white")
+    d = ImageDraw.Draw(img)
+    deltas = result["deltas"]
+    x = lambda i: m + i * (w - 2 * m) / max(len(deltas) - 1, 1)
+    y = lambda v: h - m - v * (h - 2 * m)
+    d.line([(m, h - m), (w - m, h - m)], fill="black")
+    d.line([(m, m), (m, h - m)], fill="black")
+    for i, dl in enumerate(deltas):
+        d.text((x(i) - 6, h - m + 6), str(dl), fill="black")
+    for v in (0, 0.25, 0.5, 0.75, 1.0):
+        d.text((8, y(v) - 6), f"{v:.2f}", fill="black")
+    colors = ["green", "blue", "purple", "orange", "gray"]
+    for ci, (name, curve) in enumerate(result["curves"].items()):
+        pts = [(x(i), y(curve[str(dl)])) for i, dl in enumerate(deltas)]
+        d.line(pts, fill=colors[ci % len(colors)], width=2)
+        d.text((w - m - 150, m + 14 * ci), name, fill=colors[ci % len(colors)])
+    d.text((m, 10), "goal reached within 2Δ steps vs Δ (true future frame as goal)", fill="black")
+    img.save(path)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--data", default="data/play")
+    ap.add_argument("--weights", default="models/weights")
+    ap.add_argument("--split", default="test")
+    ap.add_argument("--starts", type=int, default=40, help="held-out start states")
+    ap.add_argument("--deltas", default="2,4,6,8,10,15,20,30,40")
+    ap.add_argument("--scales", default="1,3,6", help="guidance scales (the first is also the main curve)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default="runs/goal_reaching")
+    args = ap.parse_args()
+    torch.set_num_threads(2)
+    started = time.perf_counter()
+    deltas = [int(v) for v in args.deltas.split(",")]
+    scales = [float(v) for v in args.scales.split(",")]
+    data = PlayData(args.data)
+    net = load_policy_net(Path(args.weights) / "policy_net.safetensors")
+    mod = bridge_module()
+    rng = np.random.default_rng(args.seed)
+    episodes = [e for e in data.episodes(args.split) if e.steps > max(deltas) + 2]
+    counts = {f"guidance {s:g}": {d: [0, 0] for d in deltas} for s in scales}
+    counts["no goal"] = {d: [0, 0] for d in deltas}
+    dropped = 0
+    for n in range(args.starts):
+        e = episodes[rng.integers(len(episodes))]
+        arrays = load_episode_arrays(data.root / e.path, ("frame", "action", "player_pos", "inventory"))
+        t = int(rng.integers(0, e.steps - max(deltas) - 1))
+        bridge = make_bridge(mod, e.rules)
+        obs = bridge.reset(e.seed)
+        for a in arrays["action"][:t]:
+            obs, _, _ = bridge.step(int(a))
+        if not np.array_equal(obs, arrays["frame"][t]):
+            dropped += 1
+            continue
+        for dl in deltas:
+            goal_frame = torch.from_numpy(arrays["frame"][t + dl][None].copy())
+            emb = net.embed_goal(goal_frame)
+            target = (arrays["player_pos"][t + dl], arrays["inventory"][t + dl])
+            runs = [(f"guidance {s:g}", emb, s) for s in scales] + [("no goal", torch.zeros_like(emb), 1.0)]
+            for name, g, s in runs:
+                ok = rollout(net, bridge.fork(), obs, g, 2 * dl, target[0], target[1], s, rng)
+                counts[name][dl][0] += int(ok)
+                counts[name][dl][1] += 1
+        print(f"goal_reaching: {n + 1}/{args.starts} starts, {time.perf_counter() - started:.0f} s", file=sys.stderr)
+    curves = {name: {str(d): (c[0] / c[1] if c[1] else float("nan")) for d, c in per.items()} for name, per in counts.items()}
+    result = {"deltas": deltas, "curves": curves, "starts": args.starts, "dropped_replays": dropped,
+              "trials_per_point": {str(d): counts["no goal"][d][1] for d in deltas},
+              "wall_s": round(time.perf_counter() - started, 1), "split": args.split}
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "goal_reaching.json").write_text(json.dumps(result, indent=2) + "\n")
+    chart(result, out / "goal_reaching.png")
+    print("Δ      " + " ".join(f"{d:>5}" for d in deltas))
+    for name, c in curves.items():
+        print(f"{name:<14}" + " ".join(f"{c[str(d)]:5.2f}" for d in deltas))
+    print(f"goal_reaching: {dropped} replays dropped; results in {out}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,39 @@
+"""Shared pieces of the goal baselines: the trained PolicyNet's φ and the instruction cache."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import torch
+from safetensors.torch import load_file
+
+from .policy_net import PolicyNet, PolicyNetConfig
+
+
+def load_policy_net(weights: Path) -> PolicyNet:
+    card = json.loads(weights.with_suffix(".json").read_text())
+    net = PolicyNet(PolicyNetConfig(**card["config"]))
+    net.load_state_dict({k: v.float() for k, v in load_file(str(weights)).items()})
+    net.eval()
+    return net
+
+
+@torch.no_grad()
+def embed_frames(net: PolicyNet, frames: np.ndarray, batch: int = 512) -> torch.Tensor:
+    """φ of uint8 frames [N, 64, 64, 3] → [N, goal_dim]."""
+    out = [net.embed_goal(torch.from_numpy(np.ascontiguousarray(frames[i : i + batch])))
+           for i in range(0, len(frames), batch)]
+    return torch.cat(out) if out else torch.zeros(0, net.cfg.goal_dim)
+
+
+class InstructionCache:
+    """The MiniLM embeddings of every phrasing (``instruction_embeddings.*``)."""
+
+    def __init__(self, folder: Path):
+        self.rows = json.loads((folder / "instruction_embeddings.json").read_text())
+        self.embeddings = load_file(str(folder / "instruction_embeddings.safetensors"))["embeddings"]
+
+    def train_rows(self, event: str) -> list[int]:
+        return [i for i, r in enumerate(self.rows) if r["event"] == event and not r["held_out"]]

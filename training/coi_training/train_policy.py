@@ -1,0 +1,210 @@
+"""Trains the PolicyNet by behaviour cloning on hindsight-relabelled expert play.
+
+    python -m coi_training.train_policy --data data/play --out runs/train/policy_net
+
+Checkpoints every ``--checkpoint-every`` steps to ``<out>/checkpoint.pt`` and resumes from it;
+logs ``<out>/log.csv`` (loss, accuracy, validation, samples/s); at the end exports
+``<export>/policy_net.safetensors`` (names = the Rust module's), ``policy_net.json`` (config)
+and ``policy_net.golden.safetensors`` (fixed inputs → outputs for the Rust parity test).
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import os
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from safetensors.torch import save_file
+
+from .data import PlayData
+from .policy_net import PolicyNet, PolicyNetConfig
+
+
+def batch_tensors(data: PlayData, split: str, pairs, rows):
+    obs, goal, action, has_goal, expert = data.hindsight_batch(split, pairs, rows)
+    return (torch.from_numpy(np.ascontiguousarray(obs)), torch.from_numpy(np.ascontiguousarray(goal)),
+            torch.from_numpy(action.astype(np.int64)), torch.from_numpy(has_goal), torch.from_numpy(expert))
+
+
+def loss_on(net: PolicyNet, obs, goal, action, has_goal, expert):
+    emb = net.embed_goal(goal) * has_goal[:, None].float()
+    logits = net(obs, emb)
+    mask = expert.float()
+    ce = F.cross_entropy(logits, action.clamp(min=0), reduction="none")
+    loss = (ce * mask).sum() / mask.sum().clamp(min=1.0)
+    correct = ((logits.argmax(1) == action).float() * mask).sum() / mask.sum().clamp(min=1.0)
+    return loss, correct
+
+
+@torch.no_grad()
+def validate(net: PolicyNet, data: PlayData, batches: list) -> dict:
+    net.eval()
+    out = {}
+    for name, drop in (("goal", False), ("nogoal", True)):
+        losses, accs = [], []
+        for obs, goal, action, has_goal, expert in batches:
+            hg = torch.zeros_like(has_goal) if drop else has_goal
+            loss, acc = loss_on(net, obs, goal, action, hg, expert)
+            losses.append(loss.item())
+            accs.append(acc.item())
+        out[f"val_loss_{name}"] = float(np.mean(losses))
+        out[f"val_acc_{name}"] = float(np.mean(accs))
+    net.train()
+    return out
+
+
+def round_to_half(net: PolicyNet) -> None:
+    """Rounds the weights to float16 values (half the file size); everything after — the
+    validation figures in the card and the golden vectors — uses the rounded network."""
+    with torch.no_grad():
+        for p in net.parameters():
+            p.copy_(p.half().float())
+
+
+def export(net: PolicyNet, out_dir: Path, meta: dict) -> None:
+    out_dir.mkdir(parents=True, exist_ok=True)
+    tensors = {k: v.detach().half().contiguous() for k, v in net.state_dict().items()}
+    save_file(tensors, str(out_dir / "policy_net.safetensors"))
+    (out_dir / "policy_net.json").write_text(json.dumps({"config": net.cfg.to_dict(), **meta}, indent=2) + "\n")
+    # Golden vectors: seeded frames → φ embeddings and logits, checked by the Rust parity test.
+    g = torch.Generator().manual_seed(1234)
+    obs = torch.randint(0, 256, (4, 64, 64, 3), generator=g, dtype=torch.uint8)
+    goal = torch.randint(0, 256, (4, 64, 64, 3), generator=g, dtype=torch.uint8)
+    net.eval()
+    with torch.no_grad():
+        emb = net.embed_goal(goal)
+        logits = net(obs, emb)
+        logits_uncond = net(obs, torch.zeros_like(emb))
+    save_file({"obs": obs, "goal_frame": goal, "goal_embedding": emb.contiguous(), "logits": logits.contiguous(),
+               "logits_uncond": logits_uncond.contiguous()}, str(out_dir / "policy_net.golden.safetensors"))
+    params = sum(p.numel() for p in net.parameters())
+    v = meta["validation"]
+    card = f"""# PolicyNet (`policy_net.safetensors`)
+
+π(action | frame, goal embedding) with its goal encoder φ(goal frame) → {net.cfg.goal_dim}-d.
+Architecture: `training/coi_training/policy_net.py` = `models/src/policy_net.rs`
+({params:,} parameters, stored as float16 values; config in `policy_net.json`).
+
+- **Data**: `{meta['data']}` ({meta['frames_train']:,} train frames of scripted-expert play, `coi collect`
+  defaults); hindsight goals packed STEVE-1 style, gaps {meta['hindsight']['gap_min']}–{meta['hindsight']['gap_max']} steps,
+  goal dropped for {meta['hindsight']['drop_goal']:.0%} of samples (unconditional policy / guidance);
+  loss only on the expert's own actions (perturbed steps are inputs, never labels).
+- **Command**: `coi train policy-net -- --steps {meta['steps']} --batch {meta['batch']} --threads {meta['threads']}`
+- **Training**: {meta['steps']} steps of {meta['batch']}, AdamW lr {meta['lr']}, {meta['threads']} threads,
+  {meta['train_wall_s'] / 60:.1f} min of step time on this machine (2 cores).
+- **Validation** (8 × 256 hindsight pairs of the validation split, goal never dropped):
+  cross-entropy {v['val_loss_goal']:.3f} / accuracy {v['val_acc_goal']:.3f} with the goal;
+  {v['val_loss_nogoal']:.3f} / {v['val_acc_nogoal']:.3f} without it (zero embedding).
+- **Parity**: `policy_net.golden.safetensors` holds seeded inputs and PyTorch's outputs;
+  `cargo test -p coi-models --test parity` checks candle against them (max abs error ≤ 1e-4).
+"""
+    (out_dir / "policy_net.md").write_text(card)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--data", default="data/play")
+    ap.add_argument("--out", default="runs/train/policy_net")
+    ap.add_argument("--export", default="models/weights")
+    ap.add_argument("--steps", type=int, default=6000)
+    ap.add_argument("--batch", type=int, default=128)
+    ap.add_argument("--lr", type=float, default=5e-4)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--drop-goal", type=float, default=0.1)
+    ap.add_argument("--gap-min", type=int, default=2)
+    ap.add_argument("--gap-max", type=int, default=40)
+    ap.add_argument("--checkpoint-every", type=int, default=250)
+    ap.add_argument("--validate-every", type=int, default=500)
+    ap.add_argument("--export-only", action="store_true", help="export the checkpoint in --out, train nothing")
+    args = ap.parse_args()
+
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(args.seed)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    data = PlayData(args.data)
+    net = PolicyNet(PolicyNetConfig())
+    opt = torch.optim.AdamW(net.parameters(), lr=args.lr, weight_decay=1e-4)
+    step, epoch, pos, wall = 0, 0, 0, 0.0
+    ckpt = out / "checkpoint.pt"
+    if ckpt.exists():
+        state = torch.load(ckpt, weights_only=False)
+        net.load_state_dict(state["model"])
+        opt.load_state_dict(state["opt"])
+        step, epoch, pos, wall = state["step"], state["epoch"], state["pos"], state["wall"]
+        print(f"train_policy: resumed at step {step}", file=sys.stderr)
+    hs = dict(gap_min=args.gap_min, gap_max=args.gap_max, drop_goal=args.drop_goal, seed=args.seed)
+    val_pairs = data.hindsight("validation", **{**hs, "drop_goal": 0.0}, epoch=0)
+    vrng = np.random.default_rng(7)
+    val_batches = [batch_tensors(data, "validation", val_pairs, vrng.integers(0, len(val_pairs["step"]), 256))
+                   for _ in range(8)]
+    log_path = out / "log.csv"
+    new_log = not log_path.exists()
+    log = open(log_path, "a", newline="")
+    writer = csv.writer(log)
+    if new_log:
+        writer.writerow(["step", "epoch", "loss", "acc", "samples_per_s", "val_loss_goal", "val_acc_goal",
+                         "val_loss_nogoal", "val_acc_nogoal", "wall_s"])
+    tty = sys.stderr.isatty()
+    while step < args.steps and not args.export_only:
+        pairs = data.hindsight("train", **hs, epoch=epoch)
+        order = np.random.default_rng([args.seed, epoch]).permutation(len(pairs["step"]))
+        while pos + args.batch <= len(order) and step < args.steps:
+            t0 = time.perf_counter()
+            batch = batch_tensors(data, "train", pairs, order[pos : pos + args.batch])
+            pos += args.batch
+            loss, acc = loss_on(net, *batch)
+            opt.zero_grad(set_to_none=True)
+            loss.backward()
+            opt.step()
+            step += 1
+            dt = time.perf_counter() - t0
+            wall += dt
+            row = {"loss": loss.item(), "acc": acc.item(), "sps": args.batch / dt}
+            val = {}
+            if step % args.validate_every == 0 or step == args.steps:
+                val = validate(net, data, val_batches)
+            if step % 10 == 0 or val:
+                writer.writerow([step, epoch, f"{row['loss']:.4f}", f"{row['acc']:.4f}", f"{row['sps']:.0f}",
+                                 *(f"{val[k]:.4f}" if val else "" for k in
+                                   ("val_loss_goal", "val_acc_goal", "val_loss_nogoal", "val_acc_nogoal")),
+                                 f"{wall:.1f}"])
+                log.flush()
+                eta = (args.steps - step) * wall / step
+                msg = (f"step {step}/{args.steps} loss {row['loss']:.3f} acc {row['acc']:.3f} "
+                       f"{row['sps']:.0f} samples/s ETA {eta / 60:.1f} min")
+                if val:
+                    msg += " | " + " ".join(f"{k} {v:.3f}" for k, v in val.items())
+                print(("\r" if tty and not val else "") + msg, end="\n" if (val or not tty) else "", file=sys.stderr,
+                      flush=True)
+            if step % args.checkpoint_every == 0:
+                tmp = ckpt.with_suffix(".tmp")
+                torch.save({"model": net.state_dict(), "opt": opt.state_dict(), "step": step, "epoch": epoch,
+                            "pos": pos, "wall": wall}, tmp)
+                os.replace(tmp, ckpt)
+        if pos + args.batch > len(order):
+            epoch, pos = epoch + 1, 0
+    round_to_half(net)
+    final = validate(net, data, val_batches)
+    with torch.no_grad():
+        net.eval()
+        goals = torch.cat([net.embed_goal(b[1][b[3]]) for b in val_batches])
+    # What a goal embedding looks like, for the `noise` baseline's random goals.
+    final_stats = {"goal_embedding_std": float(goals.std()), "goal_embedding_mean_norm": float(goals.norm(dim=1).mean())}
+    meta = {"steps": step, "batch": args.batch, "lr": args.lr, "threads": args.threads, "train_wall_s": round(wall, 1),
+            "hindsight": hs, "validation": final, **final_stats, "data": str(args.data),
+            "frames_train": int(sum(e.steps for e in data.episodes("train")))}
+    export(net, Path(args.export), meta)
+    print(f"train_policy: exported to {args.export}: {json.dumps(final)}", file=sys.stderr)
+
+
+if __name__ == "__main__":
+    main()
