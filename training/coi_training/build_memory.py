@@ -20,8 +20,7 @@ import numpy as np
 import torch
 from safetensors.torch import save_file
 
-from .data import PlayData
-from .goals import InstructionCache, embed_frames, load_policy_net
+from .goals import embed_frames, goal_inputs
 
 
 def main() -> None:
@@ -34,9 +33,7 @@ def main() -> None:
     torch.set_num_threads(2)
     started = time.perf_counter()
     folder = Path(args.weights)
-    data = PlayData(args.data)
-    net = load_policy_net(folder / "policy_net.safetensors")
-    cache = InstructionCache(folder)
+    data, net, cache = goal_inputs(args.data, folder)
     rng = np.random.default_rng(args.seed)
     t = data.triplets("goal_drift", "train")
     frames = data.frames("train")

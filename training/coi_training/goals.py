@@ -28,6 +28,14 @@ def embed_frames(net: PolicyNet, frames: np.ndarray, batch: int = 512) -> torch.
     return torch.cat(out) if out else torch.zeros(0, net.cfg.goal_dim)
 
 
+def goal_inputs(data_root: str, weights: Path):
+    """What every goal baseline is built from: the dataset, the trained PolicyNet (its φ)
+    and the instruction embeddings."""
+    from .data import PlayData
+
+    return PlayData(data_root), load_policy_net(weights / "policy_net.safetensors"), InstructionCache(weights)
+
+
 class InstructionCache:
     """The MiniLM embeddings of every phrasing (``instruction_embeddings.*``)."""
 

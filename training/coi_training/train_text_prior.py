@@ -20,7 +20,7 @@ from safetensors.torch import save_file
 from torch import nn
 
 from .data import PlayData
-from .goals import InstructionCache, embed_frames, load_policy_net
+from .goals import InstructionCache, embed_frames, goal_inputs
 
 
 @dataclass(frozen=True)
@@ -94,9 +94,7 @@ def main() -> None:
     torch.manual_seed(args.seed)
     started = time.perf_counter()
     folder = Path(args.weights)
-    data = PlayData(args.data)
-    net = load_policy_net(folder / "policy_net.safetensors")
-    cache = InstructionCache(folder)
+    data, net, cache = goal_inputs(args.data, folder)
     rng = np.random.default_rng(args.seed)
     rows, goal, _ = event_pairs(data, "train", net, cache, rng)
     vrows, vgoal, _ = event_pairs(data, "validation", net, cache, rng)
