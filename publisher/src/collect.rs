@@ -6,12 +6,11 @@
 //! block repeats exactly for its seeds. A block is complete once its `done.json` exists; an
 //! interrupted collection resumes by deleting and rerunning incomplete blocks.
 
-use std::collections::{BTreeMap, VecDeque};
-use std::io::IsTerminal;
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
-use std::time::{Duration, Instant};
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::Instant;
 
 use anyhow::{Context, bail};
 use coi_dataset::index::{SplitsFile, read_json, write_json};
@@ -19,13 +18,12 @@ use coi_dataset::seeds::{collection_seed, mix, split_of};
 use coi_dataset::{DataDir, EVALUATION_SEEDS, SplitShares};
 use coi_env_bridge::Rules;
 use coi_recording::{Episode, list_episodes};
-use indicatif::{ProgressBar, ProgressStyle};
-use parking_lot::Mutex;
 use rand::{Rng, SeedableRng, rngs::SmallRng};
 use serde::{Deserialize, Serialize};
 
 use crate::session::{self, RunOptions};
 use crate::task::TaskFile;
+use crate::workers;
 
 /// What to collect. The defaults are the documented dataset (`docs/data.md`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -344,72 +342,36 @@ fn run_blocks(
     let cfg = &opts.config;
     let planned = all.len() as u64 * cfg.block_episodes * (u64::from(cfg.episode_length) + 1);
     let counter = Arc::new(AtomicU64::new(0));
-    let queue = Mutex::new(todo.iter().cloned().collect::<VecDeque<_>>());
-    let failure: Mutex<Option<anyhow::Error>> = Mutex::new(None);
-    let stop = AtomicBool::new(false);
-    let terminal = std::io::stderr().is_terminal();
-    let bar = if terminal {
-        ProgressBar::new(planned)
-    } else {
-        ProgressBar::hidden()
-    };
-    bar.set_style(
-        ProgressStyle::with_template(
-            "{spinner} collect [{bar:30}] {human_pos}/{human_len} frames {per_sec} ETA {eta} | {msg}",
-        )
-        .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
+    let bar = workers::frames_bar("collect", planned);
     bar.set_position(done_frames);
     bar.reset_eta();
     let finished = AtomicU64::new(0);
     let started = Instant::now();
-    std::thread::scope(|scope| {
-        let workers: Vec<_> = (0..opts.jobs.max(1).min(todo.len()))
-            .map(|worker| {
-                let (queue, failure, stop, counter) = (&queue, &failure, &stop, &counter);
-                let (bar, finished, started) = (&bar, &finished, &started);
-                scope.spawn(move || {
-                    while !stop.load(Ordering::Relaxed) {
-                        let Some(block) = queue.lock().pop_front() else {
-                            return;
-                        };
-                        match run_block(opts, data, &block, worker, counter) {
-                            Ok(done) => {
-                                let n = finished.fetch_add(1, Ordering::Relaxed) + 1;
-                                if terminal {
-                                    bar.set_message(format!("{n}/{} blocks", todo.len()));
-                                } else {
-                                    // No terminal (CI, a log file): one line per block.
-                                    let frames = counter.load(Ordering::Relaxed);
-                                    let rate = frames as f64 / started.elapsed().as_secs_f64();
-                                    let left = planned.saturating_sub(done_frames + frames);
-                                    eprintln!(
-                                        "collect: {} | {n}/{} blocks, {rate:.0} frames/s, ETA {:.0} s",
-                                        describe(&done),
-                                        todo.len(),
-                                        left as f64 / rate.max(1e-9)
-                                    );
-                                }
-                            }
-                            Err(e) => {
-                                stop.store(true, Ordering::Relaxed);
-                                failure.lock().get_or_insert(e);
-                            }
-                        }
-                    }
-                })
-            })
-            .collect();
-        while !workers.iter().all(|w| w.is_finished()) {
-            std::thread::sleep(Duration::from_millis(200));
-            bar.set_position(done_frames + counter.load(Ordering::Relaxed));
-        }
-    });
+    let result = workers::run_queue(
+        todo.to_vec(),
+        opts.jobs,
+        |block, worker| run_block(opts, data, &block, worker, &counter),
+        |done| {
+            let n = finished.fetch_add(1, Ordering::Relaxed) + 1;
+            if bar.is_hidden() {
+                // No terminal (CI, a log file): one line per block.
+                let frames = counter.load(Ordering::Relaxed);
+                let rate = frames as f64 / started.elapsed().as_secs_f64();
+                let left = planned.saturating_sub(done_frames + frames);
+                eprintln!(
+                    "collect: {} | {n}/{} blocks, {rate:.0} frames/s, ETA {:.0} s",
+                    describe(done),
+                    todo.len(),
+                    left as f64 / rate.max(1e-9)
+                );
+            } else {
+                bar.set_message(format!("{n}/{} blocks", todo.len()));
+            }
+        },
+        || bar.set_position(done_frames + counter.load(Ordering::Relaxed)),
+    );
     bar.finish_and_clear();
-    match failure.into_inner() {
-        Some(e) => Err(e),
-        None => Ok(()),
-    }
+    result.map(drop)
 }
 
 fn describe(done: &BlockDone) -> String {

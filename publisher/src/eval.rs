@@ -4,23 +4,21 @@
 //! an interrupted evaluation resumes.
 
 use std::collections::BTreeMap;
-use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
-use std::time::{Duration, Instant};
+use std::time::Instant;
 
 use anyhow::{Context, bail};
 use coi_dataset::EVALUATION_SEEDS;
 use coi_dataset::index::{read_json, write_json};
 use coi_env_bridge::{OracleConfig, Rules};
 use coi_recording::{Episode, list_episodes};
-use indicatif::{ProgressBar, ProgressStyle};
-use parking_lot::Mutex;
 use serde::{Deserialize, Serialize};
 
 use crate::session::{self, RunOptions};
 use crate::task::TaskFile;
+use crate::workers;
 
 /// An evaluation task.
 #[derive(
@@ -418,67 +416,32 @@ pub fn eval(opts: &EvalOptions) -> anyhow::Result<Vec<Cell>> {
         .copied()
         .collect();
     let frames_per_cell = cfg.seeds * (u64::from(cfg.steps) + 1);
-    let bar = if std::io::stderr().is_terminal() {
-        ProgressBar::new(todo.len() as u64 * frames_per_cell)
-    } else {
-        ProgressBar::hidden()
-    };
-    bar.set_style(
-        ProgressStyle::with_template(
-            "{spinner} eval [{bar:30}] {human_pos}/{human_len} frames {per_sec} ETA {eta} | {msg}",
-        )
-        .unwrap_or_else(|_| ProgressStyle::default_bar()),
-    );
+    let bar = workers::frames_bar("eval", todo.len() as u64 * frames_per_cell);
     let counter = Arc::new(AtomicU64::new(0));
-    let queue = Mutex::new(todo.clone());
-    let results = Mutex::new(done);
-    let failure: Mutex<Option<anyhow::Error>> = Mutex::new(None);
-    std::thread::scope(|scope| {
-        let workers: Vec<_> = (0..opts.jobs.max(1).min(todo.len().max(1)))
-            .map(|worker| {
-                let (queue, results, failure, counter, bar) =
-                    (&queue, &results, &failure, &counter, &bar);
-                scope.spawn(move || {
-                    loop {
-                        let next = queue.lock().pop();
-                        let Some((task, method)) = next else { return };
-                        match run_cell(opts, task, method, worker, counter) {
-                            Ok(cell) => {
-                                let line = format!(
-                                    "{} / {}: {:.2} ± {:.2} in {:.0} s",
-                                    task.name(),
-                                    method.name(),
-                                    cell.mean,
-                                    cell.ci95,
-                                    cell.wall_s
-                                );
-                                if bar.is_hidden() {
-                                    eprintln!("eval: {line}");
-                                } else {
-                                    bar.println(line);
-                                }
-                                results.lock().push(cell);
-                            }
-                            Err(e) => {
-                                failure.lock().get_or_insert(e);
-                                queue.lock().clear();
-                                return;
-                            }
-                        }
-                    }
-                })
-            })
-            .collect();
-        while !workers.iter().all(|w| w.is_finished()) {
-            std::thread::sleep(Duration::from_millis(250));
-            bar.set_position(counter.load(Ordering::Relaxed));
-        }
-    });
+    let ran = workers::run_queue(
+        todo,
+        opts.jobs,
+        |(task, method), worker| run_cell(opts, task, method, worker, &counter),
+        |cell| {
+            let line = format!(
+                "{} / {}: {:.2} ± {:.2} in {:.0} s",
+                cell.task.name(),
+                cell.method.name(),
+                cell.mean,
+                cell.ci95,
+                cell.wall_s
+            );
+            if bar.is_hidden() {
+                eprintln!("eval: {line}");
+            } else {
+                bar.println(line);
+            }
+        },
+        || bar.set_position(counter.load(Ordering::Relaxed)),
+    );
     bar.finish_and_clear();
-    if let Some(e) = failure.into_inner() {
-        return Err(e);
-    }
-    let mut cells = results.into_inner();
+    let mut cells = done;
+    cells.extend(ran?);
     cells.sort_by_key(|c| (c.task, c.method));
     write_json(&opts.out.join("eval.json"), &cells)?;
     let table = markdown(cfg, &cells);

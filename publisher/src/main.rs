@@ -13,6 +13,7 @@ mod session;
 mod supervisor;
 mod task;
 mod train;
+mod workers;
 
 use std::ffi::OsString;
 use std::path::PathBuf;

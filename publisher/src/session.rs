@@ -6,7 +6,7 @@ use std::ffi::OsString;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
-use std::sync::atomic::{AtomicU64, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
@@ -30,6 +30,22 @@ use crate::task::{InstructionSpec, PolicyKind, TaskFile};
 const TICK: Duration = Duration::from_millis(50);
 const READY_TIMEOUT: Duration = Duration::from_secs(5);
 const SHUTDOWN_GRACE: Duration = Duration::from_secs(3);
+
+/// Set once any session of this process saw SIGINT/SIGTERM. iceoryx2 turns the signal into
+/// a wake-up of one waitset; this carries it to the sessions running beside it (`coi eval`,
+/// `coi collect`), so they all shut their processes down instead of finishing their work.
+static INTERRUPTED: AtomicBool = AtomicBool::new(false);
+
+/// Whether `r` or an earlier wake-up of another session was a termination request.
+fn interrupted(r: WaitSetRunResult) -> bool {
+    if matches!(
+        r,
+        WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
+    ) {
+        INTERRUPTED.store(true, Ordering::Relaxed);
+    }
+    INTERRUPTED.load(Ordering::Relaxed)
+}
 
 /// How to run a task.
 #[derive(Debug, Clone)]
@@ -360,10 +376,7 @@ impl Session<'_> {
             let r = waitset
                 .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, TICK)
                 .map_err(|e| anyhow::anyhow!("waiting: {e:?}"))?;
-            if matches!(
-                r,
-                WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
-            ) {
+            if interrupted(r) {
                 return Ok(Some("interrupted".into()));
             }
             self.ports.status.drain_events()?;
@@ -391,10 +404,7 @@ impl Session<'_> {
             let r = waitset
                 .wait_and_process_once(|_| CallbackProgression::Continue)
                 .map_err(|e| anyhow::anyhow!("waiting: {e:?}"))?;
-            if matches!(
-                r,
-                WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
-            ) {
+            if interrupted(r) {
                 return Ok(Some("interrupted".into()));
             }
             self.drain(supervisor)?;

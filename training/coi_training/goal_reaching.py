@@ -63,6 +63,16 @@ def rollout(net, bridge, obs, goal_emb, budget, target_pos, target_inv, scale, r
     return False
 
 
+def wilson95(hits, n):
+    """95% Wilson score interval of a success rate (well-behaved near 0 and 1)."""
+    if n == 0:
+        return [float("nan"), float("nan")]
+    z, p = 1.96, hits / n
+    centre = (p + z * z / (2 * n)) / (1 + z * z / n)
+    half = z * np.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / (1 + z * z / n)
+    return [round(float(centre - half), 3), round(float(centre + half), 3)]
+
+
 def chart(result, path):
     from PIL import Image, ImageDraw
 
@@ -132,7 +142,10 @@ def main() -> None:
                 counts[name][dl][1] += 1
         print(f"goal_reaching: {n + 1}/{args.starts} starts, {time.perf_counter() - started:.0f} s", file=sys.stderr)
     curves = {name: {str(d): (c[0] / c[1] if c[1] else float("nan")) for d, c in per.items()} for name, per in counts.items()}
-    result = {"deltas": deltas, "curves": curves, "starts": args.starts, "dropped_replays": dropped,
+    ci95 = {name: {str(d): wilson95(*c) for d, c in per.items()} for name, per in counts.items()}
+    means = {name: float(np.mean([c[str(d)] for d in deltas])) for name, c in curves.items()}
+    result = {"deltas": deltas, "curves": curves, "ci95": ci95, "mean_over_deltas": means,
+              "starts": args.starts, "dropped_replays": dropped,
               "trials_per_point": {str(d): counts["no goal"][d][1] for d in deltas},
               "wall_s": round(time.perf_counter() - started, 1), "split": args.split}
     out = Path(args.out)
@@ -141,7 +154,7 @@ def main() -> None:
     chart(result, out / "goal_reaching.png")
     print("Δ      " + " ".join(f"{d:>5}" for d in deltas))
     for name, c in curves.items():
-        print(f"{name:<14}" + " ".join(f"{c[str(d)]:5.2f}" for d in deltas))
+        print(f"{name:<14}" + " ".join(f"{c[str(d)]:5.2f}" for d in deltas) + f"   mean {means[name]:.3f}")
     print(f"goal_reaching: {dropped} replays dropped; results in {out}")
 
 
