@@ -17,6 +17,3 @@ pub use oracle::OracleConfig;
 pub use pacing::Pacing;
 pub use python_env::{PythonEnv, SETUP_COMMAND};
 pub use rules::Rules;
-
-/// Exit code for a setup problem (Crafter missing): the supervisor does not restart on it.
-pub const EXIT_SETUP: i32 = 78;

@@ -5,10 +5,8 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use clap::Parser;
-use coi_env_bridge::{
-    BridgeConfig, BridgePorts, Crafter, CrafterError, EXIT_SETUP, Pacing, PythonEnv, Rules,
-};
-use coi_protocol::Deployment;
+use coi_env_bridge::{BridgeConfig, BridgePorts, Crafter, CrafterError, Pacing, PythonEnv, Rules};
+use coi_protocol::{Deployment, exit};
 
 /// Real Crafter behind iceoryx2 (started by `coi`; `COI_DEPLOYMENT` names the deployment).
 #[derive(Debug, Parser)]
@@ -47,19 +45,11 @@ struct Args {
 }
 
 fn main() -> ExitCode {
-    coi_protocol::iceoryx2::prelude::set_log_level_from_env_or(
-        coi_protocol::iceoryx2::prelude::LogLevel::Error,
-    );
-    match run() {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("env-bridge: error: {e:#}");
-            let setup = e
-                .chain()
-                .any(|c| matches!(c.downcast_ref(), Some(CrafterError::Missing { .. })));
-            ExitCode::from(if setup { EXIT_SETUP as u8 } else { 1 })
-        }
-    }
+    exit::init_logging();
+    exit::exit_code("env-bridge", run(), |e: &anyhow::Error| {
+        e.chain()
+            .any(|c| matches!(c.downcast_ref(), Some(CrafterError::Missing { .. })))
+    })
 }
 
 fn run() -> anyhow::Result<()> {

@@ -11,7 +11,7 @@ use coi_imaginator::baselines::{MemoryProducer, Noise, OracleProducer, TextPrior
 use coi_imaginator::delay::Delay;
 use coi_imaginator::proc::{ImaginatorPorts, Schedule};
 use coi_models::{TextEncoder, WeightsError};
-use coi_protocol::Deployment;
+use coi_protocol::{Deployment, exit};
 
 /// Which goal producer runs.
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -54,24 +54,13 @@ struct Args {
     seed: u64,
 }
 
-/// Exit status for a problem a restart cannot fix (bad weights); the supervisor does not retry.
-const EXIT_SETUP: u8 = 78;
-
 fn main() -> ExitCode {
-    coi_protocol::iceoryx2::prelude::set_log_level_from_env_or(
-        coi_protocol::iceoryx2::prelude::LogLevel::Error,
-    );
-    match run() {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            eprintln!("imaginator-proc: error: {e:#}");
-            // Bad weights: refuse to start, and say it is not worth a restart.
-            let setup = e
-                .chain()
-                .any(|c| c.downcast_ref::<WeightsError>().is_some());
-            ExitCode::from(if setup { EXIT_SETUP } else { 1 })
-        }
-    }
+    exit::init_logging();
+    // Bad weights: refuse to start, and say it is not worth a restart.
+    exit::exit_code("imaginator-proc", run(), |e: &anyhow::Error| {
+        e.chain()
+            .any(|c| c.downcast_ref::<WeightsError>().is_some())
+    })
 }
 
 fn minilm_dir(args: &Args) -> anyhow::Result<PathBuf> {

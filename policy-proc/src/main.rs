@@ -6,10 +6,11 @@ use std::time::Duration;
 
 use anyhow::Context;
 use clap::{Parser, ValueEnum};
+use coi_models::WeightsError;
 use coi_policy::Policy;
 use coi_policy::policies::{Expert, ExpertConfig, Learned, LearnedConfig, Perturbed, RandomPolicy};
 use coi_policy::proc::{PolicyConfig, PolicyPorts};
-use coi_protocol::Deployment;
+use coi_protocol::{Deployment, exit};
 
 /// Which policy plugin acts.
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -54,23 +55,16 @@ struct Args {
     greedy: bool,
 }
 
-/// Exit status for a problem a restart cannot fix (bad weights); the supervisor does not retry.
-const EXIT_SETUP: u8 = 78;
-
 fn main() -> ExitCode {
-    coi_protocol::iceoryx2::prelude::set_log_level_from_env_or(
-        coi_protocol::iceoryx2::prelude::LogLevel::Error,
-    );
-    match run() {
-        Ok(code) => code,
-        Err(e) => {
-            eprintln!("policy-proc: error: {e:#}");
-            ExitCode::FAILURE
-        }
-    }
+    exit::init_logging();
+    // Bad weights: refuse to start rather than act on garbage, and say a restart won't help.
+    exit::exit_code("policy-proc", run(), |e: &anyhow::Error| {
+        e.chain()
+            .any(|c| c.downcast_ref::<WeightsError>().is_some())
+    })
 }
 
-fn run() -> anyhow::Result<ExitCode> {
+fn run() -> anyhow::Result<()> {
     let args = Args::parse();
     let mut policy: Box<dyn Policy> = match args.policy {
         Kind::Expert => Box::new(Expert::new(ExpertConfig {
@@ -83,14 +77,7 @@ fn run() -> anyhow::Result<ExitCode> {
                 greedy: args.greedy,
                 seed: args.seed,
             };
-            match Learned::open(&args.weights, cfg) {
-                Ok(p) => Box::new(p),
-                Err(e) => {
-                    // Refuse to start rather than act on garbage.
-                    eprintln!("policy-proc: error: refusing to start: {e}");
-                    return Ok(ExitCode::from(EXIT_SETUP));
-                }
-            }
+            Box::new(Learned::open(&args.weights, cfg).context("refusing to start")?)
         }
     };
     if args.perturb > 0.0 {
@@ -107,5 +94,5 @@ fn run() -> anyhow::Result<ExitCode> {
         "policy-proc: {} actions, {} frames skipped without world state",
         summary.actions, summary.skipped
     );
-    Ok(ExitCode::SUCCESS)
+    Ok(())
 }

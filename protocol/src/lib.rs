@@ -8,6 +8,7 @@
 
 pub mod clock;
 mod deployment;
+pub mod exit;
 mod heartbeat;
 mod inbox;
 pub mod payload;

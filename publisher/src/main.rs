@@ -239,9 +239,7 @@ fn cores() -> usize {
 }
 
 fn main() -> ExitCode {
-    coi_protocol::iceoryx2::prelude::set_log_level_from_env_or(
-        coi_protocol::iceoryx2::prelude::LogLevel::Error,
-    );
+    coi_protocol::exit::init_logging();
     match run(Cli::parse()) {
         Ok(code) => code,
         Err(e) => {

@@ -13,7 +13,7 @@ use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
-use coi_env_bridge::EXIT_SETUP;
+use coi_protocol::exit::EXIT_SETUP;
 use coi_protocol::payload::ProcessKind;
 
 use crate::task::RestartPolicy;
@@ -222,7 +222,7 @@ fn exited(p: &mut Supervised, status: ExitStatus, policy: &RestartPolicy, now: I
         p.done = true;
         return Event::Finished;
     }
-    if status.code() == Some(EXIT_SETUP) {
+    if status.code() == Some(i32::from(EXIT_SETUP)) {
         p.done = true;
         return Event::GaveUp {
             kind: p.kind,

@@ -24,7 +24,10 @@ fn env_bridge_without_crafter_names_the_setup_command() {
         .env("COI_DEPLOYMENT", deployment("no-crafter"))
         .output()
         .expect("env-bridge");
-    assert_eq!(out.status.code(), Some(coi_env_bridge::EXIT_SETUP));
+    assert_eq!(
+        out.status.code(),
+        Some(i32::from(coi_protocol::exit::EXIT_SETUP))
+    );
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("Crafter is not installed"), "{stderr}");
     assert!(stderr.contains(coi_env_bridge::SETUP_COMMAND), "{stderr}");
