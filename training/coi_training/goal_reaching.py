@@ -74,26 +74,38 @@ def wilson95(hits, n):
 
 
 def chart(result, path):
+    """Success rate against Δ (x spaced by value), one line per condition, with the 95%
+    interval drawn as whiskers."""
     from PIL import Image, ImageDraw
 
-    w, h, m = 640, 360, 50
+    w, h, m = 720, 400, 56
     img = Image.new("RGB", (w, h), "white")
     d = ImageDraw.Draw(img)
     deltas = result["deltas"]
-    x = lambda i: m + i * (w - 2 * m) / max(len(deltas) - 1, 1)
+    lo, hi = min(deltas), max(deltas)
+    x = lambda dl: m + (dl - lo) * (w - 2 * m) / max(hi - lo, 1)
     y = lambda v: h - m - v * (h - 2 * m)
     d.line([(m, h - m), (w - m, h - m)], fill="black")
     d.line([(m, m), (m, h - m)], fill="black")
-    for i, dl in enumerate(deltas):
-        d.text((x(i) - 6, h - m + 6), str(dl), fill="black")
+    for dl in deltas:
+        d.text((x(dl) - 6, h - m + 6), str(dl), fill="black")
+    d.text((w // 2 - 60, h - m + 22), "d: goal frame d steps ahead", fill="black")
     for v in (0, 0.25, 0.5, 0.75, 1.0):
-        d.text((8, y(v) - 6), f"{v:.2f}", fill="black")
+        d.text((12, y(v) - 6), f"{v:.2f}", fill="black")
+        d.line([(m - 4, y(v)), (m, y(v))], fill="black")
     colors = ["green", "blue", "purple", "orange", "gray"]
     for ci, (name, curve) in enumerate(result["curves"].items()):
-        pts = [(x(i), y(curve[str(dl)])) for i, dl in enumerate(deltas)]
-        d.line(pts, fill=colors[ci % len(colors)], width=2)
-        d.text((w - m - 150, m + 14 * ci), name, fill=colors[ci % len(colors)])
-    d.text((m, 10), "goal reached within 2Δ steps vs Δ (true future frame as goal)", fill="black")
+        color = colors[ci % len(colors)]
+        offset = (ci - len(result["curves"]) / 2) * 2  # keep whiskers apart
+        d.line([(x(dl) + offset, y(curve[str(dl)])) for dl in deltas], fill=color, width=2)
+        for dl in deltas:
+            a, b = result.get("ci95", {}).get(name, {}).get(str(dl), (None, None))
+            if a is not None:
+                d.line([(x(dl) + offset, y(a)), (x(dl) + offset, y(b))], fill=color, width=1)
+        d.text((w - m - 130, m + 14 * ci), name, fill=color)
+    n = result["trials_per_point"][str(deltas[0])]
+    d.text((m, 14), f"goal reached within 2d steps (true future frame as goal), {n} starts per point,"
+                    " 95% intervals", fill="black")
     img.save(path)
 
 
@@ -107,7 +119,11 @@ def main() -> None:
     ap.add_argument("--scales", default="1,3,6", help="guidance scales (the first is also the main curve)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", default="runs/goal_reaching")
+    ap.add_argument("--replot", metavar="JSON", help="only redraw the chart of an earlier run's JSON")
     args = ap.parse_args()
+    if args.replot:
+        chart(json.loads(Path(args.replot).read_text()), Path(args.replot).with_suffix(".png"))
+        return
     torch.set_num_threads(2)
     started = time.perf_counter()
     deltas = [int(v) for v in args.deltas.split(",")]
