@@ -99,18 +99,23 @@ impl PolicyNet {
 
     /// Action logits `[B, 17]` for frames and goal embeddings (zeros: no goal).
     pub fn forward(&self, obs: &Tensor, goal: &Tensor) -> Result<Tensor> {
-        let features = self.frame_encoder.forward(&to_input(obs)?)?;
-        let x = Tensor::cat(&[features, goal.clone()], 1)?;
+        self.head(&self.frame_encoder.forward(&to_input(obs)?)?, goal)
+    }
+
+    fn head(&self, features: &Tensor, goal: &Tensor) -> Result<Tensor> {
+        let x = Tensor::cat(&[features.clone(), goal.clone()], 1)?;
         self.fc2.forward(&self.fc1.forward(&x)?.relu()?)
     }
 
-    /// Classifier-free guidance: uncond + scale · (cond − uncond).
+    /// Classifier-free guidance: uncond + scale · (cond − uncond). The frame is encoded once;
+    /// only the small head runs twice, so guidance costs little per frame.
     pub fn guided(&self, obs: &Tensor, goal: &Tensor, scale: f64) -> Result<Tensor> {
-        let cond = self.forward(obs, goal)?;
+        let features = self.frame_encoder.forward(&to_input(obs)?)?;
+        let cond = self.head(&features, goal)?;
         if scale == 1.0 {
             return Ok(cond);
         }
-        let uncond = self.forward(obs, &goal.zeros_like()?)?;
+        let uncond = self.head(&features, &goal.zeros_like()?)?;
         (&uncond + ((cond - &uncond)? * scale)?)?.contiguous()
     }
 }

@@ -33,6 +33,11 @@ fn policy_net_matches_pytorch_golden_vectors() {
     let uncond = net
         .forward(obs, &emb.zeros_like().expect("zeros"))
         .expect("forward");
+    // Guidance as PyTorch's guided_logits computes it: uncond + s · (cond − uncond).
+    let (cond_pt, uncond_pt) = (&golden["logits"], &golden["logits_uncond"]);
+    let guided_pt =
+        (uncond_pt + ((cond_pt - uncond_pt).expect("sub") * 2.0).expect("mul")).expect("add");
+    let guided = net.guided(obs, &emb, 2.0).expect("guided");
     let errors = [
         (
             "goal_embedding",
@@ -43,6 +48,7 @@ fn policy_net_matches_pytorch_golden_vectors() {
             "logits_uncond",
             max_abs_diff(&uncond, &golden["logits_uncond"]),
         ),
+        ("logits_guided_2", max_abs_diff(&guided, &guided_pt)),
     ];
     for (name, err) in errors {
         assert!(err <= 1e-4, "{name}: max abs error {err}");

@@ -47,8 +47,8 @@ struct Args {
     /// PolicyNet: the weights (`.safetensors` with its `.json` card beside it).
     #[arg(long, default_value = "models/weights/policy_net.safetensors")]
     weights: PathBuf,
-    /// PolicyNet: classifier-free guidance scale.
-    #[arg(long, default_value_t = 1.0)]
+    /// PolicyNet: classifier-free guidance scale (1: the plain conditional policy).
+    #[arg(long, default_value_t = coi_policy::policies::learned::DEFAULT_GUIDANCE)]
     guidance: f64,
     /// PolicyNet: take the most likely action instead of sampling.
     #[arg(long)]

@@ -176,7 +176,7 @@ enum Command {
         #[arg(long, default_value_t = 10)]
         every: u64,
         /// PolicyNet classifier-free guidance scale.
-        #[arg(long, default_value_t = 1.0)]
+        #[arg(long, default_value_t = coi_policy::policies::learned::DEFAULT_GUIDANCE)]
         guidance: f64,
         /// Sessions in parallel (default: one per core).
         #[arg(long)]

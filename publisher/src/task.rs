@@ -93,7 +93,7 @@ pub struct PolicySpec {
     /// PolicyNet weights (default: `policy_net.safetensors` in the task's `weights_dir`).
     #[serde(default)]
     pub weights: Option<std::path::PathBuf>,
-    /// PolicyNet classifier-free guidance scale.
+    /// PolicyNet classifier-free guidance scale (default: policy-proc's, the measured best).
     #[serde(default)]
     pub guidance: Option<f64>,
     /// PolicyNet: most likely action instead of sampling.

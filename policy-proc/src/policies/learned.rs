@@ -9,6 +9,11 @@ use rand::{Rng, SeedableRng, rngs::SmallRng};
 
 use crate::policy::{Decision, Observation, Policy, PolicyError};
 
+/// The guidance scale chosen by the goal-reaching curve (`coi_training.goal_reaching`, 200
+/// held-out starts: mean success over Δ = 2…40 of 0.513 at scale 2, 0.494 at 3, 0.483 at 1,
+/// 0.442 with no goal; see `models/weights/policy_net.md`).
+pub const DEFAULT_GUIDANCE: f64 = 2.0;
+
 /// Settings of the learned policy.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LearnedConfig {
