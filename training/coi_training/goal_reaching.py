@@ -93,9 +93,9 @@ def chart(result, path):
     for v in (0, 0.25, 0.5, 0.75, 1.0):
         d.text((12, y(v) - 6), f"{v:.2f}", fill="black")
         d.line([(m - 4, y(v)), (m, y(v))], fill="black")
-    colors = ["green", "blue", "purple", "orange", "gray"]
+    colors = ["green", "blue", "purple", "orange", "brown"]
     for ci, (name, curve) in enumerate(result["curves"].items()):
-        color = colors[ci % len(colors)]
+        color = "gray" if name == "no goal" else colors[ci % len(colors)]
         offset = (ci - len(result["curves"]) / 2) * 2  # keep whiskers apart
         d.line([(x(dl) + offset, y(curve[str(dl)])) for dl in deltas], fill=color, width=2)
         for dl in deltas:
