@@ -76,7 +76,13 @@ pub fn chart(
                     black,
                 );
             }
-            draw::text(&mut img, bx, base + 6, &format!("{:.1}", c.mean), black, 4);
+            // Four characters fit under a bar: 991, 46.6.
+            let label = if c.mean >= 99.95 {
+                format!("{:.0}", c.mean)
+            } else {
+                format!("{:.1}", c.mean)
+            };
+            draw::text(&mut img, bx, base + 6, &label, black, 4);
         }
     }
     for (mi, method) in methods.iter().enumerate() {
