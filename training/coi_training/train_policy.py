@@ -11,7 +11,6 @@ and ``policy_net.golden.safetensors`` (fixed inputs → outputs for the Rust par
 from __future__ import annotations
 
 import argparse
-import csv
 import json
 import os
 import sys
@@ -25,6 +24,7 @@ from safetensors.torch import save_file
 
 from .data import PlayData
 from .policy_net import PolicyNet, PolicyNetConfig
+from .runlog import open_log
 
 
 def batch_tensors(data: PlayData, split: str, pairs, rows):
@@ -146,13 +146,8 @@ def main() -> None:
     vrng = np.random.default_rng(7)
     val_batches = [batch_tensors(data, "validation", val_pairs, vrng.integers(0, len(val_pairs["step"]), 256))
                    for _ in range(8)]
-    log_path = out / "log.csv"
-    new_log = not log_path.exists()
-    log = open(log_path, "a", newline="")
-    writer = csv.writer(log)
-    if new_log:
-        writer.writerow(["step", "epoch", "loss", "acc", "samples_per_s", "val_loss_goal", "val_acc_goal",
-                         "val_loss_nogoal", "val_acc_nogoal", "wall_s"])
+    log, writer = open_log(out / "log.csv", ["step", "epoch", "loss", "acc", "samples_per_s", "val_loss_goal",
+                                             "val_acc_goal", "val_loss_nogoal", "val_acc_nogoal", "wall_s"], step)
     tty = sys.stderr.isatty()
     while step < args.steps and not args.export_only:
         pairs = data.hindsight("train", **hs, epoch=epoch)

@@ -3,12 +3,18 @@ embedding to the PolicyNet's goal embedding φ(event frame), ignoring the curren
 At inference z = 0, so only the decoder is exported.
 
     python -m coi_training.train_text_prior --data data/play --weights models/weights
+
+Checkpoints every ``--checkpoint-every`` steps to ``<out>/checkpoint.pt`` and resumes from it
+(model, optimizer, step, both random generators); logs ``<out>/log.csv`` (loss, reconstruction,
+validation MSE). The pairs are drawn from the seed, so a resumed run sees the same ones.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
+import sys
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -21,6 +27,7 @@ from torch import nn
 
 from .data import PlayData
 from .goals import InstructionCache, embed_frames, goal_inputs
+from .runlog import open_log
 
 
 @dataclass(frozen=True)
@@ -89,6 +96,9 @@ def main() -> None:
     ap.add_argument("--beta", type=float, default=0.01)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", default="runs/train/text_prior", help="checkpoint and log.csv")
+    ap.add_argument("--checkpoint-every", type=int, default=500)
+    ap.add_argument("--validate-every", type=int, default=250)
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
@@ -102,14 +112,41 @@ def main() -> None:
     prep = time.perf_counter() - started
     model = TextPrior(TextPriorConfig())
     opt = torch.optim.AdamW(model.parameters(), lr=1e-3)
-    for step in range(1, args.steps + 1):
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    ckpt, start, train_s = out / "checkpoint.pt", 0, 0.0
+    if ckpt.exists():
+        state = torch.load(ckpt, weights_only=False)
+        model.load_state_dict(state["model"])
+        opt.load_state_dict(state["opt"])
+        rng.bit_generator.state = state["numpy_rng"]
+        torch.set_rng_state(state["torch_rng"])
+        start, train_s = state["step"], state["train_s"]
+        print(f"train_text_prior: resumed at step {start}", file=sys.stderr)
+    log, writer = open_log(out / "log.csv", ["step", "loss", "recon", "validation_mse", "train_s"], start)
+    for step in range(start + 1, args.steps + 1):
+        t0 = time.perf_counter()
         idx = torch.from_numpy(rng.integers(0, len(rows), args.batch))
         loss, recon = model.loss(text[idx], goal[idx], args.beta)
         opt.zero_grad(set_to_none=True)
         loss.backward()
         opt.step()
-        if step % 500 == 0:
-            print(f"train_text_prior: step {step}/{args.steps} loss {loss.item():.4f} recon {recon.item():.4f}")
+        train_s += time.perf_counter() - t0
+        val = ""
+        if step % args.validate_every == 0 or step == args.steps:
+            with torch.no_grad():
+                val = f"{F.mse_loss(model.decode(vtext), vgoal).item():.5f}"
+            print(f"train_text_prior: step {step}/{args.steps} loss {loss.item():.4f} recon {recon.item():.4f} "
+                  f"validation MSE {val}", file=sys.stderr)
+        if step % 10 == 0 or val:
+            writer.writerow([step, f"{loss.item():.5f}", f"{recon.item():.5f}", val, f"{train_s:.1f}"])
+            log.flush()
+        if step % args.checkpoint_every == 0:
+            tmp = ckpt.with_suffix(".tmp")
+            torch.save({"model": model.state_dict(), "opt": opt.state_dict(), "step": step, "train_s": train_s,
+                        "numpy_rng": rng.bit_generator.state, "torch_rng": torch.get_rng_state()}, tmp)
+            os.replace(tmp, ckpt)
+    log.close()
     model.eval()
     with torch.no_grad():
         val_mse = F.mse_loss(model.decode(vtext), vgoal).item()
@@ -120,7 +157,8 @@ def main() -> None:
     save_file(decoder, str(folder / "text_prior.safetensors"))
     meta = {"config": asdict(model.cfg), "steps": args.steps, "beta": args.beta, "pairs_train": int(len(rows)),
             "pairs_validation": int(len(vrows)), "validation_mse": val_mse, "validation_mse_of_mean_goal": base_mse,
-            "validation_cosine": cos, "wall_s": round(wall, 1), "prepare_s": round(prep, 1)}
+            "validation_cosine": cos, "wall_s": round(wall, 1), "prepare_s": round(prep, 1),
+            "train_s": round(train_s, 1)}
     (folder / "text_prior.json").write_text(json.dumps(meta, indent=2) + "\n")
     with torch.no_grad():
         for p in model.decoder.parameters():
@@ -137,7 +175,8 @@ PolicyNet's goal embedding φ(event frame); the current frame is ignored, z = 0 
 
 - **Data**: every instruction event (t*) of the train split of `{args.data}`, {len(rows):,} pairs, each
   with a random train phrasing; φ from `policy_net.safetensors`.
-- **Command**: `coi train text-prior` ({args.steps} steps of {args.batch}, β = {args.beta}); {wall:.0f} s on this machine.
+- **Command**: `coi train text-prior` ({args.steps} steps of {args.batch}, β = {args.beta}); {train_s:.0f} s of
+  training steps on this machine ({wall:.0f} s for the last invocation, loading included).
 - **Validation** ({len(vrows):,} pairs): MSE {val_mse:.4f} (predicting the mean goal: {base_mse:.4f}),
   mean cosine {cos:.3f}.
 """)
