@@ -18,9 +18,11 @@ use coi_recording::{EpisodeMeta, EpisodeWriter, StepRow, WriteError};
 use serde::{Deserialize, Serialize};
 
 use crate::crafter::{Crafter, CrafterError};
-use crate::oracle::{OracleConfig, look_ahead};
+use crate::oracle::{OracleConfig, look_ahead, oracle_expert};
 use crate::pacing::Pacing;
 use crate::rules::Rules;
+use coi_policy::Policy;
+use coi_policy::policies::Expert;
 
 const NOOP: u8 = 0;
 /// How long a supervised env waits for the first instruction (the supervisor publishes it
@@ -128,6 +130,7 @@ struct Loop<'a> {
     ports: &'a BridgePorts,
     config: &'a BridgeConfig,
     crafter: &'a Crafter,
+    oracle_expert: Expert,
     summary: RunSummary,
     instruction_id: u32,
     episode: u64,
@@ -149,6 +152,7 @@ pub fn run(
         ports,
         config,
         crafter,
+        oracle_expert: oracle_expert(),
         summary: RunSummary::default(),
         instruction_id: 0,
         episode: 0,
@@ -202,6 +206,7 @@ impl Loop<'_> {
 
     fn run_episode(&mut self, waitset: &WaitSet<ipc::Service>) -> Result<Wake, BridgeError> {
         let seed = self.config.seed + self.episode;
+        self.oracle_expert.begin_episode(self.episode);
         let mut writer = match &self.config.record_dir {
             Some(dir) => Some(EpisodeWriter::create(
                 &fresh_dir(dir, &format!("ep-{:05}-seed-{seed}", self.episode)),
@@ -339,6 +344,7 @@ impl Loop<'_> {
         let out = sample.payload_mut();
         out.steps = look_ahead(
             self.crafter,
+            &mut self.oracle_expert,
             frame,
             state,
             instruction.as_ref().map(|(id, t)| (*id, t.as_str())),

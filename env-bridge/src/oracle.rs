@@ -17,11 +17,20 @@ pub struct OracleConfig {
     pub horizon: u64,
 }
 
-/// Rolls the expert forward on a copy of `crafter` from `frame`/`state` under `instruction`;
+/// The expert that looks ahead, one per episode: it keeps what it chose across look-aheads
+/// (the instruction's origin, its explore target), as the expert acting would. A fresh one per
+/// look-ahead would measure "far" from wherever the player stands and send every goal in a
+/// new direction.
+pub fn oracle_expert() -> Expert {
+    Expert::new(ExpertConfig { survival: true })
+}
+
+/// Rolls `expert` forward on a copy of `crafter` from `frame`/`state` under `instruction`;
 /// writes the last frame into `out` and returns the steps taken (fewer if the copy's episode
 /// ends first).
 pub fn look_ahead(
     crafter: &Crafter,
+    expert: &mut Expert,
     frame: &Frame,
     state: &WorldState,
     instruction: Option<(u32, &str)>,
@@ -29,7 +38,6 @@ pub fn look_ahead(
     out: &mut [u8; FRAME_BYTES],
 ) -> Result<u64, CrafterError> {
     let fork = crafter.fork()?;
-    let mut expert = Expert::new(ExpertConfig { survival: true });
     let mut frame = Box::new(*frame);
     let mut state = Box::new(*state);
     out.copy_from_slice(&frame.pixels);
