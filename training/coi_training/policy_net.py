@@ -82,9 +82,11 @@ class PolicyNet(nn.Module):
 
 
 def guided_logits(net: PolicyNet, obs_u8: torch.Tensor, goal: torch.Tensor, scale: float) -> torch.Tensor:
-    """Classifier-free guidance: uncond + scale · (cond − uncond); scale 1 is the plain policy."""
-    cond = net(obs_u8, goal)
+    """Classifier-free guidance: uncond + scale · (cond − uncond); scale 1 is the plain policy.
+    The frame is encoded once and only the head runs twice, as in `models/src/policy_net.rs`."""
+    features = net.frame_encoder(to_input(obs_u8))
+    cond = net.head(torch.cat([features, goal], dim=1))
     if scale == 1.0:
         return cond
-    uncond = net(obs_u8, torch.zeros_like(goal))
+    uncond = net.head(torch.cat([features, torch.zeros_like(goal)], dim=1))
     return uncond + scale * (cond - uncond)
