@@ -10,7 +10,8 @@ import copy
 import numpy as np
 
 import crafter
-from crafter import constants, objects
+import coi_large_world as large
+from crafter import constants, objects, worldgen
 
 ITEMS = list(constants.items.keys())
 ACHIEVEMENTS = list(constants.achievements)
@@ -27,8 +28,15 @@ class Bridge:
     `crafter.Env(seed=seed)` would; seed + actions reproduce identical frames."""
 
     def __init__(self, area, length, peaceful, survival_loss, constant_daylight,
-                 start_inventory):
+                 start_inventory, large_world=None):
         self.env = crafter.Env(area=tuple(area), length=length or None, seed=0)
+        # Large worlds take coi_large_world's equivalent paths (None: by area; tests force it).
+        if large_world is None:
+            large_world = area[0] * area[1] >= large.LARGE_AREA
+        self.large = bool(large_world)
+        self._counts = large.Counts()
+        if self.large:
+            large.install(self.env)
         self.peaceful = bool(peaceful)
         self.survival_loss = bool(survival_loss)
         self.constant_daylight = bool(constant_daylight)
@@ -43,7 +51,13 @@ class Bridge:
         stock_balance = env._balance_chunk
         stock_update_time = env._update_time
 
+        large_balancing = self._large_balancing()
+
         def balance_chunk(chunk, objs):
+            if self.large:
+                for creature in large_balancing:
+                    large.balance_object(env, self._counts, _object_key, chunk, objs, *creature)
+                return
             # Crafter keeps a chunk's objects in a set whose order depends on memory addresses;
             # the despawn choice indexes into it. Sorting by position makes it reproducible.
             ordered = sorted(objs, key=_object_key)
@@ -65,6 +79,29 @@ class Bridge:
         env._balance_chunk = balance_chunk
         env._update_time = update_time
 
+    def _large_balancing(self):
+        """balance_chunk's creatures (stock, or peaceful: cows only) as arguments of
+        coi_large_world.balance_object."""
+        env = self.env
+
+        def light():
+            return env._world.daylight
+
+        cows = (objects.Cow, 'grass', 5, 5, 0.01, 0.1,
+                lambda pos: objects.Cow(env._world, pos),
+                lambda num, space: (0 if space < 30 else 1, 1.5 + light()))
+        if self.peaceful:
+            return [cows]
+        return [
+            (objects.Zombie, 'grass', 6, 0, 0.3, 0.4,
+             lambda pos: objects.Zombie(env._world, pos, env._player),
+             lambda num, space: (0 if space < 50 else 3.5 - 3 * light(), 3.5 - 3 * light())),
+            (objects.Skeleton, 'path', 7, 7, 0.1, 0.1,
+             lambda pos: objects.Skeleton(env._world, pos, env._player),
+             lambda num, space: (0 if space < 6 else 1, 2)),
+            cows,
+        ]
+
     def _apply_player_rules(self):
         player = self.env._player
         if not self.survival_loss:
@@ -73,9 +110,12 @@ class Bridge:
         for name, count in self.start_inventory.items():
             player.inventory[name] = int(count)
 
-    def _remove_hostiles(self):
+    def _remove_hostiles(self, everywhere=False):
         world = self.env._world
-        for obj in world.objects:
+        # A large world's `objects` are those near the player; after the reset has removed
+        # every hostile, none can appear anywhere else (balancing only makes cows).
+        found = [o for o in world._objects if o] if everywhere else world.objects
+        for obj in found:
             if isinstance(obj, HOSTILE):
                 world.remove(obj)
 
@@ -83,14 +123,25 @@ class Bridge:
         env = self.env
         env._seed = int(seed)
         env._episode = 0
-        env.reset()
+        self._counts.clear()
+        if self.large:
+            stock, worldgen.generate_world = worldgen.generate_world, large.generate_world
+            try:
+                env.reset()
+            finally:
+                worldgen.generate_world = stock
+        else:
+            env.reset()
         self._apply_player_rules()
         if self.peaceful:
-            self._remove_hostiles()
+            self._remove_hostiles(everywhere=True)
         # Re-render: the rules may have changed the inventory or removed creatures in view.
         return env.render()
 
     def step(self, action):
+        if self.large and (self.env._step + 1) % 10 == 0:
+            # Crafter balances chunks on this step.
+            self._counts.forget_near(self.env._world, self.env._player)
         if self.peaceful:
             self._remove_hostiles()
         obs, _reward, done, _info = self.env.step(int(action))
@@ -116,10 +167,18 @@ class Bridge:
         wy1 = min(y0 + WINDOW, world.area[1])
         window[wx0 - x0:wx1 - x0, wy0 - y0:wy1 - y0] = world._mat_map[wx0:wx1, wy0:wy1]
         obj_ids = env._sem_view._obj_ids
-        for obj in world.objects:
-            ox, oy = int(obj.pos[0]) - x0, int(obj.pos[1]) - y0
-            if 0 <= ox < WINDOW and 0 <= oy < WINDOW:
-                window[ox, oy] = obj_ids[type(obj)]
+        if self.large:
+            # The window's objects straight from the object map (one object a tile at most).
+            found = world._obj_map[wx0:wx1, wy0:wy1]
+            for i in np.unique(found).tolist():
+                if i:
+                    obj = world._objects[i]
+                    window[int(obj.pos[0]) - x0, int(obj.pos[1]) - y0] = obj_ids[type(obj)]
+        else:
+            for obj in world.objects:
+                ox, oy = int(obj.pos[0]) - x0, int(obj.pos[1]) - y0
+                if 0 <= ox < WINDOW and 0 <= oy < WINDOW:
+                    window[ox, oy] = obj_ids[type(obj)]
         inventory = np.array([player.inventory[k] for k in ITEMS], np.uint8)
         achievements = np.array([player.achievements[k] for k in ACHIEVEMENTS], np.uint32)
         return (px, py, int(player.facing[0]), int(player.facing[1]),
@@ -134,11 +193,15 @@ class Bridge:
         del env._balance_chunk, env._update_time
         try:
             # Textures are read-only and large: share them.
-            copied = copy.deepcopy(env, {id(env._textures): env._textures})
+            if self.large:
+                copied = large.fork_env(env, [env._textures])
+            else:
+                copied = copy.deepcopy(env, {id(env._textures): env._textures})
         finally:
             env._balance_chunk, env._update_time = hooks
         other = copy.copy(self)
         other.env = copied
+        other._counts = self._counts.copy()
         other._install_rules()
         return other
 

@@ -13,6 +13,8 @@ use crate::python_env::{PythonEnv, SETUP_COMMAND};
 use crate::rules::Rules;
 
 const MODULE_SOURCE: &str = include_str!("../python/coi_crafter.py");
+/// What coi_crafter.py imports for large worlds (see the file).
+const LARGE_WORLD_SOURCE: &str = include_str!("../python/coi_large_world.py");
 
 /// Why Crafter could not be started or stepped.
 #[derive(Debug, thiserror::Error)]
@@ -69,6 +71,9 @@ impl Crafter {
     fn open_in(py: Python<'_>, python: &PythonEnv, rules: &Rules) -> PyResult<Self> {
         let activate = CString::new(python.activation_code())?;
         py.run(&activate, None, None)?;
+        // Made first, so that coi_crafter's `import coi_large_world` finds it in sys.modules.
+        let large = CString::new(LARGE_WORLD_SOURCE)?;
+        PyModule::from_code(py, &large, c"coi_large_world.py", c"coi_large_world")?;
         let source = CString::new(MODULE_SOURCE)?;
         let module = PyModule::from_code(py, &source, c"coi_crafter.py", c"coi_crafter")?;
         let start_inventory = PyDict::new(py);

@@ -19,7 +19,9 @@ pub struct Rules {
     /// Items the player starts with, by Crafter name (e.g. `wood_pickaxe = 1`), 0..=9.
     pub start_inventory: BTreeMap<String, u8>,
     /// World size in tiles `[width, height]`; the player spawns in the centre. Stock is
-    /// 64×64, which caps exploration at about 45 tiles from spawn.
+    /// 64×64, which caps exploration at about 45 tiles from spawn. From 256×256 on, the world
+    /// is generated and stepped through `python/coi_large_world.py` (the same world and play,
+    /// at a cost that does not grow with the area).
     pub world_size: [u32; 2],
     /// Steps after which an episode ends (Crafter's `length`); 0 = never.
     pub episode_length: u32,
