@@ -3,7 +3,9 @@
 use coi_protocol::clock::monotonic_ns;
 use coi_protocol::iceoryx2::prelude::*;
 use coi_protocol::iceoryx2::waitset::WaitSetRunResult;
-use coi_protocol::payload::{Frame, GOAL_MAX_DIM, Goal, Imagination, ProcessKind, ProcessState};
+use coi_protocol::payload::{
+    Frame, GOAL_MAX_DIM, Goal, GoalProducer, Imagination, ProcessKind, ProcessState,
+};
 use coi_protocol::{
     Counters, Deployment, DeploymentError, Heartbeat, InstructionInbox, PortError, Receiver, Role,
     Sender,
@@ -182,6 +184,12 @@ impl State<'_> {
                 embedding: &mut goal.payload_mut().embedding,
             },
         )?;
+        if dim == 0 && producer.kind() != GoalProducer::Delay {
+            // No goal to give (the oracle has no look-ahead for this frame yet): an empty one
+            // would make the policy act unconditionally under a goal's name. Publish nothing;
+            // `last_source` stays, so the next frame tries again.
+            return Ok(());
+        }
         let finished_ns = monotonic_ns();
         let seq = self.next_seq;
         self.next_seq += 1;
@@ -207,5 +215,86 @@ impl State<'_> {
         self.counters.outputs += 1;
         self.last_source = Some((frame.episode, frame.step));
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use coi_protocol::payload::Instruction;
+
+    use super::*;
+
+    /// Writes `dim` ones, as `kind`.
+    struct Fixed(GoalProducer, usize);
+
+    impl Producer for Fixed {
+        fn kind(&self) -> GoalProducer {
+            self.0
+        }
+
+        fn produce(&mut self, _: &Frame, _: &str, out: Output<'_>) -> Result<usize, ProduceError> {
+            out.embedding[..self.1].fill(1.0);
+            Ok(self.1)
+        }
+    }
+
+    #[test]
+    fn an_empty_goal_is_published_only_by_the_delay_stand_in() {
+        let deployment =
+            Deployment::new(&format!("im{}-empty", std::process::id())).expect("deployment");
+        let ports = ImaginatorPorts::open(&deployment).expect("ports");
+        let probe = deployment.node(Role::Probe).expect("node");
+        let instructions: Sender<Instruction> = deployment.sender(&probe).expect("sender");
+        let goals: Receiver<Goal> = deployment.receiver(&probe, 8).expect("receiver");
+        let mut ins = instructions.loan().expect("loan");
+        ins.payload_mut()
+            .fill(1, b"go explore", monotonic_ns())
+            .expect("instruction");
+        instructions.send(ins).expect("send");
+        let mut st = State {
+            ports: &ports,
+            last_source: None,
+            next_seq: 1,
+            counters: Counters::default(),
+        };
+        st.receive_instructions().expect("poll");
+        assert!(ports.instructions.current().is_some());
+        // SAFETY: Frame is plain old data: all-zero bytes are valid.
+        let mut frame: Box<Frame> = unsafe { Box::new(std::mem::zeroed()) };
+        frame.step = 20;
+
+        st.imagine(&frame, &mut Fixed(GoalProducer::Oracle, 0))
+            .expect("imagine");
+        assert!(
+            goals.receive().expect("receive").is_none(),
+            "an empty oracle goal was published"
+        );
+        assert_eq!(st.last_source, None, "the next frame must try again");
+
+        st.imagine(&frame, &mut Fixed(GoalProducer::Oracle, 8))
+            .expect("imagine");
+        let goal = goals
+            .receive()
+            .expect("receive")
+            .expect("the oracle's goal");
+        assert_eq!((goal.dim, goal.source_step), (8, 20));
+        drop(goal);
+        assert_eq!(st.last_source, Some((0, 20)));
+
+        st.imagine(&frame, &mut Fixed(GoalProducer::Delay, 0))
+            .expect("imagine");
+        let goal = goals
+            .receive()
+            .expect("receive")
+            .expect("the stand-in's goal");
+        assert_eq!(goal.producer, GoalProducer::Delay as u32);
+        assert_eq!(goal.dim, 0);
+        // Samples keep their port's node alive: drop them all before releasing.
+        drop((goal, goals, instructions, probe, ports));
+        assert_eq!(
+            deployment.release().ok(),
+            Some(true),
+            "a node is still alive"
+        );
     }
 }

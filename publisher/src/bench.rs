@@ -98,7 +98,8 @@ fn acting_rate(config: BenchConfig, bin_dir: &Path) -> anyhow::Result<()> {
                 .episodes
                 .first()
                 .context("the run produced no episode")?;
-            row.push((ep.env_fps, ep.goals));
+            // The delay stand-in's goals carry no embedding.
+            row.push((ep.env_fps, ep.empty_goals + ep.goals));
         }
         let (a, s) = (row[0], row[1]);
         println!(

@@ -20,7 +20,8 @@ pub struct Segment {
     pub end_step: u64,
     /// Steps from the start to the first success, if it succeeded.
     pub steps_to_success: Option<u64>,
-    /// Units gained during the segment (achievement counts, or tiles of distance for explore).
+    /// Units gained during the segment: achievement counts, or for explore the largest
+    /// distance in tiles from where the segment started.
     pub units: f64,
 }
 
@@ -38,7 +39,7 @@ pub struct Restart {
 }
 
 /// Everything one episode produced.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Default, Serialize)]
 pub struct EpisodeResult {
     /// Episode index.
     pub episode: u64,
@@ -59,8 +60,10 @@ pub struct EpisodeResult {
     pub actions_that_lost_their_goal: u64,
     /// Distinct goals the policy acted on.
     pub goals_acted_on: u64,
-    /// Goals published during the episode.
+    /// Goals published during the episode (with an embedding).
     pub goals: u64,
+    /// Goals published without an embedding (only the `delay` stand-in makes them).
+    pub empty_goals: u64,
     /// Whether the player died.
     pub died: bool,
     /// Seconds from the first frame's render to the last frame's (the env loop's own clock).

@@ -128,6 +128,8 @@ struct SegmentState {
     start: Box<WorldState>,
     started: bool,
     success_step: Option<u64>,
+    /// The most units seen so far (explore's distance can shrink again; counts cannot).
+    units: f64,
 }
 
 struct EpisodeState {
@@ -243,6 +245,16 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunReport> {
         serde_json::to_vec_pretty(&report)?,
     )?;
     Ok(report)
+}
+
+/// Counts a published goal: a real one only if it has an embedding (the `delay` stand-in's
+/// goals have none, and no other producer may publish an empty one).
+fn count_goal(result: &mut EpisodeResult, goal: &Goal) {
+    if goal.dim > 0 {
+        result.goals += 1;
+    } else {
+        result.empty_goals += 1;
+    }
 }
 
 /// `path` from the working directory (processes may be started elsewhere).
@@ -507,7 +519,7 @@ impl Session<'_> {
         }
         while let Some(goal) = self.ports.goals.receive()? {
             if let Some(ep) = self.episode.as_mut() {
-                ep.result.goals += 1;
+                count_goal(&mut ep.result, &goal);
             }
             self.first_output(ProcessKind::Imaginator, goal.published_ns);
         }
@@ -587,6 +599,9 @@ impl Session<'_> {
         if seg.success_step.is_none() && task.is_some_and(|t| t.succeeded(&seg.start, state)) {
             seg.success_step = Some(state.step - seg.start.step);
         }
+        if let Some(t) = task {
+            seg.units = seg.units.max(t.progress(&seg.start, state));
+        }
         let elapsed = state.step - seg.start.step;
         let switch = spec.frames.is_some_and(|n| elapsed >= n)
             || spec.achievement.as_deref().is_some_and(|a| {
@@ -604,6 +619,7 @@ impl Session<'_> {
                     start: Box::new(*state),
                     started: true,
                     success_step: None,
+                    units: 0.0,
                 };
             }
         }
@@ -684,6 +700,7 @@ impl Session<'_> {
                 actions_that_lost_their_goal: 0,
                 goals_acted_on: 0,
                 goals: 0,
+                empty_goals: 0,
                 died: false,
                 env_seconds: 0.0,
                 env_fps: 0.0,
@@ -700,6 +717,7 @@ impl Session<'_> {
                 start: Box::new(*state),
                 started: true,
                 success_step: None,
+                units: 0.0,
             },
             last_state: Some(Box::new(*state)),
             last_goal_seq: None,
@@ -742,7 +760,7 @@ impl Session<'_> {
             start_step: seg.start.step,
             end_step: last.step,
             steps_to_success: seg.success_step,
-            units: task.map_or(0.0, |t| t.progress(&seg.start, last)),
+            units: task.map_or(0.0, |t| seg.units.max(t.progress(&seg.start, last))),
         });
     }
 
@@ -822,5 +840,26 @@ impl Session<'_> {
             Some(bar) => bar.println(line),
             None => eprintln!("{line}"),
         }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_goals_with_an_embedding_count_as_goals() {
+        let mut result = EpisodeResult::default();
+        // SAFETY: Goal is plain old data: all-zero bytes are valid.
+        let mut goal: Box<Goal> = unsafe { Box::new(std::mem::zeroed()) };
+        count_goal(&mut result, &goal);
+        assert_eq!(
+            (result.goals, result.empty_goals),
+            (0, 1),
+            "an empty goal counted"
+        );
+        goal.dim = 32;
+        count_goal(&mut result, &goal);
+        assert_eq!((result.goals, result.empty_goals), (1, 1));
     }
 }
