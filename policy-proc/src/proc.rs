@@ -1,6 +1,7 @@
 //! The policy process loop: wake on frames, act on the newest one with the newest goal.
 
 use std::collections::VecDeque;
+use std::ops::Deref;
 use std::time::{Duration, Instant};
 
 use coi_protocol::iceoryx2::prelude::*;
@@ -78,9 +79,51 @@ pub struct ProcSummary {
     pub skipped: u64,
 }
 
+/// The goal the policy acts toward: the newest one received, as long as it belongs to the
+/// episode being played. A goal imagined from another episode's world points at nothing in
+/// this one, so an episode start drops it, and one that arrives late from an earlier episode
+/// is not taken.
+#[derive(Debug)]
+struct GoalInForce<G> {
+    goal: Option<G>,
+    episode: u64,
+}
+
+impl<G: Deref<Target = Goal>> GoalInForce<G> {
+    fn new() -> Self {
+        Self {
+            goal: None,
+            episode: 0,
+        }
+    }
+
+    fn receive(&mut self, goal: G) {
+        if goal.source_episode >= self.episode {
+            self.goal = Some(goal);
+        }
+    }
+
+    /// Called with each frame before acting on it.
+    fn on_frame(&mut self, frame: &Frame) {
+        self.episode = frame.episode;
+        self.goal = self.goal.take().filter(|g| {
+            if frame.is_start() {
+                // The imaginator may already have answered this very frame.
+                (g.source_episode, g.source_step) == (frame.episode, frame.step)
+            } else {
+                g.source_episode >= frame.episode
+            }
+        });
+    }
+
+    fn get(&self) -> Option<&Goal> {
+        self.goal.as_deref()
+    }
+}
+
 struct State<'a> {
     ports: &'a PolicyPorts,
-    goal: Option<Sample<ipc::Service, Goal, ()>>,
+    goal: GoalInForce<Sample<ipc::Service, Goal, ()>>,
     /// Recent world states, oldest first: a state newer than the frame being handled can
     /// already be there (the env sends the next state before the next frame).
     worlds: VecDeque<Box<WorldState>>,
@@ -112,7 +155,7 @@ pub fn run(
         .map_err(|e| ws_err(&e))?;
     let mut st = State {
         ports,
-        goal: None,
+        goal: GoalInForce::new(),
         worlds: VecDeque::new(),
         summary: ProcSummary::default(),
         counters: Counters::default(),
@@ -146,7 +189,7 @@ impl State<'_> {
     fn receive_side_inputs(&mut self) -> Result<(), ProcError> {
         self.ports.goals.drain_events()?;
         if let Some(goal) = self.ports.goals.latest()? {
-            self.goal = Some(goal);
+            self.goal.receive(goal);
         }
         for refusal in self.ports.instructions.poll()? {
             self.heartbeat(ProcessState::Running, &refusal)?;
@@ -167,6 +210,7 @@ impl State<'_> {
         if frame.is_end() {
             return Ok(());
         }
+        self.goal.on_frame(frame);
         if frame.is_start() {
             policy.begin_episode(frame.episode);
         }
@@ -194,7 +238,7 @@ impl State<'_> {
         let obs = Observation {
             frame,
             world,
-            goal: self.goal.as_deref(),
+            goal: self.goal.get(),
             instruction: instruction.as_ref().map(|(id, t)| (*id, t.as_str())),
         };
         let decision = match policy.act(&obs) {
@@ -208,7 +252,7 @@ impl State<'_> {
             }
             Err(e) => return Err(e.into()),
         };
-        let goal_seq = self.goal.as_ref().map_or(NO_GOAL, |g| g.seq);
+        let goal_seq = self.goal.get().map_or(NO_GOAL, |g| g.seq);
         let source = policy.source() as u8;
         let decide_ns = received.elapsed().as_nanos() as u64;
         self.ports.actions.send_with(|a| {
@@ -240,7 +284,7 @@ impl State<'_> {
             self.receive_side_inputs()?;
             if self
                 .goal
-                .as_ref()
+                .get()
                 .is_some_and(|g| g.source_episode == frame.episode && g.source_step >= frame.step)
             {
                 return Ok(());
@@ -268,5 +312,59 @@ impl State<'_> {
         self.counters.outputs = self.summary.actions;
         self.counters.misses = self.ports.instructions.refused();
         self.ports.heartbeat.send(state, &self.counters, message)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn goal(episode: u64, step: u64, seq: u64) -> Box<Goal> {
+        // SAFETY: Goal is plain old data: all-zero bytes are valid.
+        let mut g: Box<Goal> = unsafe { Box::new(std::mem::zeroed()) };
+        (g.source_episode, g.source_step, g.seq, g.dim) = (episode, step, seq, 4);
+        g
+    }
+
+    fn frame(episode: u64, step: u64, flags: u32) -> Box<Frame> {
+        // SAFETY: Frame is plain old data: all-zero bytes are valid.
+        let mut f: Box<Frame> = unsafe { Box::new(std::mem::zeroed()) };
+        (f.episode, f.step, f.flags) = (episode, step, flags);
+        f
+    }
+
+    #[test]
+    fn a_goal_does_not_survive_an_episode_start() {
+        let mut held = GoalInForce::new();
+        held.on_frame(&frame(0, 0, Frame::EPISODE_START));
+        held.receive(goal(0, 40, 7));
+        held.on_frame(&frame(0, 41, 0));
+        assert_eq!(
+            held.get().map(|g| g.seq),
+            Some(7),
+            "kept within its episode"
+        );
+        held.on_frame(&frame(1, 0, Frame::EPISODE_START));
+        assert!(
+            held.get().is_none(),
+            "episode 0's goal acted on in episode 1"
+        );
+        // The imaginator's answer to episode 0's last frames, arriving late.
+        held.receive(goal(0, 50, 8));
+        held.on_frame(&frame(1, 1, 0));
+        assert!(
+            held.get().is_none(),
+            "a late goal of episode 0 taken in episode 1"
+        );
+        held.receive(goal(1, 1, 9));
+        assert_eq!(held.get().map(|g| g.seq), Some(9));
+    }
+
+    #[test]
+    fn a_goal_made_from_the_start_frame_itself_is_kept() {
+        let mut held = GoalInForce::new();
+        held.receive(goal(3, 0, 11));
+        held.on_frame(&frame(3, 0, Frame::EPISODE_START));
+        assert_eq!(held.get().map(|g| g.seq), Some(11));
     }
 }
