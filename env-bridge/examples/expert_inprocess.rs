@@ -30,9 +30,11 @@ fn main() -> anyhow::Result<()> {
             let mut expert = Expert::new(ExpertConfig { survival: true });
             expert.set_task(Some(task), &state);
             let mut first = None;
+            let mut most = 0.0f64;
             for step in 1..=max_steps {
                 let action = expert.decide(&state);
                 let out = crafter.step(action, &mut pixels, &mut state)?;
+                most = most.max(task.progress(&start, &state));
                 if first.is_none() && task.succeeded(&start, &state) {
                     first = Some(step);
                 }
@@ -41,7 +43,7 @@ fn main() -> anyhow::Result<()> {
                 }
             }
             firsts.push(first);
-            units.push(task.progress(&start, &state));
+            units.push(most);
         }
         let ok: Vec<u64> = firsts.iter().flatten().copied().collect();
         let mut sorted = ok.clone();

@@ -3,6 +3,8 @@
 //! evaluation seeds; sessions run in parallel (one per core) and a finished pair is kept, so
 //! an interrupted evaluation resumes.
 
+mod student_t;
+
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
@@ -14,6 +16,7 @@ use coi_dataset::EVALUATION_SEEDS;
 use coi_dataset::index::{read_json, write_json};
 use coi_env_bridge::{OracleConfig, Rules};
 use coi_recording::{Episode, list_episodes};
+use ndarray::ArrayView2;
 use serde::{Deserialize, Serialize};
 
 use crate::session::{self, RunOptions};
@@ -98,9 +101,10 @@ impl EvalTask {
             ..Rules::evaluation()
         };
         match self {
-            // 1000 steps could walk ~500 tiles in theory; the expert's exploring covers far
-            // less, and 192 tiles (96 from spawn) is beyond what any method reached here.
-            Self::Explore => rules.world_size = [192, 192],
+            Self::Explore => {
+                let side = explore_world_side(steps);
+                rules.world_size = [side, side];
+            }
             Self::Stone => {
                 rules.start_inventory.insert("wood_pickaxe".into(), 1);
             }
@@ -123,13 +127,69 @@ impl EvalTask {
                 let n = e.len() - 1;
                 f64::from(e.achievements[[n, col]].saturating_sub(e.achievements[[0, col]]))
             }
-            None => {
-                let (x0, y0) = (e.player_pos[[0, 0]], e.player_pos[[0, 1]]);
-                e.player_pos
-                    .outer_iter()
-                    .map(|p| f64::from(p[0] - x0).hypot(f64::from(p[1] - y0)))
-                    .fold(0.0, f64::max)
-            }
+            None => largest_distance(e.player_pos.view()),
+        }
+    }
+}
+
+/// Tiles Crafter shows on either side of the player (its view is 9 tiles wide, 7 high).
+pub const VIEW_RADIUS: i64 = 4;
+
+/// Tiles between the farthest a player can get in an episode (one tile a step from the
+/// centre, where Crafter spawns it) and the explore world's edge: half the expert's semantic
+/// window, so not even that reaches past the edge.
+const EXPLORE_MARGIN: u32 = (coi_protocol::payload::SEMANTIC_SIZE / 2) as u32;
+
+/// Side of the explore task's square world for episodes of `steps` steps: no walk of that
+/// length reaches its edge (the expert covers ~600 tiles in 1000 steps on some seeds).
+pub fn explore_world_side(steps: u32) -> u32 {
+    steps.saturating_add(EXPLORE_MARGIN).saturating_mul(2)
+}
+
+/// The largest straight-line distance from the first of `positions` (one `[x, y]` a row).
+fn largest_distance(positions: ArrayView2<'_, i32>) -> f64 {
+    let Some(first) = positions.outer_iter().next() else {
+        return 0.0;
+    };
+    let (x0, y0) = (first[0], first[1]);
+    positions
+        .outer_iter()
+        .map(|p| f64::from(p[0] - x0).hypot(f64::from(p[1] - y0)))
+        .fold(0.0, f64::max)
+}
+
+/// How far one explore episode went, and how near it came to the edge of its world.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ExploreEpisode {
+    /// World seed.
+    pub seed: u64,
+    /// Largest straight-line distance from spawn, tiles.
+    pub largest_distance: f64,
+    /// Fewest tiles between the player and the world's edge at any step.
+    pub closest_to_edge: i64,
+    /// Whether the view ever reached the edge (`closest_to_edge < VIEW_RADIUS`): the edge
+    /// caps exploring, so such an episode does not measure it.
+    pub touched_edge: bool,
+}
+
+impl ExploreEpisode {
+    /// Measures the episode of `seed` from its player positions (one `[x, y]` a step) in a
+    /// world of `[width, height]` tiles.
+    pub fn of(seed: u64, positions: ArrayView2<'_, i32>, world: [u32; 2]) -> Self {
+        let (w, h) = (i64::from(world[0]), i64::from(world[1]));
+        let closest_to_edge = positions
+            .outer_iter()
+            .map(|p| {
+                let (x, y) = (i64::from(p[0]), i64::from(p[1]));
+                x.min(y).min(w - 1 - x).min(h - 1 - y)
+            })
+            .min()
+            .unwrap_or(0);
+        Self {
+            seed,
+            largest_distance: largest_distance(positions),
+            closest_to_edge,
+            touched_edge: closest_to_edge < VIEW_RADIUS,
         }
     }
 }
@@ -249,8 +309,21 @@ pub struct Cell {
     pub mean: f64,
     /// Half-width of the 95% confidence interval of the mean (Student t).
     pub ci95: f64,
+    /// Frames per seed whose action missed the lockstep deadline (a noop was applied).
+    pub missed_deadlines: Vec<u64>,
+    /// Explore only: per seed, how far it went and how near the world's edge.
+    pub explore: Vec<ExploreEpisode>,
+    /// Explore only: the largest distance from spawn of any seed, tiles.
+    pub largest_distance: Option<f64>,
     /// Seconds the session took.
     pub wall_s: f64,
+}
+
+impl Cell {
+    /// Missed deadlines over all seeds.
+    pub fn misses(&self) -> u64 {
+        self.missed_deadlines.iter().sum()
+    }
 }
 
 fn cell_dir(out: &Path, task: EvalTask, method: Method) -> PathBuf {
@@ -287,14 +360,10 @@ fn task_file(cfg: &EvalConfig, task: EvalTask, method: Method) -> anyhow::Result
 
 /// Student t quantile (two-sided 95%) for `n − 1` degrees of freedom.
 fn t95(n: usize) -> f64 {
-    const T: [f64; 10] = [
-        12.706, 4.303, 3.182, 2.776, 2.571, 2.447, 2.365, 2.306, 2.262, 2.228,
-    ];
-    match n {
-        0 | 1 => f64::NAN,
-        2..=11 => T[n - 2],
-        _ => 1.96 + 2.4 / n as f64,
+    if n < 2 {
+        return f64::NAN;
     }
+    student_t::quantile(0.975, (n - 1) as f64)
 }
 
 /// Mean and 95% CI half-width.
@@ -342,9 +411,21 @@ fn run_cell(
         );
     }
     let mut units = Vec::new();
+    let mut missed_deadlines = Vec::new();
+    let mut explore = Vec::new();
     for ep_dir in list_episodes(&dir.join("episodes")) {
         let e = Episode::load_without_images(&ep_dir)?;
         units.push(task.units(&e));
+        missed_deadlines.push(e.action_missed.iter().map(|&m| u64::from(m)).sum());
+        if task == EvalTask::Explore {
+            let rules: Rules = serde_json::from_value(e.meta.rules.clone())
+                .with_context(|| format!("the rules recorded in {}", ep_dir.display()))?;
+            explore.push(ExploreEpisode::of(
+                e.meta.seed,
+                e.player_pos.view(),
+                rules.world_size,
+            ));
+        }
     }
     if units.len() as u64 != opts.config.seeds {
         bail!(
@@ -355,13 +436,39 @@ fn run_cell(
             opts.config.seeds
         );
     }
+    let at_edge: Vec<String> = explore
+        .iter()
+        .filter(|x| x.touched_edge)
+        .map(|x| {
+            format!(
+                "seed {} ({:.1} tiles from spawn)",
+                x.seed, x.largest_distance
+            )
+        })
+        .collect();
+    if !at_edge.is_empty() {
+        // The edge stopped them: what was measured is the world's size, not exploring.
+        bail!(
+            "{} / {}: the player came within {VIEW_RADIUS} tiles of the world's edge in {}; \
+             the explore world ({} tiles a side) is too small",
+            task.name(),
+            method.name(),
+            at_edge.join(", "),
+            explore_world_side(opts.config.steps)
+        );
+    }
     let (mean, ci95) = mean_ci(&units);
+    let largest_distance =
+        (task == EvalTask::Explore).then(|| units.iter().copied().fold(0.0, f64::max));
     let cell = Cell {
         task,
         method,
         units,
         mean,
         ci95,
+        missed_deadlines,
+        explore,
+        largest_distance,
         wall_s: started.elapsed().as_secs_f64(),
     };
     write_json(&dir.join("cell.json"), &cell)?;
@@ -423,7 +530,7 @@ pub fn eval(opts: &EvalOptions) -> anyhow::Result<Vec<Cell>> {
         opts.jobs,
         |(task, method), worker| run_cell(opts, task, method, worker, &counter),
         |cell| {
-            let line = format!(
+            let mut line = format!(
                 "{} / {}: {:.2} ± {:.2} in {:.0} s",
                 cell.task.name(),
                 cell.method.name(),
@@ -431,6 +538,9 @@ pub fn eval(opts: &EvalOptions) -> anyhow::Result<Vec<Cell>> {
                 cell.ci95,
                 cell.wall_s
             );
+            if cell.misses() > 0 {
+                line += &format!(", {} missed deadlines", cell.misses());
+            }
             if bar.is_hidden() {
                 eprintln!("eval: {line}");
             } else {
@@ -474,14 +584,45 @@ pub fn markdown(cfg: &EvalConfig, cells: &[Cell]) -> String {
         s += &format!("| {} |", m.name());
         for t in &cfg.tasks {
             match by.get(&(*t, *m)) {
-                Some(c) => s += &format!(" {:.2} ± {:.2} |", c.mean, c.ci95),
+                Some(c) => {
+                    let mark = if c.misses() > 0 { MISSED_MARK } else { "" };
+                    s += &format!(" {:.2} ± {:.2}{mark} |", c.mean, c.ci95);
+                }
                 None => s += " – |",
             }
         }
         s += "\n";
     }
+    let explored: Vec<String> = cfg
+        .methods
+        .iter()
+        .filter_map(|m| by.get(&(EvalTask::Explore, *m)))
+        .filter_map(|c| Some(format!("{} {:.2}", c.method.name(), c.largest_distance?)))
+        .collect();
+    if !explored.is_empty() {
+        let side = explore_world_side(cfg.steps);
+        s += &format!(
+            "\nExplore, largest distance from spawn of any seed (tiles; a {side}×{side} world, \
+             whose edge no episode came within {VIEW_RADIUS} tiles of): {}.\n",
+            explored.join(", ")
+        );
+    }
+    let missed: Vec<String> = cells
+        .iter()
+        .filter(|c| c.misses() > 0)
+        .map(|c| format!("{} / {}: {}", c.task.name(), c.method.name(), c.misses()))
+        .collect();
+    if !missed.is_empty() {
+        s += &format!(
+            "\n{MISSED_MARK} Missed lockstep deadlines (a noop was applied), over all seeds: {}.\n",
+            missed.join("; ")
+        );
+    }
     s
 }
+
+/// Marks a cell in which some action missed its lockstep deadline.
+const MISSED_MARK: &str = "†";
 
 #[cfg(test)]
 mod tests {
@@ -494,5 +635,120 @@ mod tests {
         // sd = 3.0277, se = 0.9574, t(9) = 2.262
         assert!((ci - 2.1658).abs() < 1e-3, "{ci}");
         assert!(mean_ci(&[3.0]).1.is_nan());
+    }
+
+    #[test]
+    fn the_interval_uses_the_exact_t_quantile_for_any_n() {
+        for (n, want) in [
+            (2, 12.706),
+            (11, 2.228),
+            (13, 2.179),
+            (20, 2.093),
+            (30, 2.045),
+            (101, 1.984),
+        ] {
+            assert!((t95(n) - want).abs() < 5e-4, "n = {n}: {}", t95(n));
+        }
+    }
+
+    fn walk(points: &[[i32; 2]]) -> ndarray::Array2<i32> {
+        ndarray::Array2::from_shape_vec(
+            (points.len(), 2),
+            points.iter().flatten().copied().collect(),
+        )
+        .expect("shape")
+    }
+
+    #[test]
+    fn an_explore_episode_records_its_reach_and_the_edge() {
+        let e = ExploreEpisode::of(
+            7,
+            walk(&[[50, 50], [53, 54], [50, 47], [96, 50]]).view(),
+            [100, 100],
+        );
+        assert_eq!(e.largest_distance, 46.0);
+        assert_eq!(e.closest_to_edge, 3);
+        assert!(e.touched_edge, "3 tiles from the edge is inside the view");
+        let e = ExploreEpisode::of(7, walk(&[[50, 50], [4, 95]]).view(), [100, 100]);
+        assert_eq!(e.closest_to_edge, 4);
+        assert!(!e.touched_edge);
+    }
+
+    #[test]
+    fn no_episode_of_any_length_reaches_the_explore_worlds_edge() {
+        for steps in [1, 10, 100, 1000, 4321] {
+            let side = explore_world_side(steps);
+            let rules = EvalTask::Explore.rules(steps);
+            assert_eq!(rules.world_size, [side, side]);
+            // Crafter spawns at the centre; a step moves one tile.
+            let c = (side / 2) as i32;
+            let s = steps as i32;
+            let corners = [[c - s, c - s], [c + s, c + s], [c - s, c + s], [c + s, c]];
+            for far in corners {
+                let e = ExploreEpisode::of(0, walk(&[[c, c], far]).view(), [side, side]);
+                assert!(
+                    e.closest_to_edge >= i64::from(EXPLORE_MARGIN) - 1 && !e.touched_edge,
+                    "{steps} steps, {far:?} in {side}: {e:?}"
+                );
+            }
+        }
+    }
+
+    fn cell(task: EvalTask, method: Method, misses: u64) -> Cell {
+        let units = vec![10.0, 20.0];
+        let (mean, ci95) = mean_ci(&units);
+        Cell {
+            task,
+            method,
+            explore: Vec::new(),
+            largest_distance: (task == EvalTask::Explore).then_some(20.0),
+            units,
+            mean,
+            ci95,
+            missed_deadlines: vec![0, misses],
+            wall_s: 1.0,
+        }
+    }
+
+    #[test]
+    fn the_table_marks_cells_with_missed_deadlines_and_gives_the_reach() {
+        let cfg = EvalConfig {
+            tasks: vec![EvalTask::Explore, EvalTask::Wood],
+            methods: vec![Method::Expert, Method::Random],
+            seeds: 2,
+            first_seed: 0,
+            steps: 1000,
+            every: 10,
+            guidance: 2.0,
+        };
+        let cells = [
+            cell(EvalTask::Explore, Method::Expert, 0),
+            cell(EvalTask::Explore, Method::Random, 0),
+            cell(EvalTask::Wood, Method::Expert, 0),
+            cell(EvalTask::Wood, Method::Random, 3),
+        ];
+        let md = markdown(&cfg, &cells);
+        let rows: Vec<&str> = md.lines().filter(|l| l.starts_with("| random")).collect();
+        assert_eq!(
+            rows,
+            ["| random | 15.00 ± 63.53 | 15.00 ± 63.53† |"],
+            "{md}"
+        );
+        assert!(
+            !md.lines()
+                .any(|l| l.starts_with("| expert") && l.contains('†')),
+            "{md}"
+        );
+        assert!(
+            md.contains(
+                "† Missed lockstep deadlines (a noop was applied), over all seeds: \
+                 collect wood / random: 3."
+            ),
+            "{md}"
+        );
+        assert!(md.contains("a 2064×2064 world"), "{md}");
+        assert!(md.contains("expert 20.00, random 20.00"), "{md}");
+        let clean = markdown(&cfg, &cells[..3]);
+        assert!(!clean.contains('†'), "{clean}");
     }
 }
