@@ -13,6 +13,26 @@
 
 use std::path::{Path, PathBuf};
 
+/// Where datasets and training checkpoints live between sessions, outside the work tree:
+/// `$COI_CACHE`, else `$XDG_CACHE_HOME/coi`, else `$HOME/.cache/coi` (else `.cache/coi`).
+/// The Python side (`coi_training.data.cache_root`) resolves the same folder.
+pub fn cache_root() -> PathBuf {
+    let var = |name: &str| {
+        std::env::var_os(name)
+            .filter(|v| !v.is_empty())
+            .map(PathBuf::from)
+    };
+    var("COI_CACHE")
+        .or_else(|| var("XDG_CACHE_HOME").map(|p| p.join("coi")))
+        .or_else(|| var("HOME").map(|p| p.join(".cache").join("coi")))
+        .unwrap_or_else(|| PathBuf::from(".cache/coi"))
+}
+
+/// The default play dataset: `<cache_root>/play`.
+pub fn default_play_root() -> PathBuf {
+    cache_root().join("play")
+}
+
 /// A dataset root.
 #[derive(Debug, Clone)]
 pub struct DataDir {

@@ -18,6 +18,6 @@ pub mod seeds;
 pub use drift::{DriftConfig, Triplet, Variant};
 pub use hindsight::{HindsightConfig, HindsightPair};
 pub use index::{EpisodeEntry, IndexError};
-pub use layout::DataDir;
+pub use layout::{DataDir, cache_root, default_play_root};
 pub use reader::{Batch, Dataset, FrameStore};
 pub use seeds::{EVALUATION_SEEDS, Split, SplitShares};

@@ -1,88 +1,189 @@
-//! PolicyNet π(action | frame, goal embedding) and its goal encoder φ.
+//! PolicyNet π(action | frame, goal map) and its goal encoder φ, fused on Crafter's tile grid.
 //!
-//! Mirrors `training/coi_training/policy_net.py` name for name:
-//! `frame_encoder.conv.{0..3}`, `frame_encoder.proj`, `goal_encoder.conv.{0..3}`,
-//! `goal_encoder.proj`, `head.fc1`, `head.fc2`. Frames are uint8 `[B, 64, 64, 3]` as recorded;
-//! a zero goal embedding means "no goal" (the unconditional policy).
+//! Mirrors the `tile` design of `training/coi_training/policy_net.py` name for name:
+//! `frame_encoder.{patch,mix}`, `goal_encoder.{patch,mix}`, `trunk.conv.{0,1,2}`,
+//! `head.{fc1,fc2}`. A frame is a 9×9 grid of 7-px tiles (row and column 63 are black), so the
+//! 7×7 stride-7 `patch` convolution is one matrix product over the tiles. Everything after it
+//! runs channel-last (`[B, 81, C]`), each 3×3 convolution as gathered neighbours times a weight
+//! matrix reordered once at load, which is what keeps a step well under the per-frame budget
+//! at batch 1.
+//!
+//! The goal is a `goal_channels × 9 × 9` map, flattened channel-major (PyTorch's NCHW order) to
+//! `goal_dim` floats; a zero map means "no goal" (the unconditional policy).
 
-use candle_core::{DType, Module, Result, Tensor};
-use candle_nn::{Conv2d, Conv2dConfig, Linear, VarBuilder, conv2d, linear};
+use candle_core::{D, DType, Device, Module, Result, Tensor};
+use candle_nn::{Linear, VarBuilder, linear};
 use serde::{Deserialize, Serialize};
 
 /// Crafter's 17 actions.
 pub const NUM_ACTIONS: usize = 17;
+/// Tiles per side of the frame's grid.
+pub const GRID: usize = 9;
+/// Pixels per tile side.
+pub const TILE: usize = 7;
+const CELLS: usize = GRID * GRID;
+/// Side of the map after the stride-2 convolution (9 → 5).
+const GRID_OUT: usize = GRID.div_ceil(2);
 
-/// Sizes of the network.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+/// Sizes of the network (`policy_net.json`'s `config`).
+#[derive(Debug, Clone, PartialEq, Eq, Serialize, Deserialize)]
 pub struct PolicyNetConfig {
-    /// Channels of the first convolution (then 2×, 4×, 4×).
+    /// Fusion design; this model implements `tile` (the other trained designs are only compared
+    /// in the model card).
+    pub fusion: String,
+    /// Frame feature channels per tile.
     pub width: usize,
-    /// Frame feature size.
-    pub frame_dim: usize,
-    /// Goal embedding size.
-    pub goal_dim: usize,
+    /// Channels of the goal map.
+    pub goal_channels: usize,
+    /// Channels after the fusion.
+    pub trunk: usize,
     /// Hidden size of the action head.
     pub hidden: usize,
 }
 
-#[derive(Debug)]
-struct ConvEncoder {
-    conv: Vec<Conv2d>,
-    proj: Linear,
+impl PolicyNetConfig {
+    /// Floats of a goal: the flattened goal map.
+    pub fn goal_dim(&self) -> usize {
+        self.goal_channels * CELLS
+    }
 }
 
-impl ConvEncoder {
-    fn load(vb: VarBuilder, in_channels: usize, width: usize, out_dim: usize) -> Result<Self> {
-        let chans = [in_channels, width, 2 * width, 4 * width, 4 * width];
-        let cfg = Conv2dConfig {
-            padding: 1,
-            stride: 2,
-            ..Default::default()
-        };
-        let conv = (0..4)
-            .map(|i| conv2d(chans[i], chans[i + 1], 4, cfg, vb.pp("conv").pp(i)))
-            .collect::<Result<Vec<_>>>()?;
-        let proj = linear(4 * width * 4 * 4, out_dim, vb.pp("proj"))?;
-        Ok(Self { conv, proj })
+/// A convolution as a matrix product over gathered inputs: `[N, K] · weight [K, out] + bias`.
+#[derive(Debug)]
+struct MatConv {
+    weight: Tensor,
+    bias: Tensor,
+}
+
+impl MatConv {
+    /// Loads a PyTorch `[out, in, k, k]` kernel, reordered to rows `(ky, kx, in)`: the order in
+    /// which [`neighbours`] and [`patches`] lay out their columns.
+    fn load(vb: VarBuilder, c_in: usize, c_out: usize, k: usize) -> Result<Self> {
+        let w = vb.get((c_out, c_in, k, k), "weight")?;
+        let weight = w
+            .permute((2, 3, 1, 0))?
+            .reshape((k * k * c_in, c_out))?
+            .contiguous()?;
+        Ok(Self {
+            weight,
+            bias: vb.get(c_out, "bias")?,
+        })
     }
 
+    /// `[B, N, K]` → `[B, N, out]`.
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        let mut x = x.clone();
-        for conv in &self.conv {
-            x = conv.forward(&x)?.relu()?;
+        x.broadcast_matmul(&self.weight)?.broadcast_add(&self.bias)
+    }
+}
+
+/// uint8 `[B, 64, 64, 3]` → f32 `[B, 81, 147]`: each tile's pixels in (y, x, channel) order.
+fn patches(frames: &Tensor) -> Result<Tensor> {
+    let b = frames.dim(0)?;
+    let x = (frames.to_dtype(DType::F32)? / 255.0)?
+        .narrow(1, 0, GRID * TILE)?
+        .narrow(2, 0, GRID * TILE)?
+        .reshape((b, GRID, TILE, GRID, TILE, 3))?
+        .permute((0, 1, 3, 2, 4, 5))?;
+    x.reshape((b, CELLS, TILE * TILE * 3))
+}
+
+/// `[B, 81, C]` → `[B, 81, 9·C]`: each cell's 3×3 neighbourhood (zero outside the grid), in
+/// (ky, kx, channel) order.
+fn neighbours(x: &Tensor) -> Result<Tensor> {
+    let (b, _, c) = x.dims3()?;
+    let padded = x
+        .reshape((b, GRID, GRID, c))?
+        .pad_with_zeros(1, 1, 1)?
+        .pad_with_zeros(2, 1, 1)?;
+    let mut shifted = Vec::with_capacity(9);
+    for ky in 0..3 {
+        for kx in 0..3 {
+            shifted.push(padded.narrow(1, ky, GRID)?.narrow(2, kx, GRID)?);
         }
-        self.proj.forward(&x.flatten_from(1)?)
+    }
+    Tensor::cat(&shifted, 3)?.reshape((b, CELLS, 9 * c))
+}
+
+#[derive(Debug)]
+struct TileEncoder {
+    patch: MatConv,
+    mix: MatConv,
+    relu_out: bool,
+}
+
+impl TileEncoder {
+    fn load(vb: VarBuilder, width: usize, out: usize, relu_out: bool) -> Result<Self> {
+        Ok(Self {
+            patch: MatConv::load(vb.pp("patch"), 3, width, TILE)?,
+            mix: MatConv::load(vb.pp("mix"), width, out, 1)?,
+            relu_out,
+        })
+    }
+
+    /// uint8 frames → `[B, 81, out]`.
+    fn forward(&self, frames: &Tensor) -> Result<Tensor> {
+        let x = self
+            .mix
+            .forward(&self.patch.forward(&patches(frames)?)?.relu()?)?;
+        if self.relu_out { x.relu() } else { Ok(x) }
     }
 }
 
 /// The PolicyNet with its goal encoder.
 #[derive(Debug)]
 pub struct PolicyNet {
-    frame_encoder: ConvEncoder,
-    goal_encoder: ConvEncoder,
+    frame_encoder: TileEncoder,
+    goal_encoder: TileEncoder,
+    trunk: [MatConv; 3],
+    /// Cells of the 9×9 grid the stride-2 convolution is centred on.
+    strided: Tensor,
     fc1: Linear,
     fc2: Linear,
     cfg: PolicyNetConfig,
 }
 
-/// uint8 `[B, 64, 64, 3]` → f32 `[B, 3, 64, 64]` in [0, 1].
-fn to_input(frames: &Tensor) -> Result<Tensor> {
-    frames.permute((0, 3, 1, 2))?.to_dtype(DType::F32)? / 255.0
-}
-
 impl PolicyNet {
     /// Builds the network from `vb` (paths as in the PyTorch module).
     pub fn load(vb: VarBuilder, cfg: &PolicyNetConfig) -> Result<Self> {
+        if cfg.fusion != "tile" {
+            candle_core::bail!(
+                "fusion {:?}: the Rust PolicyNet implements only \"tile\"",
+                cfg.fusion
+            );
+        }
+        let trunk_vb = vb.pp("trunk").pp("conv");
+        let fused = cfg.width + cfg.goal_channels;
+        let trunk = [
+            MatConv::load(trunk_vb.pp(0), fused, cfg.trunk, 3)?,
+            MatConv::load(trunk_vb.pp(1), cfg.trunk, cfg.trunk, 3)?,
+            MatConv::load(trunk_vb.pp(2), cfg.trunk, cfg.trunk, 3)?,
+        ];
+        let strided: Vec<u32> = (0..GRID_OUT)
+            .flat_map(|y| (0..GRID_OUT).map(move |x| (2 * y * GRID + 2 * x) as u32))
+            .collect();
+        // PyTorch flattens [trunk, 5, 5] channel-major; reorder fc1's columns to cell-major once.
+        let flat = cfg.trunk * GRID_OUT * GRID_OUT;
+        let head_vb = vb.pp("head").pp("fc1");
+        let w1 = head_vb
+            .get((cfg.hidden, flat), "weight")?
+            .reshape((cfg.hidden, cfg.trunk, GRID_OUT * GRID_OUT))?
+            .transpose(1, 2)?
+            .reshape((cfg.hidden, flat))?
+            .contiguous()?;
+        let fc1 = Linear::new(w1, Some(head_vb.get(cfg.hidden, "bias")?));
         Ok(Self {
-            frame_encoder: ConvEncoder::load(vb.pp("frame_encoder"), 3, cfg.width, cfg.frame_dim)?,
-            goal_encoder: ConvEncoder::load(vb.pp("goal_encoder"), 3, cfg.width, cfg.goal_dim)?,
-            fc1: linear(
-                cfg.frame_dim + cfg.goal_dim,
-                cfg.hidden,
-                vb.pp("head").pp("fc1"),
+            frame_encoder: TileEncoder::load(vb.pp("frame_encoder"), cfg.width, cfg.width, true)?,
+            goal_encoder: TileEncoder::load(
+                vb.pp("goal_encoder"),
+                cfg.width,
+                cfg.goal_channels,
+                false,
             )?,
+            trunk,
+            strided: Tensor::new(strided.as_slice(), &Device::Cpu)?,
+            fc1,
             fc2: linear(cfg.hidden, NUM_ACTIONS, vb.pp("head").pp("fc2"))?,
-            cfg: *cfg,
+            cfg: cfg.clone(),
         })
     }
 
@@ -91,31 +192,46 @@ impl PolicyNet {
         &self.cfg
     }
 
-    /// φ(goal frame) → `[B, goal_dim]`: made once per goal, used for every frame until the
-    /// next, so it does not see the frame being acted on.
+    /// φ(goal frame) → `[B, goal_dim]`, the goal map flattened channel-major: made once per
+    /// goal, used for every frame until the next, so it does not see the frame being acted on.
     pub fn embed_goal(&self, goal: &Tensor) -> Result<Tensor> {
-        self.goal_encoder.forward(&to_input(goal)?)
+        let map = self.goal_encoder.forward(goal)?; // [B, 81, C]
+        map.transpose(1, 2)?.flatten_from(1)?.contiguous()
     }
 
-    /// Action logits `[B, 17]` for frames and goal embeddings (zeros: no goal).
+    /// Action logits `[B, 17]` for frames and flat goal maps (zeros: no goal).
     pub fn forward(&self, obs: &Tensor, goal: &Tensor) -> Result<Tensor> {
-        self.head(&self.frame_encoder.forward(&to_input(obs)?)?, goal)
+        self.act(&self.frame_encoder.forward(obs)?, goal)
     }
 
-    fn head(&self, features: &Tensor, goal: &Tensor) -> Result<Tensor> {
-        let x = Tensor::cat(&[features.clone(), goal.clone()], 1)?;
-        self.fc2.forward(&self.fc1.forward(&x)?.relu()?)
+    /// Logits from frame features `[B, 81, width]` and flat goal maps `[B, goal_dim]`.
+    fn act(&self, features: &Tensor, goal: &Tensor) -> Result<Tensor> {
+        let b = features.dim(0)?;
+        let goal = goal
+            .reshape((b, self.cfg.goal_channels, CELLS))?
+            .transpose(1, 2)?;
+        let mut x = Tensor::cat(&[features, &goal], D::Minus1)?;
+        x = self.trunk[0].forward(&neighbours(&x)?)?.relu()?;
+        x = self.trunk[1].forward(&neighbours(&x)?)?.relu()?;
+        let centred = neighbours(&x)?.index_select(&self.strided, 1)?;
+        x = self.trunk[2].forward(&centred)?.relu()?;
+        let x = self.fc1.forward(&x.flatten_from(1)?)?.relu()?;
+        self.fc2.forward(&x)
     }
 
     /// Classifier-free guidance: uncond + scale · (cond − uncond). The frame is encoded once;
-    /// only the small head runs twice, so guidance costs little per frame.
+    /// the fused trunk runs on the goal and on no goal as one batch.
     pub fn guided(&self, obs: &Tensor, goal: &Tensor, scale: f64) -> Result<Tensor> {
-        let features = self.frame_encoder.forward(&to_input(obs)?)?;
-        let cond = self.head(&features, goal)?;
+        let features = self.frame_encoder.forward(obs)?;
         if scale == 1.0 {
-            return Ok(cond);
+            return self.act(&features, goal);
         }
-        let uncond = self.head(&features, &goal.zeros_like()?)?;
+        let b = features.dim(0)?;
+        let both = self.act(
+            &Tensor::cat(&[&features, &features], 0)?,
+            &Tensor::cat(&[goal, &goal.zeros_like()?], 0)?,
+        )?;
+        let (cond, uncond) = (both.narrow(0, 0, b)?, both.narrow(0, b, b)?);
         (&uncond + ((cond - &uncond)? * scale)?)?.contiguous()
     }
 }

@@ -82,20 +82,20 @@ fn wrong_shape() {
 fn not_finite() {
     let dir = tempfile::tempdir().expect("tempdir");
     let mut t = tensors();
-    let bias = &t["goal_encoder.proj.bias"];
+    let bias = &t["goal_encoder.mix.bias"];
     let mut values = bias
         .to_dtype(candle_core::DType::F32)
         .and_then(|b| b.to_vec1::<f32>())
         .expect("bias");
     values[3] = f32::NAN;
     t.insert(
-        "goal_encoder.proj.bias".into(),
+        "goal_encoder.mix.bias".into(),
         Tensor::new(values, &Device::Cpu).expect("tensor"),
     );
     let path = write(dir.path(), &t);
     let err = PolicyNet::open(&path).expect_err("NaN refused");
     assert!(
-        matches!(&err, WeightsError::NotFinite { tensor, .. } if tensor == "goal_encoder.proj.bias")
+        matches!(&err, WeightsError::NotFinite { tensor, .. } if tensor == "goal_encoder.mix.bias")
     );
     refused(&path);
 }

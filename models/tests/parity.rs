@@ -49,10 +49,94 @@ fn policy_net_matches_pytorch_golden_vectors() {
             max_abs_diff(&uncond, &golden["logits_uncond"]),
         ),
         ("logits_guided_2", max_abs_diff(&guided, &guided_pt)),
+        (
+            "real_logits",
+            max_abs_diff(&real_logits(&net, &golden, true), &golden["real_logits"]),
+        ),
+        (
+            "real_logits_uncond",
+            max_abs_diff(
+                &real_logits(&net, &golden, false),
+                &golden["real_logits_uncond"],
+            ),
+        ),
     ];
     for (name, err) in errors {
         assert!(err <= 1e-4, "{name}: max abs error {err}");
     }
+}
+
+/// Logits on the golden file's real Crafter frames, with their goal frames or with no goal.
+fn real_logits(
+    net: &PolicyNet,
+    golden: &std::collections::HashMap<String, Tensor>,
+    with_goal: bool,
+) -> Tensor {
+    let emb = net.embed_goal(&golden["real_goal_frame"]).expect("embed");
+    let goal = if with_goal {
+        emb
+    } else {
+        emb.zeros_like().expect("zeros")
+    };
+    net.forward(&golden["real_obs"], &goal).expect("forward")
+}
+
+/// Total variation distance between the softmaxes of two logit rows.
+fn total_variation(a: &[f32], b: &[f32]) -> f32 {
+    let softmax = |l: &[f32]| {
+        let max = l.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+        let e: Vec<f32> = l.iter().map(|v| (v - max).exp()).collect();
+        let sum: f32 = e.iter().sum();
+        e.into_iter().map(|v| v / sum).collect::<Vec<_>>()
+    };
+    let (pa, pb) = (softmax(a), softmax(b));
+    0.5 * pa.iter().zip(&pb).map(|(x, y)| (x - y).abs()).sum::<f32>()
+}
+
+/// Log-probability of `action` under softmax(`logits`).
+fn log_prob(logits: &[f32], action: usize) -> f32 {
+    let max = logits.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+    let sum: f32 = logits.iter().map(|v| (v - max).exp()).sum();
+    logits[action] - max - sum.ln()
+}
+
+#[test]
+fn a_goal_moves_the_policy_toward_the_experts_action() {
+    // Real validation frames whose goal frame (a few steps ahead on the expert's path) shows
+    // another view: with the goal, the committed policy must act differently than without it,
+    // and the difference must favour what the expert did there.
+    let net = PolicyNet::open(&weights("policy_net.safetensors")).expect("weights");
+    let golden =
+        candle_core::safetensors::load(weights("policy_net.golden.safetensors"), &Device::Cpu)
+            .expect("golden vectors");
+    let cond = real_logits(&net, &golden, true)
+        .to_vec2::<f32>()
+        .expect("cond");
+    let uncond = real_logits(&net, &golden, false)
+        .to_vec2::<f32>()
+        .expect("uncond");
+    let actions = golden["real_action"].to_vec1::<i64>().expect("actions");
+    let n = actions.len() as f32;
+    let tv = cond
+        .iter()
+        .zip(&uncond)
+        .map(|(c, u)| total_variation(c, u))
+        .sum::<f32>()
+        / n;
+    let gain = actions
+        .iter()
+        .zip(cond.iter().zip(&uncond))
+        .map(|(&a, (c, u))| log_prob(c, a as usize) - log_prob(u, a as usize))
+        .sum::<f32>()
+        / n;
+    assert!(
+        tv >= 0.05,
+        "the goal barely moves the policy: mean total variation {tv}"
+    );
+    assert!(
+        gain > 0.0,
+        "the goal moves the policy away from the expert: mean log-likelihood change {gain}"
+    );
 }
 
 #[test]

@@ -88,8 +88,8 @@ enum Command {
     },
     /// Record expert play for training (resumable: run it again to continue).
     Collect {
-        /// Dataset folder.
-        #[arg(long, default_value = "data/play")]
+        /// Dataset folder (default: `$COI_CACHE/play`, see `coi_dataset::cache_root`).
+        #[arg(long, default_value_os_t = coi_dataset::default_play_root())]
         out: PathBuf,
         /// A TOML file of collection settings (fields of the collection config; see
         /// docs/data.md); flags below override it.
@@ -119,8 +119,8 @@ enum Command {
     },
     /// Goal Drift Collection: index events and build the triplets of every variant.
     Drift {
-        /// Dataset folder.
-        #[arg(long, default_value = "data/play")]
+        /// Dataset folder (default: `$COI_CACHE/play`, see `coi_dataset::cache_root`).
+        #[arg(long, default_value_os_t = coi_dataset::default_play_root())]
         data: PathBuf,
         /// Smallest drift (steps).
         #[arg(long, default_value_t = DriftConfig::default().k_min)]
@@ -164,7 +164,7 @@ enum Command {
         #[arg(long, value_enum, value_delimiter = ',')]
         methods: Vec<eval::Method>,
         /// Seeds per task and method.
-        #[arg(long, default_value_t = 10)]
+        #[arg(long, default_value_t = 20)]
         seeds: u64,
         /// First seed (in the evaluation range).
         #[arg(long, default_value_t = 0)]
@@ -204,8 +204,8 @@ enum Command {
 enum DataCommand {
     /// Frames, episodes, events per kind, triplets per variant, k distribution, disk size.
     Stats {
-        /// Dataset folder.
-        #[arg(long, default_value = "data/play")]
+        /// Dataset folder (default: `$COI_CACHE/play`, see `coi_dataset::cache_root`).
+        #[arg(long, default_value_os_t = coi_dataset::default_play_root())]
         data: PathBuf,
         /// Print JSON instead of a table.
         #[arg(long)]
@@ -213,8 +213,8 @@ enum DataCommand {
     },
     /// A contact sheet of random triplets (observation | sub-goal, instruction, k) as PNG.
     Sheet {
-        /// Dataset folder.
-        #[arg(long, default_value = "data/play")]
+        /// Dataset folder (default: `$COI_CACHE/play`, see `coi_dataset::cache_root`).
+        #[arg(long, default_value_os_t = coi_dataset::default_play_root())]
         data: PathBuf,
         /// Triplets on the sheet.
         #[arg(long, default_value_t = 24)]

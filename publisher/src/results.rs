@@ -64,6 +64,10 @@ pub struct EpisodeResult {
     pub goals: u64,
     /// Goals published without an embedding (only the `delay` stand-in makes them).
     pub empty_goals: u64,
+    /// The distinct sizes of the published goals' embeddings (the policy's `goal_dim`).
+    pub goal_dims: std::collections::BTreeSet<u32>,
+    /// The smallest L2 norm of a published goal embedding (0 would be "no goal").
+    pub smallest_goal_norm: Option<f64>,
     /// Whether the player died.
     pub died: bool,
     /// Seconds from the first frame's render to the last frame's (the env loop's own clock).

@@ -252,6 +252,14 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunReport> {
 fn count_goal(result: &mut EpisodeResult, goal: &Goal) {
     if goal.dim > 0 {
         result.goals += 1;
+        result.goal_dims.insert(goal.dim);
+        let norm = goal
+            .embedding()
+            .iter()
+            .map(|v| f64::from(*v).powi(2))
+            .sum::<f64>()
+            .sqrt();
+        result.smallest_goal_norm = Some(result.smallest_goal_norm.map_or(norm, |n| n.min(norm)));
     } else {
         result.empty_goals += 1;
     }
@@ -701,6 +709,8 @@ impl Session<'_> {
                 goals_acted_on: 0,
                 goals: 0,
                 empty_goals: 0,
+                goal_dims: Default::default(),
+                smallest_goal_norm: None,
                 died: false,
                 env_seconds: 0.0,
                 env_fps: 0.0,

@@ -55,6 +55,15 @@ fn the_policy_net_acts_on_oracle_goals() {
     let goals = ep["goals"].as_u64().expect("goals");
     assert!(goals >= 10, "one oracle goal every 10 frames, got {goals}");
     assert!(ep["goals_acted_on"].as_u64().expect("acted on") > 0);
+    // Every goal is a goal map of the policy's size, and none is the zero ("no goal") map.
+    let card: serde_json::Value = serde_json::from_slice(
+        &std::fs::read(weights_dir().join("policy_net.json")).expect("policy card"),
+    )
+    .expect("card json");
+    let dim = card["config"]["goal_dim"].as_u64().expect("goal_dim");
+    assert_eq!(ep["goal_dims"], serde_json::json!([dim]), "{ep}");
+    let norm = ep["smallest_goal_norm"].as_f64().expect("norm");
+    assert!(norm > 0.1, "a goal close to the zero map: norm {norm}");
 }
 
 #[test]

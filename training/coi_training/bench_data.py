@@ -1,4 +1,4 @@
-"""How fast the Python reader feeds training: ``python -m coi_training.bench_data --data data/play``.
+"""How fast the Python reader feeds training: ``python -m coi_training.bench_data``.
 
 Prints the time to open the index, to build the split's frame cache (first use only), to draw
 one epoch of hindsight pairs, and batches/s and frames/s for random hindsight and triplet
@@ -13,12 +13,12 @@ import time
 
 import numpy as np
 
-from .data import PlayData
+from .data import PlayData, default_play_root
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
-    ap.add_argument("--data", default="data/play")
+    ap.add_argument("--data", default=default_play_root())
     ap.add_argument("--split", default="train")
     ap.add_argument("--batch", type=int, default=256)
     ap.add_argument("--batches", type=int, default=200)

@@ -2,7 +2,7 @@
 train split, each with an instruction (a random train phrasing of its event), the φ embedding
 of its current observation (for matching the frame) and of its sub-goal (the goal it gives).
 
-    python -m coi_training.build_memory --data data/play --weights models/weights
+    python -m coi_training.build_memory --weights models/weights
 
 Retrieval (Rust, `imaginator-proc`'s `memory` producer): the stored phrasing closest to the
 instruction in MiniLM space, then among its entries the observation closest to φ(current
@@ -20,12 +20,13 @@ import numpy as np
 import torch
 from safetensors.torch import save_file
 
+from .data import default_play_root
 from .goals import embed_frames, goal_inputs
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--data", default="data/play")
+    ap.add_argument("--data", default=default_play_root())
     ap.add_argument("--weights", default="models/weights")
     ap.add_argument("--per-event", type=int, default=256)
     ap.add_argument("--seed", type=int, default=0)

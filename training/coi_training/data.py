@@ -26,6 +26,37 @@ FRAME_SHAPE = (64, 64, 3)
 _PHRASINGS = Path(__file__).resolve().parents[2] / "instructions" / "phrasings.toml"
 
 
+def cache_root() -> Path:
+    """Datasets and checkpoints between sessions, outside the work tree: ``$COI_CACHE``, else
+    ``$XDG_CACHE_HOME/coi``, else ``~/.cache/coi`` (as Rust's ``coi_dataset::cache_root``)."""
+    if os.environ.get("COI_CACHE"):
+        return Path(os.environ["COI_CACHE"])
+    if os.environ.get("XDG_CACHE_HOME"):
+        return Path(os.environ["XDG_CACHE_HOME"]) / "coi"
+    return Path.home() / ".cache" / "coi"
+
+
+def default_play_root() -> str:
+    return str(cache_root() / "play")
+
+
+def display_path(path: str | os.PathLike) -> str:
+    """A path as a model card may show it: under the cache as ``$COI_CACHE/…``, never this
+    machine's absolute path."""
+    text, root = str(Path(path).resolve()), str(cache_root().resolve())
+    if text == root or text.startswith(root + os.sep):
+        return "$COI_CACHE" + text[len(root):]
+    try:
+        return str(Path(path).resolve().relative_to(Path.cwd()))
+    except ValueError:
+        return Path(path).name
+
+
+def default_run(name: str) -> str:
+    """Checkpoint and log folder of a training run."""
+    return str(cache_root() / "train" / name)
+
+
 class DatasetError(Exception):
     """A dataset file is missing or damaged; the message names the file."""
 

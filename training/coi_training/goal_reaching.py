@@ -1,7 +1,7 @@
 """The PolicyNet's goal-reaching curve: from held-out states, give it the true frame Δ steps
 ahead and count how often it reaches a matching state within 2Δ steps.
 
-    python -m coi_training.goal_reaching --data data/play --weights models/weights
+    python -m coi_training.goal_reaching --weights models/weights
 
 A held-out state is step t of a test-split episode, rebuilt by replaying the recorded actions
 from the seed (Crafter is deterministic here; a replay whose frame differs from the recording
@@ -22,7 +22,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from .data import PlayData, load_episode_arrays
+from .data import PlayData, default_play_root, load_episode_arrays
 from .goals import load_policy_net
 from .policy_net import guided_logits
 
@@ -111,7 +111,7 @@ def chart(result, path):
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--data", default="data/play")
+    ap.add_argument("--data", default=default_play_root())
     ap.add_argument("--weights", default="models/weights")
     ap.add_argument("--split", default="test")
     ap.add_argument("--starts", type=int, default=40, help="held-out start states")

@@ -14,7 +14,8 @@ from .policy_net import PolicyNet, PolicyNetConfig
 
 def load_policy_net(weights: Path) -> PolicyNet:
     card = json.loads(weights.with_suffix(".json").read_text())
-    net = PolicyNet(PolicyNetConfig(**card["config"]))
+    fields = PolicyNetConfig.__dataclass_fields__
+    net = PolicyNet(PolicyNetConfig(**{k: v for k, v in card["config"].items() if k in fields}))
     net.load_state_dict({k: v.float() for k, v in load_file(str(weights)).items()})
     net.eval()
     return net

@@ -1,6 +1,6 @@
 """Trains the PolicyNet by behaviour cloning on hindsight-relabelled expert play.
 
-    python -m coi_training.train_policy --data data/play --out runs/train/policy_net
+    python -m coi_training.train_policy --out runs/train/policy_net
 
 Checkpoints every ``--checkpoint-every`` steps to ``<out>/checkpoint.pt`` and resumes from it;
 logs ``<out>/log.csv`` (loss, accuracy, validation, samples/s); at the end exports
@@ -22,7 +22,7 @@ import torch
 import torch.nn.functional as F
 from safetensors.torch import save_file
 
-from .data import PlayData
+from .data import PlayData, default_play_root, default_run, display_path
 from .policy_net import PolicyNet, PolicyNetConfig
 from .runlog import open_log
 
@@ -68,11 +68,28 @@ def round_to_half(net: PolicyNet) -> None:
             p.copy_(p.half().float())
 
 
-def export(net: PolicyNet, out_dir: Path, meta: dict) -> None:
+def real_pairs(batches: list, count: int = 8):
+    """The first ``count`` validation pairs with a goal that moved the player's view, and the
+    expert's action: real frames for the golden file, on which the goal must move the policy
+    toward the expert's action (Rust tests)."""
+    obs, goal, act = [], [], []
+    for b_obs, b_goal, b_action, has_goal, expert in batches:
+        for i in range(len(b_obs)):
+            if has_goal[i] and expert[i] and not torch.equal(b_obs[i, :49], b_goal[i, :49]):
+                obs.append(b_obs[i])
+                goal.append(b_goal[i])
+                act.append(b_action[i])
+            if len(obs) == count:
+                return torch.stack(obs), torch.stack(goal), torch.stack(act)
+    raise RuntimeError("too few validation pairs with a goal")
+
+
+def export(net: PolicyNet, out_dir: Path, meta: dict, real: tuple) -> None:
     out_dir.mkdir(parents=True, exist_ok=True)
     tensors = {k: v.detach().half().contiguous() for k, v in net.state_dict().items()}
     save_file(tensors, str(out_dir / "policy_net.safetensors"))
-    (out_dir / "policy_net.json").write_text(json.dumps({"config": net.cfg.to_dict(), **meta}, indent=2) + "\n")
+    config = {**net.cfg.to_dict(), "goal_dim": net.cfg.goal_dim}
+    (out_dir / "policy_net.json").write_text(json.dumps({"config": config, **meta}, indent=2) + "\n")
     # Golden vectors: seeded frames → φ embeddings and logits, checked by the Rust parity test.
     g = torch.Generator().manual_seed(1234)
     obs = torch.randint(0, 256, (4, 64, 64, 3), generator=g, dtype=torch.uint8)
@@ -82,26 +99,34 @@ def export(net: PolicyNet, out_dir: Path, meta: dict) -> None:
         emb = net.embed_goal(goal)
         logits = net(obs, emb)
         logits_uncond = net(obs, torch.zeros_like(emb))
+        real_obs, real_goal, real_action = real
+        real_logits = net(real_obs, net.embed_goal(real_goal))
+        real_uncond = net(real_obs, torch.zeros_like(net.embed_goal(real_goal)))
     save_file({"obs": obs, "goal_frame": goal, "goal_embedding": emb.contiguous(), "logits": logits.contiguous(),
-               "logits_uncond": logits_uncond.contiguous()}, str(out_dir / "policy_net.golden.safetensors"))
+               "logits_uncond": logits_uncond.contiguous(), "real_obs": real_obs.contiguous(),
+               "real_goal_frame": real_goal.contiguous(), "real_logits": real_logits.contiguous(),
+               "real_logits_uncond": real_uncond.contiguous(),
+               "real_action": real_action.contiguous()}, str(out_dir / "policy_net.golden.safetensors"))
     params = sum(p.numel() for p in net.parameters())
     v = meta["validation"]
+    cfg = net.cfg
     card = f"""# PolicyNet (`policy_net.safetensors`)
 
-π(action | frame, goal embedding) with its goal encoder φ(goal frame) → {net.cfg.goal_dim}-d.
-Architecture: `training/coi_training/policy_net.py` = `models/src/policy_net.rs`
+π(action | frame, goal map) with its goal encoder φ(goal frame) → a {cfg.goal_channels}×{cfg.grid}×{cfg.grid} map
+({cfg.goal_dim} floats in the `Goal` payload), fused with the frame's map before the spatial layers end
+(`{cfg.fusion}` design). Architecture: `training/coi_training/policy_net.py` = `models/src/policy_net.rs`
 ({params:,} parameters, stored as float16 values; config in `policy_net.json`).
 
-- **Data**: `{meta['data']}` ({meta['frames_train']:,} train frames of scripted-expert play, `coi collect`
-  defaults); hindsight goals packed STEVE-1 style, gaps {meta['hindsight']['gap_min']}–{meta['hindsight']['gap_max']} steps,
+- **Data**: `{meta['data']}` ({meta['frames_train']:,} train frames of scripted-expert play, `coi collect`);
+  hindsight goals packed STEVE-1 style, gaps {meta['hindsight']['gap_min']}–{meta['hindsight']['gap_max']} steps,
   goal dropped for {meta['hindsight']['drop_goal']:.0%} of samples (unconditional policy / guidance);
   loss only on the expert's own actions (perturbed steps are inputs, never labels).
-- **Command**: `coi train policy-net -- --steps {meta['steps']} --batch {meta['batch']} --threads {meta['threads']}`
+- **Command**: `coi train policy-net -- {meta['command']}`
 - **Training**: {meta['steps']} steps of {meta['batch']}, AdamW lr {meta['lr']}, {meta['threads']} threads,
   {meta['train_wall_s'] / 60:.1f} min of step time on this machine (2 cores).
 - **Validation** (8 × 256 hindsight pairs of the validation split, goal never dropped):
   cross-entropy {v['val_loss_goal']:.3f} / accuracy {v['val_acc_goal']:.3f} with the goal;
-  {v['val_loss_nogoal']:.3f} / {v['val_acc_nogoal']:.3f} without it (zero embedding).
+  {v['val_loss_nogoal']:.3f} / {v['val_acc_nogoal']:.3f} without it (zero map).
 - **Parity**: `policy_net.golden.safetensors` holds seeded inputs and PyTorch's outputs;
   `cargo test -p coi-models --test parity` checks candle against them (max abs error ≤ 1e-4).
 """
@@ -110,8 +135,8 @@ Architecture: `training/coi_training/policy_net.py` = `models/src/policy_net.rs`
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--data", default="data/play")
-    ap.add_argument("--out", default="runs/train/policy_net")
+    ap.add_argument("--data", default=default_play_root())
+    ap.add_argument("--out", default=default_run("policy_net"))
     ap.add_argument("--export", default="models/weights")
     ap.add_argument("--steps", type=int, default=6000)
     ap.add_argument("--batch", type=int, default=128)
@@ -120,7 +145,12 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--drop-goal", type=float, default=0.1)
     ap.add_argument("--gap-min", type=int, default=2)
-    ap.add_argument("--gap-max", type=int, default=40)
+    ap.add_argument("--gap-max", type=int, default=20)
+    ap.add_argument("--fusion", default=PolicyNetConfig.fusion, choices=("tile", "stride16"))
+    ap.add_argument("--width", type=int, default=PolicyNetConfig.width)
+    ap.add_argument("--goal-channels", type=int, default=PolicyNetConfig.goal_channels)
+    ap.add_argument("--trunk", type=int, default=PolicyNetConfig.trunk)
+    ap.add_argument("--hidden", type=int, default=PolicyNetConfig.hidden)
     ap.add_argument("--checkpoint-every", type=int, default=250)
     ap.add_argument("--validate-every", type=int, default=500)
     ap.add_argument("--export-only", action="store_true", help="export the checkpoint in --out, train nothing")
@@ -131,12 +161,18 @@ def main() -> None:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     data = PlayData(args.data)
-    net = PolicyNet(PolicyNetConfig())
+    cfg = PolicyNetConfig(fusion=args.fusion, width=args.width, goal_channels=args.goal_channels, trunk=args.trunk,
+                          hidden=args.hidden)
+    if cfg.goal_dim > 1024:
+        ap.error(f"a goal map of {cfg.goal_dim} floats does not fit the Goal payload (1024)")
+    net = PolicyNet(cfg)
     opt = torch.optim.AdamW(net.parameters(), lr=args.lr, weight_decay=1e-4)
     step, epoch, pos, wall = 0, 0, 0, 0.0
     ckpt = out / "checkpoint.pt"
     if ckpt.exists():
         state = torch.load(ckpt, weights_only=False)
+        if state.get("config", cfg.to_dict()) != cfg.to_dict():
+            sys.exit(f"train_policy: {ckpt} was trained with {state['config']}, not {cfg.to_dict()}")
         net.load_state_dict(state["model"])
         opt.load_state_dict(state["opt"])
         step, epoch, pos, wall = state["step"], state["epoch"], state["pos"], state["wall"]
@@ -183,7 +219,7 @@ def main() -> None:
             if step % args.checkpoint_every == 0:
                 tmp = ckpt.with_suffix(".tmp")
                 torch.save({"model": net.state_dict(), "opt": opt.state_dict(), "step": step, "epoch": epoch,
-                            "pos": pos, "wall": wall}, tmp)
+                            "pos": pos, "wall": wall, "config": cfg.to_dict()}, tmp)
                 os.replace(tmp, ckpt)
         if pos + args.batch > len(order):
             epoch, pos = epoch + 1, 0
@@ -194,10 +230,12 @@ def main() -> None:
         goals = torch.cat([net.embed_goal(b[1][b[3]]) for b in val_batches])
     # What a goal embedding looks like, for the `noise` baseline's random goals.
     final_stats = {"goal_embedding_std": float(goals.std()), "goal_embedding_mean_norm": float(goals.norm(dim=1).mean())}
-    meta = {"steps": step, "batch": args.batch, "lr": args.lr, "threads": args.threads, "train_wall_s": round(wall, 1),
-            "hindsight": hs, "validation": final, **final_stats, "data": str(args.data),
+    meta = {"command": (f"--fusion {cfg.fusion} --width {cfg.width} --goal-channels {cfg.goal_channels} --trunk {cfg.trunk} "
+                        f"--hidden {cfg.hidden} --steps {step} --batch {args.batch} --lr {args.lr} "
+                        f"--gap-min {args.gap_min} --gap-max {args.gap_max} --drop-goal {args.drop_goal} --seed {args.seed}"), "steps": step, "batch": args.batch, "lr": args.lr, "threads": args.threads, "train_wall_s": round(wall, 1),
+            "hindsight": hs, "validation": final, **final_stats, "data": display_path(args.data),
             "frames_train": int(sum(e.steps for e in data.episodes("train")))}
-    export(net, Path(args.export), meta)
+    export(net, Path(args.export), meta, real_pairs(val_batches))
     print(f"train_policy: exported to {args.export}: {json.dumps(final)}", file=sys.stderr)
 
 

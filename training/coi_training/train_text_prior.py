@@ -2,7 +2,7 @@
 embedding to the PolicyNet's goal embedding φ(event frame), ignoring the current frame.
 At inference z = 0, so only the decoder is exported.
 
-    python -m coi_training.train_text_prior --data data/play --weights models/weights
+    python -m coi_training.train_text_prior --weights models/weights
 
 Checkpoints every ``--checkpoint-every`` steps to ``<out>/checkpoint.pt`` and resumes from it
 (model, optimizer, step, both random generators); logs ``<out>/log.csv`` (loss, reconstruction,
@@ -25,7 +25,7 @@ import torch.nn.functional as F
 from safetensors.torch import save_file
 from torch import nn
 
-from .data import PlayData
+from .data import PlayData, default_play_root, default_run, display_path
 from .goals import InstructionCache, embed_frames, goal_inputs
 from .runlog import open_log
 
@@ -89,14 +89,14 @@ def event_pairs(data: PlayData, split: str, net, cache: InstructionCache, rng):
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("--data", default="data/play")
+    ap.add_argument("--data", default=default_play_root())
     ap.add_argument("--weights", default="models/weights")
     ap.add_argument("--steps", type=int, default=3000)
     ap.add_argument("--batch", type=int, default=256)
     ap.add_argument("--beta", type=float, default=0.01)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--out", default="runs/train/text_prior", help="checkpoint and log.csv")
+    ap.add_argument("--out", default=default_run("text_prior"), help="checkpoint and log.csv")
     ap.add_argument("--checkpoint-every", type=int, default=500)
     ap.add_argument("--validate-every", type=int, default=250)
     args = ap.parse_args()
@@ -110,7 +110,7 @@ def main() -> None:
     vrows, vgoal, _ = event_pairs(data, "validation", net, cache, rng)
     text, vtext = cache.embeddings[rows], cache.embeddings[vrows]
     prep = time.perf_counter() - started
-    model = TextPrior(TextPriorConfig())
+    model = TextPrior(TextPriorConfig(goal_dim=net.cfg.goal_dim))
     opt = torch.optim.AdamW(model.parameters(), lr=1e-3)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -173,7 +173,7 @@ PolicyNet's goal embedding φ(event frame); the current frame is ignored, z = 0 
 (only the decoder is stored, float16 values). Architecture: `training/coi_training/train_text_prior.py`
 = `models/src/text_prior.rs`.
 
-- **Data**: every instruction event (t*) of the train split of `{args.data}`, {len(rows):,} pairs, each
+- **Data**: every instruction event (t*) of the train split of `{display_path(args.data)}`, {len(rows):,} pairs, each
   with a random train phrasing; φ from `policy_net.safetensors`.
 - **Command**: `coi train text-prior` ({args.steps} steps of {args.batch}, β = {args.beta}); {train_s:.0f} s of
   training steps on this machine ({wall:.0f} s for the last invocation, loading included).

@@ -44,7 +44,7 @@ impl Learned {
     }
 
     fn logits(&self, obs: &Observation<'_>) -> candle_core::Result<Vec<f32>> {
-        let dim = self.net.config().goal_dim;
+        let dim = self.net.config().goal_dim();
         let frame = Tensor::from_slice(&obs.frame.pixels[..], (1, 64, 64, 3), &Device::Cpu)?;
         let goal = match obs.goal.map(|g| g.embedding()) {
             Some(e) if e.len() == dim => Tensor::from_slice(e, (1, dim), &Device::Cpu)?,

@@ -63,7 +63,11 @@ pub struct Goal {
     pub dim: u32,
     /// Padding, always 0.
     pub reserved: u32,
-    /// The embedding; entries at `dim..` are 0. Finite f32 values.
+    /// The embedding; entries at `dim..` are 0. Finite f32 values. For the PolicyNet it is
+    /// a *spatial* goal: φ(goal frame) as a `C × 9 × 9` map over Crafter's 9×9 tile grid
+    /// (row-major cells, the player's tile at row 3, column 4), flattened channel-major
+    /// (`embedding[c·81 + row·9 + col]`); `C` and `dim = C·81` are in the policy's
+    /// `policy_net.json` (`config.goal_channels`, `config.goal_dim`).
     pub embedding: [f32; GOAL_MAX_DIM],
 }
 
