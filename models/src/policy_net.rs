@@ -70,9 +70,14 @@ impl MatConv {
         })
     }
 
-    /// `[B, N, K]` → `[B, N, out]`.
+    /// `[B, N, K]` → `[B, N, out]`, as one `[B·N, K]` product (a broadcast product would copy
+    /// the weight per batch row).
     fn forward(&self, x: &Tensor) -> Result<Tensor> {
-        x.broadcast_matmul(&self.weight)?.broadcast_add(&self.bias)
+        let (b, n, k) = x.dims3()?;
+        x.reshape((b * n, k))?
+            .matmul(&self.weight)?
+            .broadcast_add(&self.bias)?
+            .reshape((b, n, ()))
     }
 }
 

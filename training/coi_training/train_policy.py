@@ -182,8 +182,9 @@ def main() -> None:
     vrng = np.random.default_rng(7)
     val_batches = [batch_tensors(data, "validation", val_pairs, vrng.integers(0, len(val_pairs["step"]), 256))
                    for _ in range(8)]
-    log, writer = open_log(out / "log.csv", ["step", "epoch", "loss", "acc", "samples_per_s", "val_loss_goal",
-                                             "val_acc_goal", "val_loss_nogoal", "val_acc_nogoal", "wall_s"], step)
+    if not args.export_only:  # an export leaves the training curve alone
+        log, writer = open_log(out / "log.csv", ["step", "epoch", "loss", "acc", "samples_per_s", "val_loss_goal",
+                                                 "val_acc_goal", "val_loss_nogoal", "val_acc_nogoal", "wall_s"], step)
     tty = sys.stderr.isatty()
     while step < args.steps and not args.export_only:
         pairs = data.hindsight("train", **hs, epoch=epoch)
