@@ -138,7 +138,7 @@ def main() -> None:
     ap.add_argument("--data", default=default_play_root())
     ap.add_argument("--out", default=default_run("policy_net"))
     ap.add_argument("--export", default="models/weights")
-    ap.add_argument("--steps", type=int, default=6000)
+    ap.add_argument("--steps", type=int, default=10000)
     ap.add_argument("--batch", type=int, default=128)
     ap.add_argument("--lr", type=float, default=5e-4)
     ap.add_argument("--threads", type=int, default=2)
