@@ -21,12 +21,18 @@ fn max_abs_diff(a: &Tensor, b: &Tensor) -> f32 {
         .expect("comparing tensors")
 }
 
-#[test]
-fn policy_net_matches_pytorch_golden_vectors() {
+/// The committed PolicyNet and its golden file.
+fn policy_and_golden() -> (PolicyNet, std::collections::HashMap<String, Tensor>) {
     let net = PolicyNet::open(&weights("policy_net.safetensors")).expect("weights");
     let golden =
         candle_core::safetensors::load(weights("policy_net.golden.safetensors"), &Device::Cpu)
             .expect("golden vectors");
+    (net, golden)
+}
+
+#[test]
+fn policy_net_matches_pytorch_golden_vectors() {
+    let (net, golden) = policy_and_golden();
     let (obs, goal) = (&golden["obs"], &golden["goal_frame"]);
     let emb = net.embed_goal(goal).expect("embed goal");
     let logits = net.forward(obs, &emb).expect("forward");
@@ -105,10 +111,7 @@ fn a_goal_moves_the_policy_toward_the_experts_action() {
     // Real validation frames whose goal frame (a few steps ahead on the expert's path) shows
     // another view: with the goal, the committed policy must act differently than without it,
     // and the difference must favour what the expert did there.
-    let net = PolicyNet::open(&weights("policy_net.safetensors")).expect("weights");
-    let golden =
-        candle_core::safetensors::load(weights("policy_net.golden.safetensors"), &Device::Cpu)
-            .expect("golden vectors");
+    let (net, golden) = policy_and_golden();
     let cond = real_logits(&net, &golden, true)
         .to_vec2::<f32>()
         .expect("cond");

@@ -28,7 +28,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--data", default=default_play_root())
     ap.add_argument("--weights", default="models/weights")
-    ap.add_argument("--per-event", type=int, default=256)
+    ap.add_argument("--per-event", type=int, default=128)
     ap.add_argument("--seed", type=int, default=0)
     args = ap.parse_args()
     torch.set_num_threads(2)
