@@ -20,4 +20,4 @@ pub use hindsight::{HindsightConfig, HindsightPair};
 pub use index::{EpisodeEntry, IndexError};
 pub use layout::{DataDir, cache_root, default_play_root};
 pub use reader::{Batch, Dataset, FrameStore};
-pub use seeds::{EVALUATION_SEEDS, Split, SplitShares};
+pub use seeds::{DAGGER_SEEDS, EVALUATION_SEEDS, Split, SplitShares};

@@ -9,6 +9,12 @@ use serde::{Deserialize, Serialize};
 /// World seeds reserved for evaluation (`coi eval`); no collected episode uses one.
 pub const EVALUATION_SEEDS: Range<u64> = 0..100_000;
 
+/// World seeds of DAgger rollouts (`coi dagger`): training data only, disjoint from the
+/// evaluation range and from every collection's seeds, so no validation or test world is
+/// ever visited by the policy being trained.
+pub const DAGGER_SEEDS: Range<u64> = 500_000..COLLECTION_SEED_BASE;
+const _: () = assert!(DAGGER_SEEDS.start >= EVALUATION_SEEDS.end);
+
 /// First collection seed; master seed m owns `[BASE + m·SPAN, BASE + (m+1)·SPAN)`.
 const COLLECTION_SEED_BASE: u64 = 1_000_000;
 const COLLECTION_SEED_SPAN: u64 = 10_000_000;
@@ -98,6 +104,15 @@ mod tests {
             let last = collection_seed(master, COLLECTION_SEED_SPAN - 1);
             assert!(!EVALUATION_SEEDS.contains(&first) && first > EVALUATION_SEEDS.end);
             assert!(last < collection_seed(master + 1, 0));
+        }
+    }
+
+    #[test]
+    fn dagger_seeds_are_neither_evaluation_nor_collection_seeds() {
+        let (first, last) = (DAGGER_SEEDS.start, DAGGER_SEEDS.end - 1);
+        for seed in [first, last] {
+            assert!(!EVALUATION_SEEDS.contains(&seed), "{seed}");
+            assert!(seed < collection_seed(0, 0), "{seed}");
         }
     }
 

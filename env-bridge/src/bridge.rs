@@ -8,8 +8,7 @@ use coi_protocol::iceoryx2::prelude::*;
 use coi_protocol::iceoryx2::sample_mut::SampleMut;
 use coi_protocol::iceoryx2::waitset::WaitSetRunResult;
 use coi_protocol::payload::{
-    Action, FRAME_BYTES, Frame, NUM_ACTIONS, OracleFrame, ProcessKind, ProcessState, Tick,
-    WorldState,
+    Action, Frame, NO_GOAL, NUM_ACTIONS, OracleFrame, ProcessKind, ProcessState, Tick, WorldState,
 };
 use coi_protocol::{
     Counters, Deployment, Heartbeat, InstructionInbox, PortError, Receiver, Role, Sender,
@@ -21,8 +20,8 @@ use crate::crafter::{Crafter, CrafterError};
 use crate::oracle::{OracleConfig, look_ahead, oracle_expert};
 use crate::pacing::Pacing;
 use crate::rules::Rules;
-use coi_policy::Policy;
 use coi_policy::policies::Expert;
+use coi_policy::{Observation, Policy};
 
 const NOOP: u8 = 0;
 /// How long a supervised env waits for the first instruction (the supervisor publishes it
@@ -50,8 +49,12 @@ pub struct BridgeConfig {
     /// Lockstep only: also wait (within the same deadline) for the supervisor's `Tick` of
     /// each step, so instruction switches land on the same step in every run.
     pub await_supervisor: bool,
-    /// Evaluation only: publish the privileged oracle's look-ahead frames.
+    /// Evaluation only: publish the privileged oracle's look-ahead frames (and record them).
     pub oracle: Option<OracleConfig>,
+    /// DAgger: record at every state the scripted expert's action under the instruction in
+    /// force, a privileged label the policy never sees.
+    #[serde(default)]
+    pub labels: bool,
 }
 
 /// Why the loop stopped early.
@@ -131,10 +134,29 @@ struct Loop<'a> {
     config: &'a BridgeConfig,
     crafter: &'a Crafter,
     oracle_expert: Expert,
+    label_expert: Expert,
     summary: RunSummary,
     instruction_id: u32,
     episode: u64,
     step: u64,
+}
+
+/// The policy's answer to one frame, as the recorder keeps it.
+#[derive(Debug, Clone, Copy)]
+struct Answer {
+    action: u8,
+    perturbed: bool,
+    goal_step: Option<u64>,
+}
+
+impl Answer {
+    fn of(a: &Action) -> Self {
+        Self {
+            action: sanitize(a.action),
+            perturbed: a.flags & Action::PERTURBED != 0,
+            goal_step: (a.goal_step != NO_GOAL).then_some(a.goal_step),
+        }
+    }
 }
 
 enum Wake {
@@ -153,6 +175,7 @@ pub fn run(
         config,
         crafter,
         oracle_expert: oracle_expert(),
+        label_expert: oracle_expert(),
         summary: RunSummary::default(),
         instruction_id: 0,
         episode: 0,
@@ -207,6 +230,7 @@ impl Loop<'_> {
     fn run_episode(&mut self, waitset: &WaitSet<ipc::Service>) -> Result<Wake, BridgeError> {
         let seed = self.config.seed + self.episode;
         self.oracle_expert.begin_episode(self.episode);
+        self.label_expert.begin_episode(self.episode);
         let mut writer = match &self.config.record_dir {
             Some(dir) => Some(EpisodeWriter::create(
                 &fresh_dir(dir, &format!("ep-{:05}-seed-{seed}", self.episode)),
@@ -226,7 +250,7 @@ impl Loop<'_> {
             )?),
             None => None,
         };
-        let mut pixels = Box::new([0u8; FRAME_BYTES]);
+        let mut sent: Box<Frame> = boxed_frame();
         let mut state: Box<WorldState> = boxed_state();
         let mut frame = self.ports.frames.loan()?;
         let mut world = self.ports.states.loan()?;
@@ -239,16 +263,23 @@ impl Loop<'_> {
         loop {
             self.stamp(frame.payload_mut(), world.payload_mut(), flags, seed);
             let rendered_under = self.instruction_id;
-            pixels.copy_from_slice(&frame.payload_mut().pixels);
+            *sent = *frame.payload_mut();
             *state = *world.payload_mut();
             if let Some(oracle) = self.config.oracle
                 && self.step.is_multiple_of(oracle.every.max(1))
                 && flags & Frame::EPISODE_END == 0
             {
                 // Before the frame goes out, so a goal producer woken by it finds its oracle.
-                self.publish_oracle(frame.payload_mut(), &state, oracle.horizon)?;
+                self.publish_oracle(frame.payload_mut(), &state, oracle.horizon, writer.as_mut())?;
             }
             self.send_frame(frame, world, flags)?;
+            let end = flags & Frame::EPISODE_END != 0;
+            // While the policy thinks: what the expert would do here (no label at the end).
+            let expert_action = if self.config.labels && !end {
+                self.label(&sent, &state, rendered_under)
+            } else {
+                None
+            };
             if let Some(w) = writer.as_mut()
                 && noted != self.instruction_id
                 && let Some((id, text)) = self.ports.instructions.current()
@@ -256,8 +287,7 @@ impl Loop<'_> {
                 w.note_instruction(id, &text);
                 noted = id;
             }
-            let end = flags & Frame::EPISODE_END != 0;
-            let (action, missed, perturbed) = if end {
+            let (answer, missed) = if end {
                 if self.config.await_supervisor
                     && let Pacing::Lockstep { deadline_ms } = self.config.pacing
                 {
@@ -267,7 +297,7 @@ impl Loop<'_> {
                         return Ok(Wake::Stop);
                     }
                 }
-                (None, false, false)
+                (None, false)
             } else {
                 let answer = match self.config.pacing {
                     Pacing::Lockstep { deadline_ms } => {
@@ -280,23 +310,32 @@ impl Loop<'_> {
                     }
                 };
                 match answer {
-                    Some(Some((a, perturbed))) => (Some(a), false, perturbed),
-                    Some(None) => (Some(NOOP), true, false),
+                    Some(Some(a)) => (Some(a), false),
+                    Some(None) => (
+                        Some(Answer {
+                            action: NOOP,
+                            perturbed: false,
+                            goal_step: None,
+                        }),
+                        true,
+                    ),
                     None => return Ok(Wake::Stop),
                 }
             };
             self.summary.misses += u64::from(missed);
             if let Some(w) = writer.as_mut() {
                 w.push(StepRow {
-                    pixels: &pixels,
+                    pixels: &sent.pixels,
                     state: &state,
-                    action,
+                    action: answer.map(|a| a.action),
                     missed,
-                    perturbed,
+                    perturbed: answer.is_some_and(|a| a.perturbed),
                     instruction_id: rendered_under,
+                    expert_action,
+                    goal_step: answer.and_then(|a| a.goal_step),
                 })?;
             }
-            let Some(action) = action else {
+            let Some(Answer { action, .. }) = answer else {
                 if let Some(w) = writer.take() {
                     w.finish(flags & Frame::PLAYER_DIED != 0)?;
                 }
@@ -330,11 +369,25 @@ impl Loop<'_> {
         f.instruction_id = self.instruction_id;
     }
 
+    /// The label expert's action for this state under instruction `instruction_id`; `None`
+    /// where the expert cannot act (it then has no label to give).
+    fn label(&mut self, frame: &Frame, state: &WorldState, instruction_id: u32) -> Option<u8> {
+        let instruction = self.ports.instructions.for_frame(instruction_id);
+        let obs = Observation {
+            frame,
+            world: Some(state),
+            goal: None,
+            instruction: instruction.as_ref().map(|(id, t)| (*id, t.as_str())),
+        };
+        self.label_expert.act(&obs).ok().map(|d| d.action)
+    }
+
     fn publish_oracle(
         &mut self,
         frame: &Frame,
         state: &WorldState,
         horizon: u64,
+        writer: Option<&mut EpisodeWriter>,
     ) -> Result<(), BridgeError> {
         let Some(port) = &self.ports.oracle else {
             return Ok(());
@@ -355,6 +408,9 @@ impl Loop<'_> {
         out.source_step = self.step;
         out.instruction_id = self.instruction_id;
         out.reserved = 0;
+        if let Some(w) = writer {
+            w.push_oracle(self.step, &out.pixels);
+        }
         port.send(sample)?;
         Ok(())
     }
@@ -384,14 +440,14 @@ impl Loop<'_> {
         waitset: &WaitSet<ipc::Service>,
         deadline: Instant,
         need_action: bool,
-    ) -> Result<Option<Option<(u8, bool)>>, BridgeError> {
+    ) -> Result<Option<Option<Answer>>, BridgeError> {
         let mut action = None;
         let mut ticked = !self.config.await_supervisor;
         loop {
             self.ports.actions.drain_events()?;
             while let Some(a) = self.ports.actions.receive()? {
                 if a.episode == self.episode && a.step == self.step {
-                    action = Some((sanitize(a.action), a.flags & Action::PERTURBED != 0));
+                    action = Some(Answer::of(&a));
                 }
             }
             self.ports.ticks.drain_events()?;
@@ -419,13 +475,13 @@ impl Loop<'_> {
         &mut self,
         waitset: &WaitSet<ipc::Service>,
         tick: Instant,
-    ) -> Result<Option<Option<(u8, bool)>>, BridgeError> {
+    ) -> Result<Option<Option<Answer>>, BridgeError> {
         let mut newest = None;
         loop {
             self.ports.actions.drain_events()?;
             while let Some(a) = self.ports.actions.receive()? {
                 if a.episode == self.episode {
-                    newest = Some((sanitize(a.action), a.flags & Action::PERTURBED != 0));
+                    newest = Some(Answer::of(&a));
                 }
             }
             let now = Instant::now();
@@ -520,5 +576,10 @@ fn sanitize(action: u8) -> u8 {
 
 fn boxed_state() -> Box<WorldState> {
     // SAFETY: WorldState is plain old data (integers and arrays): all-zero bytes are valid.
+    unsafe { Box::new(std::mem::zeroed()) }
+}
+
+fn boxed_frame() -> Box<Frame> {
+    // SAFETY: Frame is plain old data (integers and a byte array): all-zero bytes are valid.
     unsafe { Box::new(std::mem::zeroed()) }
 }

@@ -38,6 +38,9 @@ struct Args {
     /// Evaluation only: publish the oracle's look-ahead as JSON, e.g. {"every":25,"horizon":25}.
     #[arg(long)]
     oracle: Option<String>,
+    /// DAgger: record the scripted expert's action at every state (a privileged label).
+    #[arg(long)]
+    labels: bool,
     /// Benchmark only: step Crafter N times in-process (no IPC, no recording), print steps/s
     /// as JSON and exit.
     #[arg(long)]
@@ -71,6 +74,7 @@ fn run() -> anyhow::Result<()> {
             .map(serde_json::from_str)
             .transpose()
             .context("parsing --oracle")?,
+        labels: args.labels,
     };
     let python = PythonEnv::locate().map_err(|detail| CrafterError::Missing { detail })?;
     let crafter = Crafter::open(&python, &config.rules).context("starting Crafter")?;

@@ -252,13 +252,17 @@ impl State<'_> {
             }
             Err(e) => return Err(e.into()),
         };
-        let goal_seq = self.goal.get().map_or(NO_GOAL, |g| g.seq);
+        let (goal_seq, goal_step) = self
+            .goal
+            .get()
+            .map_or((NO_GOAL, NO_GOAL), |g| (g.seq, g.source_step));
         let source = policy.source() as u8;
         let decide_ns = received.elapsed().as_nanos() as u64;
         self.ports.actions.send_with(|a| {
             a.episode = frame.episode;
             a.step = frame.step;
             a.goal_seq = goal_seq;
+            a.goal_step = goal_step;
             a.decide_ns = decide_ns;
             a.action = decision.action;
             a.source = source;

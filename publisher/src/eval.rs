@@ -12,8 +12,8 @@ use std::sync::atomic::{AtomicU64, Ordering};
 use std::time::Instant;
 
 use anyhow::{Context, bail};
-use coi_dataset::EVALUATION_SEEDS;
 use coi_dataset::index::{read_json, write_json};
+use coi_dataset::{DAGGER_SEEDS, EVALUATION_SEEDS};
 use coi_env_bridge::{OracleConfig, Rules};
 use coi_recording::{Episode, list_episodes};
 use ndarray::ArrayView2;
@@ -281,6 +281,10 @@ pub struct EvalConfig {
     pub every: u64,
     /// PolicyNet classifier-free guidance scale.
     pub guidance: f64,
+    /// DAgger rollouts (`coi dagger`): record the expert's label at every state, on seeds of
+    /// the DAgger range instead of the evaluation range.
+    #[serde(default)]
+    pub labels: bool,
 }
 
 /// Options of one invocation.
@@ -294,6 +298,8 @@ pub struct EvalOptions {
     pub jobs: usize,
     /// Folder of the binaries.
     pub bin_dir: PathBuf,
+    /// Folder of the learned weights.
+    pub weights_dir: PathBuf,
 }
 
 /// The result of one (task, method) pair.
@@ -330,7 +336,12 @@ fn cell_dir(out: &Path, task: EvalTask, method: Method) -> PathBuf {
     out.join(format!("{}-{}", task.slug(), method.slug()))
 }
 
-fn task_file(cfg: &EvalConfig, task: EvalTask, method: Method) -> anyhow::Result<TaskFile> {
+fn task_file(
+    cfg: &EvalConfig,
+    task: EvalTask,
+    method: Method,
+    weights_dir: &Path,
+) -> anyhow::Result<TaskFile> {
     let policy = match method {
         Method::Expert => serde_json::json!({"kind": "expert", "survival": true}),
         Method::Random => serde_json::json!({"kind": "random"}),
@@ -352,6 +363,8 @@ fn task_file(cfg: &EvalConfig, task: EvalTask, method: Method) -> anyhow::Result
         "policy": policy,
         "imaginator": imaginator,
         "oracle": oracle,
+        "labels": cfg.labels,
+        "weights_dir": weights_dir,
         "instructions": [{"text": task.instruction()}],
         "strip_every": 25,
     });
@@ -393,7 +406,7 @@ fn run_cell(
         std::fs::remove_dir_all(&dir).with_context(|| format!("removing {}", dir.display()))?;
     }
     let report = session::run(&RunOptions {
-        task: task_file(&opts.config, task, method)?,
+        task: task_file(&opts.config, task, method, &opts.weights_dir)?,
         out_dir: opts.out.clone(),
         deployment: format!("eval{}w{worker}", std::process::id()),
         bin_dir: opts.bin_dir.clone(),
@@ -478,10 +491,17 @@ fn run_cell(
 /// Runs (or resumes) the evaluation and writes `eval.json`, `eval.md` and `eval.png`.
 pub fn eval(opts: &EvalOptions) -> anyhow::Result<Vec<Cell>> {
     let cfg = &opts.config;
-    if !EVALUATION_SEEDS.contains(&cfg.first_seed)
-        || !EVALUATION_SEEDS.contains(&(cfg.first_seed + cfg.seeds - 1))
+    // Evaluation seeds only report; DAgger trains on its own range and never touches them.
+    let (range, what) = if cfg.labels {
+        (DAGGER_SEEDS, "DAgger")
+    } else {
+        (EVALUATION_SEEDS, "evaluation")
+    };
+    if cfg.seeds == 0
+        || !range.contains(&cfg.first_seed)
+        || !range.contains(&(cfg.first_seed + cfg.seeds - 1))
     {
-        bail!("evaluation seeds must lie in {EVALUATION_SEEDS:?}");
+        bail!("{what} seeds must lie in {range:?}");
     }
     std::fs::create_dir_all(&opts.out)
         .with_context(|| format!("creating {}", opts.out.display()))?;
@@ -494,12 +514,14 @@ pub fn eval(opts: &EvalOptions) -> anyhow::Result<Vec<Cell>> {
             old.steps,
             old.every,
             old.guidance,
+            old.labels,
         ) != (
             cfg.seeds,
             cfg.first_seed,
             cfg.steps,
             cfg.every,
             cfg.guidance,
+            cfg.labels,
         ) {
             bail!(
                 "{} holds an evaluation with other settings; use another --out",
@@ -720,6 +742,7 @@ mod tests {
             steps: 1000,
             every: 10,
             guidance: 2.0,
+            labels: false,
         };
         let cells = [
             cell(EvalTask::Explore, Method::Expert, 0),

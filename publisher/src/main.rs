@@ -181,6 +181,44 @@ enum Command {
         /// Sessions in parallel (default: one per core).
         #[arg(long)]
         jobs: Option<usize>,
+        /// Folder of the learned weights.
+        #[arg(long, default_value = "models/weights")]
+        weights_dir: PathBuf,
+    },
+    /// DAgger rollouts: the PolicyNet (with oracle goals, and with none) on training-only
+    /// world seeds through the runtime, the scripted expert's action recorded at every state
+    /// it visits; the table is the closed-loop units on those seeds (resumable).
+    Dagger {
+        /// Output folder (one per round), e.g. $COI_CACHE/dagger/round-1.
+        #[arg(long)]
+        out: PathBuf,
+        /// Folder of the weights that act (the round's PolicyNet).
+        #[arg(long, default_value = "models/weights")]
+        weights_dir: PathBuf,
+        /// Tasks (default: all).
+        #[arg(long, value_enum, value_delimiter = ',')]
+        tasks: Vec<eval::EvalTask>,
+        /// Methods (default: oracle and unconditional, the two the policy is trained for).
+        #[arg(long, value_enum, value_delimiter = ',')]
+        methods: Vec<eval::Method>,
+        /// Seeds per task and method.
+        #[arg(long, default_value_t = 8)]
+        seeds: u64,
+        /// Index of the first seed within the DAgger range.
+        #[arg(long, default_value_t = 0)]
+        offset: u64,
+        /// Steps per episode.
+        #[arg(long, default_value_t = 500)]
+        steps: u32,
+        /// A new goal every k frames (and the oracle's look-ahead).
+        #[arg(long, default_value_t = 10)]
+        every: u64,
+        /// PolicyNet classifier-free guidance scale.
+        #[arg(long, default_value_t = coi_policy::policies::learned::DEFAULT_GUIDANCE)]
+        guidance: f64,
+        /// Sessions in parallel (default: one per core).
+        #[arg(long)]
+        jobs: Option<usize>,
     },
     /// Look at a dataset.
     Data {
@@ -355,6 +393,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             every,
             guidance,
             jobs,
+            weights_dir,
         } => {
             let config = eval::EvalConfig {
                 tasks: if tasks.is_empty() {
@@ -372,15 +411,61 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 steps,
                 every,
                 guidance,
+                labels: false,
             };
             eval::eval(&eval::EvalOptions {
                 out: out.clone(),
                 config: config.clone(),
                 jobs: jobs.unwrap_or_else(cores),
                 bin_dir: bin_dir()?,
+                weights_dir,
             })?;
             print!("{}", std::fs::read_to_string(out.join("eval.md"))?);
             eprintln!("eval: results in {}", out.display());
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Dagger {
+            out,
+            weights_dir,
+            tasks,
+            methods,
+            seeds,
+            offset,
+            steps,
+            every,
+            guidance,
+            jobs,
+        } => {
+            let config = eval::EvalConfig {
+                tasks: if tasks.is_empty() {
+                    eval::EvalTask::ALL.to_vec()
+                } else {
+                    tasks
+                },
+                methods: if methods.is_empty() {
+                    vec![eval::Method::Oracle, eval::Method::Unconditional]
+                } else {
+                    methods
+                },
+                seeds,
+                first_seed: coi_dataset::DAGGER_SEEDS.start + offset,
+                steps,
+                every,
+                guidance,
+                labels: true,
+            };
+            eval::eval(&eval::EvalOptions {
+                out: out.clone(),
+                config,
+                jobs: jobs.unwrap_or_else(cores),
+                bin_dir: bin_dir()?,
+                weights_dir,
+            })?;
+            print!("{}", std::fs::read_to_string(out.join("eval.md"))?);
+            eprintln!(
+                "dagger: labelled episodes and their table in {}",
+                out.display()
+            );
             Ok(ExitCode::SUCCESS)
         }
         Command::Data { command } => {

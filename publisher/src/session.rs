@@ -305,6 +305,9 @@ fn proc_args(
             if let Some(oracle) = &task.oracle {
                 push(&mut args, "--oracle", serde_json::to_string(oracle)?);
             }
+            if task.labels {
+                args.push("--labels".into());
+            }
         }
         ProcessKind::Policy => {
             let kind = match task.policy.kind {

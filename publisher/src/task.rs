@@ -50,6 +50,10 @@ pub struct TaskFile {
     /// Evaluation only: env-bridge publishes the oracle's look-ahead frames.
     #[serde(default)]
     pub oracle: Option<coi_env_bridge::OracleConfig>,
+    /// DAgger: env-bridge records the scripted expert's action at every state (a privileged
+    /// label the policy never sees).
+    #[serde(default)]
+    pub labels: bool,
     /// Restart policy of the supervised processes.
     #[serde(default)]
     pub restart: RestartPolicy,

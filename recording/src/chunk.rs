@@ -8,6 +8,8 @@
 //! | `action_missed` | u8    | [n]          | 1 if no action came before the deadline (noop)    |
 //! | `perturbed`     | u8    | [n]          | 1 if the action was a deliberate perturbation     |
 //! | `instruction_id`| u32   | [n]          | instruction in force (0: none); texts in meta     |
+//! | `expert_action` | i16   | [n]          | expert's action here (DAgger label; -1: none)     |
+//! | `goal_step`     | i64   | [n]          | step the acting goal was made from (-1: no goal)  |
 //! | `player_pos`    | i32   | [n,2]        | world tile (x, y)                                 |
 //! | `facing`        | i8    | [n,2]        | (x, y) facing direction                           |
 //! | `sleeping`      | u8    | [n]          | 1 while asleep                                    |
@@ -18,6 +20,11 @@
 //! | `event_step`    | u64   | [m]          | step of each event                                |
 //! | `event_kind`    | u8    | [m]          | index into meta `event_names`                     |
 //! | `event_amount`  | u32   | [m]          | increase                                          |
+//! | `oracle_step`   | u64   | [o]          | source step of each oracle look-ahead frame       |
+//! | `oracle_frame`  | u8    | [o,64,64,3]  | the oracle's look-ahead frames (o: made in chunk) |
+//!
+//! `expert_action`, `goal_step`, `oracle_step` and `oracle_frame` came with DAgger; readers
+//! treat a chunk without them as "no label, no goal, no oracle frame".
 
 /// File name of chunk `index`.
 pub fn file_name(index: usize) -> String {

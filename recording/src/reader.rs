@@ -57,6 +57,10 @@ pub struct Episode {
     pub perturbed: Array1<u8>,
     /// `[n]` instruction ids.
     pub instruction_id: Array1<u32>,
+    /// `[n]` the expert's action at each state (DAgger label), -1 for none.
+    pub expert_action: Array1<i16>,
+    /// `[n]` step the acting goal was made from, -1 for no goal.
+    pub goal_step: Array1<i64>,
     /// `[n, 2]` player positions.
     pub player_pos: Array2<i32>,
     /// `[n, 2]` facing.
@@ -77,6 +81,8 @@ pub struct Episode {
     pub event_kind: Array1<u8>,
     /// `[m]` event amounts.
     pub event_amount: Array1<u32>,
+    /// `[o]` source steps of the oracle's look-ahead frames (frames stay on disk).
+    pub oracle_step: Array1<u64>,
 }
 
 struct ChunkArrays {
@@ -86,6 +92,8 @@ struct ChunkArrays {
     action_missed: Array1<u8>,
     perturbed: Array1<u8>,
     instruction_id: Array1<u32>,
+    expert_action: Array1<i16>,
+    goal_step: Array1<i64>,
     player_pos: Array2<i32>,
     facing: Array2<i8>,
     sleeping: Array1<u8>,
@@ -96,6 +104,7 @@ struct ChunkArrays {
     event_step: Array1<u64>,
     event_kind: Array1<u8>,
     event_amount: Array1<u32>,
+    oracle_step: Array1<u64>,
 }
 
 impl Episode {
@@ -175,6 +184,8 @@ impl Episode {
             action_missed: cat!(action_missed),
             perturbed: cat!(perturbed),
             instruction_id: cat!(instruction_id),
+            expert_action: cat!(expert_action),
+            goal_step: cat!(goal_step),
             player_pos: cat!(player_pos),
             facing: cat!(facing),
             sleeping: cat!(sleeping),
@@ -185,6 +196,7 @@ impl Episode {
             event_step: cat!(event_step),
             event_kind: cat!(event_kind),
             event_amount: cat!(event_amount),
+            oracle_step: cat!(oracle_step),
         }
     }
 
@@ -239,8 +251,19 @@ fn read_chunk(path: &Path, images: bool) -> Result<ChunkArrays, ReadError> {
     ) -> Result<ndarray::Array<A, D>, String> {
         npz.by_name(name).map_err(|e| format!("array {name}: {e}"))
     }
+    let step: Array1<u64> = get(&mut npz, "step").map_err(bad)?;
+    let n = step.len();
+    // Columns that came with DAgger: a chunk recorded before them has no label and no goal.
+    let has = |npz: &mut NpzReader<File>, name: &str| {
+        npz.names().is_ok_and(|names| {
+            names
+                .iter()
+                .any(|n| n == name || n == &format!("{name}.npy"))
+        })
+    };
+    let dagger = has(&mut npz, "expert_action");
     let arrays = ChunkArrays {
-        step: get(&mut npz, "step").map_err(bad)?,
+        step,
         frame: if images {
             get(&mut npz, "frame").map_err(bad)?
         } else {
@@ -250,6 +273,16 @@ fn read_chunk(path: &Path, images: bool) -> Result<ChunkArrays, ReadError> {
         action_missed: get(&mut npz, "action_missed").map_err(bad)?,
         perturbed: get(&mut npz, "perturbed").map_err(bad)?,
         instruction_id: get(&mut npz, "instruction_id").map_err(bad)?,
+        expert_action: if dagger {
+            get(&mut npz, "expert_action").map_err(bad)?
+        } else {
+            Array1::from_elem(n, -1)
+        },
+        goal_step: if dagger {
+            get(&mut npz, "goal_step").map_err(bad)?
+        } else {
+            Array1::from_elem(n, -1)
+        },
         player_pos: get(&mut npz, "player_pos").map_err(bad)?,
         facing: get(&mut npz, "facing").map_err(bad)?,
         sleeping: get(&mut npz, "sleeping").map_err(bad)?,
@@ -264,6 +297,11 @@ fn read_chunk(path: &Path, images: bool) -> Result<ChunkArrays, ReadError> {
         event_step: get(&mut npz, "event_step").map_err(bad)?,
         event_kind: get(&mut npz, "event_kind").map_err(bad)?,
         event_amount: get(&mut npz, "event_amount").map_err(bad)?,
+        oracle_step: if dagger {
+            get(&mut npz, "oracle_step").map_err(bad)?
+        } else {
+            Array1::zeros(0)
+        },
     };
     check_chunk(&arrays, images).map_err(bad)?;
     Ok(arrays)
@@ -289,6 +327,8 @@ fn check_chunk(c: &ChunkArrays, images: bool) -> Result<(), String> {
         ("action_missed", rows(&c.action_missed), true),
         ("perturbed", rows(&c.perturbed), true),
         ("instruction_id", rows(&c.instruction_id), true),
+        ("expert_action", rows(&c.expert_action), true),
+        ("goal_step", rows(&c.goal_step), true),
         (
             "player_pos",
             rows(&c.player_pos),

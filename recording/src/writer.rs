@@ -54,6 +54,12 @@ pub struct StepRow<'a> {
     pub perturbed: bool,
     /// Instruction in force (0: none).
     pub instruction_id: u32,
+    /// The scripted expert's action for this state under the instruction in force: a
+    /// privileged label (DAgger), never shown to the policy; `None` when not labelling.
+    pub expert_action: Option<u8>,
+    /// Step of the frame the policy's goal was made from (`Action::goal_step`), `None` for
+    /// no goal.
+    pub goal_step: Option<u64>,
 }
 
 #[derive(Debug, Default)]
@@ -66,6 +72,8 @@ struct Chunk {
     missed: Vec<u8>,
     perturbed: Vec<u8>,
     instruction_id: Vec<u32>,
+    expert_action: Vec<i16>,
+    goal_step: Vec<i64>,
     player_pos: Vec<i32>,
     facing: Vec<i8>,
     sleeping: Vec<u8>,
@@ -76,6 +84,8 @@ struct Chunk {
     event_step: Vec<u64>,
     event_kind: Vec<u8>,
     event_amount: Vec<u32>,
+    oracle_step: Vec<u64>,
+    oracle_frame: Vec<u8>,
 }
 
 impl Chunk {
@@ -156,6 +166,10 @@ impl EpisodeWriter {
         c.missed.push(u8::from(row.missed));
         c.perturbed.push(u8::from(row.perturbed));
         c.instruction_id.push(row.instruction_id);
+        c.expert_action
+            .push(row.expert_action.map_or(-1, i16::from));
+        c.goal_step
+            .push(row.goal_step.map_or(-1, |s| i64::try_from(s).unwrap_or(-1)));
         c.player_pos.extend_from_slice(&[s.player_x, s.player_y]);
         c.facing.extend_from_slice(&[s.facing_x, s.facing_y]);
         c.sleeping.push(s.sleeping);
@@ -175,6 +189,13 @@ impl EpisodeWriter {
             self.flush()?;
         }
         Ok(())
+    }
+
+    /// Records an oracle look-ahead frame made from step `source_step` (published before
+    /// that step's frame; it lands in the chunk that holds the step).
+    pub fn push_oracle(&mut self, source_step: u64, pixels: &[u8; FRAME_BYTES]) {
+        self.chunk.oracle_step.push(source_step);
+        self.chunk.oracle_frame.extend_from_slice(pixels);
     }
 
     fn flush(&mut self) -> Result<(), WriteError> {
@@ -287,6 +308,8 @@ fn write_chunk(dir: &Path, c: Chunk) -> Result<(), WriteError> {
     let inventory = Array2::from_shape_vec((n, 16), c.inventory).map_err(|e| enc(&e))?;
     let achievements = Array2::from_shape_vec((n, 22), c.achievements).map_err(|e| enc(&e))?;
     let semantic = Array3::from_shape_vec((n, s, s), c.semantic).map_err(|e| enc(&e))?;
+    let oracle_frame = Array4::from_shape_vec((c.oracle_step.len(), 64, 64, 3), c.oracle_frame)
+        .map_err(|e| enc(&e))?;
     atomically(&path, |tmp| {
         let io = |source| WriteError::Io {
             path: tmp.to_path_buf(),
@@ -305,6 +328,8 @@ fn write_chunk(dir: &Path, c: Chunk) -> Result<(), WriteError> {
         add!("action_missed", Array1::from(c.missed));
         add!("perturbed", Array1::from(c.perturbed));
         add!("instruction_id", Array1::from(c.instruction_id));
+        add!("expert_action", Array1::from(c.expert_action));
+        add!("goal_step", Array1::from(c.goal_step));
         add!("player_pos", player_pos);
         add!("facing", facing);
         add!("sleeping", Array1::from(c.sleeping));
@@ -315,6 +340,8 @@ fn write_chunk(dir: &Path, c: Chunk) -> Result<(), WriteError> {
         add!("event_step", Array1::from(c.event_step));
         add!("event_kind", Array1::from(c.event_kind));
         add!("event_amount", Array1::from(c.event_amount));
+        add!("oracle_step", Array1::from(c.oracle_step));
+        add!("oracle_frame", oracle_frame);
         let mut file = npz.finish().map_err(|e| enc(&e))?;
         std::io::Write::flush(&mut file).map_err(io)
     })

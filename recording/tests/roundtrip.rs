@@ -39,6 +39,9 @@ fn write(dir: &std::path::Path, steps: u64, chunk_steps: usize, finish: bool) {
     for step in 0..steps {
         let pixels = [step as u8; FRAME_BYTES];
         let s = state(step);
+        if step % 4 == 0 {
+            writer.push_oracle(step, &[200 + step as u8; FRAME_BYTES]);
+        }
         writer
             .push(StepRow {
                 pixels: &pixels,
@@ -47,6 +50,8 @@ fn write(dir: &std::path::Path, steps: u64, chunk_steps: usize, finish: bool) {
                 missed: step == 2,
                 perturbed: false,
                 instruction_id: 1,
+                expert_action: (step + 1 < steps).then_some((step * 3 % 17) as u8),
+                goal_step: (step >= 2).then_some(step - step % 4),
             })
             .expect("push");
     }
@@ -74,6 +79,14 @@ fn an_episode_reads_back_as_written_with_its_events() {
     assert_eq!(ep.action_missed[2], 1);
     assert_eq!(ep.player_pos[[4, 0]], 36);
     assert_eq!(ep.semantic[[5, 0, 5]], 6);
+    assert_eq!(ep.expert_action[5], 15);
+    assert_eq!(ep.expert_action[9], -1, "no label on the last frame");
+    assert_eq!((ep.goal_step[1], ep.goal_step[6]), (-1, 4));
+    assert_eq!(
+        ep.oracle_step.to_vec(),
+        [0, 4, 8],
+        "one oracle frame per 4 steps"
+    );
     let events = ep.events();
     assert_eq!(events, vec![(3, "collect_wood", 1), (3, "gain_wood", 1)]);
 }

@@ -2,6 +2,9 @@
 
     python -m coi_training.train_policy --out runs/train/policy_net
 
+DAgger rounds fine-tune a committed network (``--init``) on the play data plus the labelled
+rollouts of ``coi dagger`` (``--dagger`` round folders, ``--dagger-share`` of every batch).
+
 Checkpoints every ``--checkpoint-every`` steps to ``<out>/checkpoint.pt`` and resumes from it;
 logs ``<out>/log.csv`` (loss, accuracy, validation, samples/s); at the end exports
 ``<export>/policy_net.safetensors`` (names = the Rust module's), ``policy_net.json`` (config)
@@ -22,15 +25,30 @@ import torch
 import torch.nn.functional as F
 from safetensors.torch import save_file
 
+from safetensors.torch import load_file
+
+from .dagger import DaggerData
 from .data import PlayData, default_play_root, default_run, display_path
 from .policy_net import PolicyNet, PolicyNetConfig
 from .runlog import open_log
 
 
-def batch_tensors(data: PlayData, split: str, pairs, rows):
-    obs, goal, action, has_goal, expert = data.hindsight_batch(split, pairs, rows)
+def to_tensors(obs, goal, action, has_goal, expert):
     return (torch.from_numpy(np.ascontiguousarray(obs)), torch.from_numpy(np.ascontiguousarray(goal)),
             torch.from_numpy(action.astype(np.int64)), torch.from_numpy(has_goal), torch.from_numpy(expert))
+
+
+def batch_tensors(data: PlayData, split: str, pairs, rows):
+    return to_tensors(*data.hindsight_batch(split, pairs, rows))
+
+
+def mixed_batch(data, pairs, rows, dagger, dagger_rows, rng, drop_goal):
+    """Play-data hindsight rows and DAgger rows in one batch."""
+    play = data.hindsight_batch("train", pairs, rows)
+    if dagger is None or len(dagger_rows) == 0:
+        return to_tensors(*play)
+    labelled = dagger.batch(dagger_rows, rng, drop_goal)
+    return to_tensors(*(np.concatenate([a, b]) for a, b in zip(play, labelled)))
 
 
 def loss_on(net: PolicyNet, obs, goal, action, has_goal, expert):
@@ -121,7 +139,7 @@ def export(net: PolicyNet, out_dir: Path, meta: dict, real: tuple) -> None:
   hindsight goals packed STEVE-1 style, gaps {meta['hindsight']['gap_min']}–{meta['hindsight']['gap_max']} steps,
   goal dropped for {meta['hindsight']['drop_goal']:.0%} of samples (unconditional policy / guidance);
   loss only on the expert's own actions (perturbed steps are inputs, never labels).
-- **Command**: `coi train policy-net -- {meta['command']}`
+{dagger_line(meta)}- **Command**: `coi train policy-net -- {meta['command']}`
 - **Training**: {meta['steps']} steps of {meta['batch']}, AdamW lr {meta['lr']}, {meta['threads']} threads,
   {meta['train_wall_s'] / 60:.1f} min of step time on this machine (2 cores).
 - **Validation** (8 × 256 hindsight pairs of the validation split, goal never dropped):
@@ -131,6 +149,15 @@ def export(net: PolicyNet, out_dir: Path, meta: dict, real: tuple) -> None:
   `cargo test -p coi-models --test parity` checks candle against them (max abs error ≤ 1e-4).
 """
     (out_dir / "policy_net.md").write_text(card)
+
+
+def dagger_line(meta: dict) -> str:
+    d = meta.get("dagger")
+    if not d:
+        return ""
+    return (f"- **DAgger**: started from `{d['init']}`; {d['share']:.0%} of every batch from {d['samples']:,} states of "
+            f"{d['episodes']} `coi dagger` rollouts, φ {d.get('goal_encoder', 'trained')} ({', '.join(f'`{r}`' for r in d['rounds'])}), labelled with the "
+            f"scripted expert's action, paired with the oracle goal the policy acted on.\n")
 
 
 def main() -> None:
@@ -151,6 +178,11 @@ def main() -> None:
     ap.add_argument("--goal-channels", type=int, default=PolicyNetConfig.goal_channels)
     ap.add_argument("--trunk", type=int, default=PolicyNetConfig.trunk)
     ap.add_argument("--hidden", type=int, default=PolicyNetConfig.hidden)
+    ap.add_argument("--init", help="start from these weights (a policy_net.safetensors), not from scratch")
+    ap.add_argument("--dagger", nargs="*", default=[], help="`coi dagger` round folders to aggregate")
+    ap.add_argument("--freeze-goal-encoder", action="store_true",
+                    help="keep φ as initialised, so every goal producer trained on it stays valid")
+    ap.add_argument("--dagger-share", type=float, default=0.5, help="share of every batch from the DAgger states")
     ap.add_argument("--checkpoint-every", type=int, default=250)
     ap.add_argument("--validate-every", type=int, default=500)
     ap.add_argument("--export-only", action="store_true", help="export the checkpoint in --out, train nothing")
@@ -166,7 +198,16 @@ def main() -> None:
     if cfg.goal_dim > 1024:
         ap.error(f"a goal map of {cfg.goal_dim} floats does not fit the Goal payload (1024)")
     net = PolicyNet(cfg)
-    opt = torch.optim.AdamW(net.parameters(), lr=args.lr, weight_decay=1e-4)
+    if args.init:
+        net.load_state_dict({k: v.float() for k, v in load_file(args.init).items()})
+    dagger = DaggerData(args.dagger) if args.dagger else None
+    n_dagger = int(round(args.batch * args.dagger_share)) if dagger is not None else 0
+    if dagger is not None:
+        print(f"train_policy: {len(dagger):,} DAgger states from {dagger.episodes} episodes, {n_dagger} per batch",
+              file=sys.stderr)
+    if args.freeze_goal_encoder:
+        net.goal_encoder.requires_grad_(False)
+    opt = torch.optim.AdamW([p for p in net.parameters() if p.requires_grad], lr=args.lr, weight_decay=1e-4)
     step, epoch, pos, wall = 0, 0, 0, 0.0
     ckpt = out / "checkpoint.pt"
     if ckpt.exists():
@@ -189,10 +230,13 @@ def main() -> None:
     while step < args.steps and not args.export_only:
         pairs = data.hindsight("train", **hs, epoch=epoch)
         order = np.random.default_rng([args.seed, epoch]).permutation(len(pairs["step"]))
-        while pos + args.batch <= len(order) and step < args.steps:
+        n_play = args.batch - n_dagger
+        while pos + n_play <= len(order) and step < args.steps:
             t0 = time.perf_counter()
-            batch = batch_tensors(data, "train", pairs, order[pos : pos + args.batch])
-            pos += args.batch
+            drng = np.random.default_rng([args.seed, 99, step])
+            dagger_rows = drng.integers(0, len(dagger), n_dagger) if dagger is not None else np.zeros(0, np.int64)
+            batch = mixed_batch(data, pairs, order[pos : pos + n_play], dagger, dagger_rows, drng, args.drop_goal)
+            pos += n_play
             loss, acc = loss_on(net, *batch)
             opt.zero_grad(set_to_none=True)
             loss.backward()
@@ -222,7 +266,7 @@ def main() -> None:
                 torch.save({"model": net.state_dict(), "opt": opt.state_dict(), "step": step, "epoch": epoch,
                             "pos": pos, "wall": wall, "config": cfg.to_dict()}, tmp)
                 os.replace(tmp, ckpt)
-        if pos + args.batch > len(order):
+        if pos + n_play > len(order):
             epoch, pos = epoch + 1, 0
     round_to_half(net)
     final = validate(net, data, val_batches)
@@ -236,6 +280,13 @@ def main() -> None:
                         f"--gap-min {args.gap_min} --gap-max {args.gap_max} --drop-goal {args.drop_goal} --seed {args.seed}"), "steps": step, "batch": args.batch, "lr": args.lr, "threads": args.threads, "train_wall_s": round(wall, 1),
             "hindsight": hs, "validation": final, **final_stats, "data": display_path(args.data),
             "frames_train": int(sum(e.steps for e in data.episodes("train")))}
+    if dagger is not None:
+        meta["command"] += (" --freeze-goal-encoder" if args.freeze_goal_encoder else "") + (f" --init {display_path(args.init) if args.init else ''} --dagger-share {args.dagger_share} --dagger "
+                            + " ".join(display_path(r) for r in args.dagger))
+        meta["dagger"] = {"init": display_path(args.init) if args.init else "scratch", "share": args.dagger_share,
+                          "samples": len(dagger), "episodes": dagger.episodes,
+                          "rounds": [display_path(r) for r in args.dagger],
+                          "goal_encoder": "frozen" if args.freeze_goal_encoder else "trained"}
     export(net, Path(args.export), meta, real_pairs(val_batches))
     print(f"train_policy: exported to {args.export}: {json.dumps(final)}", file=sys.stderr)
 

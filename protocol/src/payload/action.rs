@@ -3,7 +3,7 @@ use iceoryx2::prelude::*;
 /// Number of Crafter actions; valid action indices are `0..NUM_ACTIONS`.
 pub const NUM_ACTIONS: usize = 17;
 
-/// [`Action::goal_seq`] when the policy acted without any goal.
+/// [`Action::goal_seq`] and [`Action::goal_step`] when the policy acted without any goal.
 pub const NO_GOAL: u64 = u64::MAX;
 
 /// Which policy produced an action.
@@ -20,7 +20,7 @@ pub enum ActionSource {
 
 /// The policy's answer to one frame, published by `policy-proc` on service `action`.
 ///
-/// Size 40 bytes, alignment 8.
+/// Size 48 bytes, alignment 8.
 #[derive(Debug, Clone, Copy, ZeroCopySend, PlacementDefault)]
 #[type_name("coi::Action")]
 #[repr(C)]
@@ -31,6 +31,9 @@ pub struct Action {
     pub step: u64,
     /// Sequence number of the goal the policy acted on, [`NO_GOAL`] if none.
     pub goal_seq: u64,
+    /// Step of the frame that goal was made from (its `Goal::source_step`), [`NO_GOAL`] if
+    /// none: with the oracle, the recorder joins it to the look-ahead frame the policy acted on.
+    pub goal_step: u64,
     /// Time from receiving the frame to sending this action, ns.
     pub decide_ns: u64,
     /// Crafter action index, `0..17`: noop, move_left, move_right, move_up, move_down, do,

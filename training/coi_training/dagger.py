@@ -1,0 +1,83 @@
+"""DAgger data: the labelled rollouts of ``coi dagger`` (one folder per round).
+
+Every recorded state carries the scripted expert's action under the instruction in force
+(``expert_action``, a privileged label the policy never saw) and the step its goal was made
+from (``goal_step``); oracle rollouts also record the oracle's look-ahead frames
+(``oracle_step``/``oracle_frame``), so a state is paired with the very goal frame the policy
+acted on. Rollouts without a goal give unconditional samples.
+"""
+
+from __future__ import annotations
+
+import glob
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from .data import DatasetError, _load_npz
+
+
+def episode_folders(root: str | Path) -> list[Path]:
+    """Episode folders of one round (``<cell>/episodes/<episode>/meta.json``), sorted."""
+    return sorted(Path(p).parent for p in glob.glob(str(Path(root) / "*" / "episodes" / "*" / "meta.json")))
+
+
+def _episode(folder: Path) -> dict[str, np.ndarray]:
+    chunks = sorted(glob.glob(str(folder / "chunk-*.npz")))
+    if not chunks:
+        raise DatasetError(f"{folder}: the episode has no chunk")
+    parts: dict[str, list[np.ndarray]] = {k: [] for k in ("frame", "expert_action", "goal_step", "oracle_step",
+                                                           "oracle_frame")}
+    for chunk in chunks:
+        arrays = _load_npz(Path(chunk))
+        if "expert_action" not in arrays:
+            raise DatasetError(f"{chunk}: no expert_action column: not a `coi dagger` recording")
+        for k in parts:
+            parts[k].append(arrays[k])
+    return {k: np.concatenate(v) for k, v in parts.items()}
+
+
+class DaggerData:
+    """All labelled states of the given rounds, in memory: frames, goal frames, labels."""
+
+    def __init__(self, roots: list[str | Path]):
+        obs, goal_index, labels, oracle = [], [], [], []
+        self.episodes, self.skipped, n_oracle = 0, [], 0
+        for root in roots:
+            folders = episode_folders(root)
+            if not folders:
+                raise DatasetError(f"{root}: no `coi dagger` episodes")
+            for folder in folders:
+                try:
+                    e = _episode(folder)
+                except DatasetError as err:
+                    print(f"coi_training: skipping {folder}: {err}", file=sys.stderr)
+                    self.skipped.append(str(folder))
+                    continue
+                keep = e["expert_action"] >= 0
+                # The goal in force: the newest oracle frame made at or before its source step.
+                at = np.searchsorted(e["oracle_step"], e["goal_step"], side="right") - 1
+                has_goal = (e["goal_step"] >= 0) & (at >= 0)
+                obs.append(e["frame"][keep])
+                goal_index.append(np.where(has_goal, at + n_oracle, -1)[keep])
+                labels.append(e["expert_action"][keep].astype(np.int16))
+                oracle.append(e["oracle_frame"])
+                n_oracle += len(e["oracle_frame"])
+                self.episodes += 1
+        self.obs = np.concatenate(obs)
+        self.goal_index = np.concatenate(goal_index)
+        self.labels = np.concatenate(labels)
+        self.oracle = np.concatenate(oracle) if n_oracle else np.zeros((1, 64, 64, 3), np.uint8)
+
+    def __len__(self) -> int:
+        return len(self.labels)
+
+    def batch(self, rows: np.ndarray, rng: np.random.Generator, drop_goal: float):
+        """(obs, goal frame, expert action, has goal, is label) as ``PlayData.hindsight_batch``;
+        a goal is dropped with probability ``drop_goal`` (unconditional training on these states)."""
+        gi = self.goal_index[rows]
+        has_goal = (gi >= 0) & (rng.random(len(rows)) >= drop_goal)
+        goal = self.oracle[np.where(has_goal, gi, 0)]
+        goal[~has_goal] = 0
+        return self.obs[rows], goal, self.labels[rows], has_goal, np.ones(len(rows), dtype=bool)
