@@ -52,7 +52,7 @@ pub struct BridgeConfig {
     /// Evaluation only: publish the privileged oracle's look-ahead frames (and record them).
     pub oracle: Option<OracleConfig>,
     /// DAgger: record at every state the scripted expert's action under the instruction in
-    /// force, a privileged label the policy never sees.
+    /// force, a privileged label the policy never sees (always recorded with the oracle on).
     #[serde(default)]
     pub labels: bool,
 }
@@ -133,8 +133,9 @@ struct Loop<'a> {
     ports: &'a BridgePorts,
     config: &'a BridgeConfig,
     crafter: &'a Crafter,
+    /// The expert behind the oracle's look-aheads and the labels: one instance, so a label
+    /// and a goal frame follow the same committed targets (two would pick apart).
     oracle_expert: Expert,
-    label_expert: Expert,
     summary: RunSummary,
     instruction_id: u32,
     episode: u64,
@@ -175,7 +176,6 @@ pub fn run(
         config,
         crafter,
         oracle_expert: oracle_expert(),
-        label_expert: oracle_expert(),
         summary: RunSummary::default(),
         instruction_id: 0,
         episode: 0,
@@ -230,7 +230,6 @@ impl Loop<'_> {
     fn run_episode(&mut self, waitset: &WaitSet<ipc::Service>) -> Result<Wake, BridgeError> {
         let seed = self.config.seed + self.episode;
         self.oracle_expert.begin_episode(self.episode);
-        self.label_expert.begin_episode(self.episode);
         let mut writer = match &self.config.record_dir {
             Some(dir) => Some(EpisodeWriter::create(
                 &fresh_dir(dir, &format!("ep-{:05}-seed-{seed}", self.episode)),
@@ -265,6 +264,15 @@ impl Loop<'_> {
             let rendered_under = self.instruction_id;
             *sent = *frame.payload_mut();
             *state = *world.payload_mut();
+            let end = flags & Frame::EPISODE_END != 0;
+            // Before the look-ahead: the label is the first step of the oracle's rollout. With
+            // the oracle on, its expert always follows the real trajectory this way, so the
+            // goals of an evaluation are made as those of DAgger (and labelled for free).
+            let expert_action = if (self.config.labels || self.config.oracle.is_some()) && !end {
+                self.label(&sent, &state, rendered_under)
+            } else {
+                None
+            };
             if let Some(oracle) = self.config.oracle
                 && self.step.is_multiple_of(oracle.every.max(1))
                 && flags & Frame::EPISODE_END == 0
@@ -273,13 +281,6 @@ impl Loop<'_> {
                 self.publish_oracle(frame.payload_mut(), &state, oracle.horizon, writer.as_mut())?;
             }
             self.send_frame(frame, world, flags)?;
-            let end = flags & Frame::EPISODE_END != 0;
-            // While the policy thinks: what the expert would do here (no label at the end).
-            let expert_action = if self.config.labels && !end {
-                self.label(&sent, &state, rendered_under)
-            } else {
-                None
-            };
             if let Some(w) = writer.as_mut()
                 && noted != self.instruction_id
                 && let Some((id, text)) = self.ports.instructions.current()
@@ -370,16 +371,19 @@ impl Loop<'_> {
     }
 
     /// The label expert's action for this state under instruction `instruction_id`; `None`
-    /// where the expert cannot act (it then has no label to give).
+    /// where no instruction is in force yet or the expert cannot act (no label to give).
     fn label(&mut self, frame: &Frame, state: &WorldState, instruction_id: u32) -> Option<u8> {
-        let instruction = self.ports.instructions.for_frame(instruction_id);
+        if instruction_id == 0 {
+            return None;
+        }
+        let (id, text) = self.ports.instructions.for_frame(instruction_id)?;
         let obs = Observation {
             frame,
             world: Some(state),
             goal: None,
-            instruction: instruction.as_ref().map(|(id, t)| (*id, t.as_str())),
+            instruction: Some((id, text.as_str())),
         };
-        self.label_expert.act(&obs).ok().map(|d| d.action)
+        self.oracle_expert.act(&obs).ok().map(|d| d.action)
     }
 
     fn publish_oracle(

@@ -364,6 +364,8 @@ fn task_file(
         "imaginator": imaginator,
         "oracle": oracle,
         "labels": cfg.labels,
+        // Labels need the instruction in force from the first frame on, and repeatable runs.
+        "sync_schedule": cfg.labels,
         "weights_dir": weights_dir,
         "instructions": [{"text": task.instruction()}],
         "strip_every": 25,

@@ -17,6 +17,7 @@ fn task(name: &str, policy: &str, extra: &str) -> String {
 seed = 11
 episodes = 1
 labels = true
+sync_schedule = true
 weights_dir = "{}"
 {extra}
 [rules]

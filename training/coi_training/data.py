@@ -46,10 +46,12 @@ def display_path(path: str | os.PathLike) -> str:
     text, root = str(Path(path).resolve()), str(cache_root().resolve())
     if text == root or text.startswith(root + os.sep):
         return "$COI_CACHE" + text[len(root):]
-    try:
-        return str(Path(path).resolve().relative_to(Path.cwd()))
-    except ValueError:
-        return Path(path).name
+    for base in (Path(__file__).resolve().parents[2], Path.cwd()):  # the repository, then here
+        try:
+            return str(Path(path).resolve().relative_to(base))
+        except ValueError:
+            pass
+    return Path(path).name
 
 
 def default_run(name: str) -> str:

@@ -29,7 +29,7 @@ from safetensors.torch import load_file
 
 from .dagger import DaggerData
 from .data import PlayData, default_play_root, default_run, display_path
-from .policy_net import PolicyNet, PolicyNetConfig
+from .policy_net import PolicyNet, PolicyNetConfig, guided_logits
 from .runlog import open_log
 
 
@@ -58,6 +58,19 @@ def loss_on(net: PolicyNet, obs, goal, action, has_goal, expert):
     ce = F.cross_entropy(logits, action.clamp(min=0), reduction="none")
     loss = (ce * mask).sum() / mask.sum().clamp(min=1.0)
     correct = ((logits.argmax(1) == action).float() * mask).sum() / mask.sum().clamp(min=1.0)
+    return loss, correct
+
+
+def distill_loss(net: PolicyNet, teacher: PolicyNet, scale: float, obs, goal, action, has_goal, expert):
+    """Guidance distillation: the student's plain conditional policy learns the teacher's
+    guided one (scale ``scale``) where a goal is given and the teacher's unconditional one
+    where none is, so it acts in one pass what the teacher needs two for."""
+    with torch.no_grad():
+        emb = teacher.embed_goal(goal) * has_goal[:, None].float()
+        target = torch.where(has_goal[:, None], guided_logits(teacher, obs, emb, scale), teacher(obs, emb))
+    logits = net(obs, net.embed_goal(goal) * has_goal[:, None].float())
+    loss = F.kl_div(F.log_softmax(logits, 1), F.log_softmax(target, 1), log_target=True, reduction="batchmean")
+    correct = (logits.argmax(1) == target.argmax(1)).float().mean()
     return loss, correct
 
 
@@ -139,7 +152,7 @@ def export(net: PolicyNet, out_dir: Path, meta: dict, real: tuple) -> None:
   hindsight goals packed STEVE-1 style, gaps {meta['hindsight']['gap_min']}–{meta['hindsight']['gap_max']} steps,
   goal dropped for {meta['hindsight']['drop_goal']:.0%} of samples (unconditional policy / guidance);
   loss only on the expert's own actions (perturbed steps are inputs, never labels).
-{dagger_line(meta)}- **Command**: `coi train policy-net -- {meta['command']}`
+{provenance_lines(meta)}- **Command**: `coi train policy-net -- {meta['command']}`
 - **Training**: {meta['steps']} steps of {meta['batch']}, AdamW lr {meta['lr']}, {meta['threads']} threads,
   {meta['train_wall_s'] / 60:.1f} min of step time on this machine (2 cores).
 - **Validation** (8 × 256 hindsight pairs of the validation split, goal never dropped):
@@ -151,11 +164,16 @@ def export(net: PolicyNet, out_dir: Path, meta: dict, real: tuple) -> None:
     (out_dir / "policy_net.md").write_text(card)
 
 
-def dagger_line(meta: dict) -> str:
+def provenance_lines(meta: dict) -> str:
+    """Card lines for a network that did not start from scratch."""
+    lines = ""
+    if "distilled_guidance" in meta:
+        lines += (f"- **Guidance distilled**: the plain policy (guidance 1, one pass) learned the guided policy at scale "
+                  f"{meta['distilled_guidance']} of `{meta['init']}` (KL to its logits; labels unused).\n")
     d = meta.get("dagger")
     if not d:
-        return ""
-    return (f"- **DAgger**: started from `{d['init']}`; {d['share']:.0%} of every batch from {d['samples']:,} states of "
+        return lines
+    return lines + (f"- **DAgger**: started from `{d['init']}`; {d['share']:.0%} of every batch from {d['samples']:,} states of "
             f"{d['episodes']} `coi dagger` rollouts, φ {d.get('goal_encoder', 'trained')} ({', '.join(f'`{r}`' for r in d['rounds'])}), labelled with the "
             f"scripted expert's action, paired with the oracle goal the policy acted on.\n")
 
@@ -182,6 +200,8 @@ def main() -> None:
     ap.add_argument("--dagger", nargs="*", default=[], help="`coi dagger` round folders to aggregate")
     ap.add_argument("--freeze-goal-encoder", action="store_true",
                     help="keep φ as initialised, so every goal producer trained on it stays valid")
+    ap.add_argument("--distill-guidance", type=float, metavar="SCALE",
+                    help="distil the --init network's guided policy at SCALE into the plain one (labels unused)")
     ap.add_argument("--dagger-share", type=float, default=0.5, help="share of every batch from the DAgger states")
     ap.add_argument("--checkpoint-every", type=int, default=250)
     ap.add_argument("--validate-every", type=int, default=500)
@@ -205,6 +225,13 @@ def main() -> None:
     if dagger is not None:
         print(f"train_policy: {len(dagger):,} DAgger states from {dagger.episodes} episodes, {n_dagger} per batch",
               file=sys.stderr)
+    teacher = None
+    if args.distill_guidance is not None:
+        if not args.init:
+            ap.error("--distill-guidance needs --init (the teacher)")
+        teacher = PolicyNet(cfg)
+        teacher.load_state_dict(net.state_dict())
+        teacher.eval().requires_grad_(False)
     if args.freeze_goal_encoder:
         net.goal_encoder.requires_grad_(False)
     opt = torch.optim.AdamW([p for p in net.parameters() if p.requires_grad], lr=args.lr, weight_decay=1e-4)
@@ -237,7 +264,8 @@ def main() -> None:
             dagger_rows = drng.integers(0, len(dagger), n_dagger) if dagger is not None else np.zeros(0, np.int64)
             batch = mixed_batch(data, pairs, order[pos : pos + n_play], dagger, dagger_rows, drng, args.drop_goal)
             pos += n_play
-            loss, acc = loss_on(net, *batch)
+            loss, acc = loss_on(net, *batch) if teacher is None else distill_loss(net, teacher, args.distill_guidance,
+                                                                                   *batch)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -280,9 +308,16 @@ def main() -> None:
                         f"--gap-min {args.gap_min} --gap-max {args.gap_max} --drop-goal {args.drop_goal} --seed {args.seed}"), "steps": step, "batch": args.batch, "lr": args.lr, "threads": args.threads, "train_wall_s": round(wall, 1),
             "hindsight": hs, "validation": final, **final_stats, "data": display_path(args.data),
             "frames_train": int(sum(e.steps for e in data.episodes("train")))}
+    if args.init:
+        meta["command"] += f" --init {display_path(args.init)}"
+        meta["init"] = display_path(args.init)
+    if args.freeze_goal_encoder:
+        meta["command"] += " --freeze-goal-encoder"
+    if teacher is not None:
+        meta["command"] += f" --distill-guidance {args.distill_guidance}"
+        meta["distilled_guidance"] = args.distill_guidance
     if dagger is not None:
-        meta["command"] += (" --freeze-goal-encoder" if args.freeze_goal_encoder else "") + (f" --init {display_path(args.init) if args.init else ''} --dagger-share {args.dagger_share} --dagger "
-                            + " ".join(display_path(r) for r in args.dagger))
+        meta["command"] += f" --dagger-share {args.dagger_share} --dagger " + " ".join(display_path(r) for r in args.dagger)
         meta["dagger"] = {"init": display_path(args.init) if args.init else "scratch", "share": args.dagger_share,
                           "samples": len(dagger), "episodes": dagger.episodes,
                           "rounds": [display_path(r) for r in args.dagger],
