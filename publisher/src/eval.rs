@@ -351,10 +351,13 @@ fn task_file(
         Some(p) => serde_json::json!({"enabled": true, "producer": p, "every": cfg.every}),
         None => serde_json::json!({"enabled": false}),
     };
-    let oracle = (method == Method::Oracle).then_some(OracleConfig {
-        every: cfg.every,
-        horizon: cfg.every,
-    });
+    // DAgger rollouts without a goal still record the oracle's look-aheads: every state they
+    // visit is paired with the goal the oracle would have shown there.
+    let oracle = (method == Method::Oracle || (cfg.labels && method == Method::Unconditional))
+        .then_some(OracleConfig {
+            every: cfg.every,
+            horizon: cfg.every,
+        });
     let task = serde_json::json!({
         "name": format!("eval-{}-{}", task.slug(), method.slug()),
         "seed": cfg.first_seed,

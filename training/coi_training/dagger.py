@@ -4,7 +4,9 @@ Every recorded state carries the scripted expert's action under the instruction 
 (``expert_action``, a privileged label the policy never saw) and the step its goal was made
 from (``goal_step``); oracle rollouts also record the oracle's look-ahead frames
 (``oracle_step``/``oracle_frame``), so a state is paired with the very goal frame the policy
-acted on. Rollouts without a goal give unconditional samples.
+acted on. Rollouts without a goal record the look-aheads too, so each of their states pairs
+with the goal the oracle would have shown there (DAgger for the goal-conditioned policy on the
+states a weaker policy reaches).
 """
 
 from __future__ import annotations
@@ -56,9 +58,11 @@ class DaggerData:
                     self.skipped.append(str(folder))
                     continue
                 keep = e["expert_action"] >= 0
-                # The goal in force: the newest oracle frame made at or before its source step.
-                at = np.searchsorted(e["oracle_step"], e["goal_step"], side="right") - 1
-                has_goal = (e["goal_step"] >= 0) & (at >= 0)
+                # The goal: the newest oracle frame made at or before the source step of the
+                # goal the policy acted on, or, where it acted without one, before this step.
+                source = np.where(e["goal_step"] >= 0, e["goal_step"], np.arange(len(e["goal_step"])))
+                at = np.searchsorted(e["oracle_step"], source, side="right") - 1
+                has_goal = at >= 0
                 obs.append(e["frame"][keep])
                 goal_index.append(np.where(has_goal, at + n_oracle, -1)[keep])
                 labels.append(e["expert_action"][keep].astype(np.int16))

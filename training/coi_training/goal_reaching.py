@@ -17,6 +17,7 @@ import argparse
 import json
 import sys
 import time
+import zlib
 from pathlib import Path
 
 import numpy as np
@@ -47,12 +48,16 @@ def state_of(bridge):
 
 
 @torch.no_grad()
-def rollout(net, bridge, obs, goal_emb, budget, target_pos, target_inv, scale, rng):
-    """Steps the policy up to ``budget`` times; True as soon as the state matches."""
+def rollout(net, bridge, obs, goal_emb, budget, target_pos, target_inv, scale, rng, greedy=False):
+    """Steps the policy up to ``budget`` times (sampling its actions, or the most likely with
+    ``greedy``); True as soon as the state matches."""
     for _ in range(budget):
         logits = guided_logits(net, torch.from_numpy(obs[None].copy()), goal_emb, scale)[0]
-        p = torch.softmax(logits, 0).numpy().astype(np.float64)
-        action = int(rng.choice(len(p), p=p / p.sum()))
+        if greedy:
+            action = int(logits.argmax())
+        else:
+            p = torch.softmax(logits, 0).numpy().astype(np.float64)
+            action = int(rng.choice(len(p), p=p / p.sum()))
         obs, done, _dead = bridge.step(action)
         pos, inv = state_of(bridge)
         if max(abs(pos[0] - target_pos[0]), abs(pos[1] - target_pos[1])) <= 1 and \
@@ -118,6 +123,7 @@ def main() -> None:
     ap.add_argument("--deltas", default="2,4,6,8,10,15,20,30,40")
     ap.add_argument("--scales", default="1,3,6", help="guidance scales (the first is also the main curve)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--greedy", action="store_true", help="also the most likely action at each scale")
     ap.add_argument("--out", default="runs/goal_reaching")
     ap.add_argument("--replot", metavar="JSON", help="only redraw the chart of an earlier run's JSON")
     args = ap.parse_args()
@@ -131,9 +137,13 @@ def main() -> None:
     data = PlayData(args.data)
     net = load_policy_net(Path(args.weights) / "policy_net.safetensors")
     mod = bridge_module()
+    # Starts come from their own stream, so every network is measured on the same starts
+    # (rollouts draw a policy-dependent number of samples).
     rng = np.random.default_rng(args.seed)
     episodes = [e for e in data.episodes(args.split) if e.steps > max(deltas) + 2]
     counts = {f"guidance {s:g}": {d: [0, 0] for d in deltas} for s in scales}
+    if args.greedy:
+        counts |= {f"greedy {s:g}": {d: [0, 0] for d in deltas} for s in scales}
     counts["no goal"] = {d: [0, 0] for d in deltas}
     dropped = 0
     for n in range(args.starts):
@@ -151,9 +161,12 @@ def main() -> None:
             goal_frame = torch.from_numpy(arrays["frame"][t + dl][None].copy())
             emb = net.embed_goal(goal_frame)
             target = (arrays["player_pos"][t + dl], arrays["inventory"][t + dl])
-            runs = [(f"guidance {s:g}", emb, s) for s in scales] + [("no goal", torch.zeros_like(emb), 1.0)]
-            for name, g, s in runs:
-                ok = rollout(net, bridge.fork(), obs, g, 2 * dl, target[0], target[1], s, rng)
+            runs = [(f"guidance {s:g}", emb, s, False) for s in scales]
+            runs += [(f"greedy {s:g}", emb, s, True) for s in scales] if args.greedy else []
+            runs += [("no goal", torch.zeros_like(emb), 1.0, False)]
+            for name, g, s, greedy in runs:
+                act_rng = np.random.default_rng([args.seed, n, dl, zlib.crc32(name.encode())])
+                ok = rollout(net, bridge.fork(), obs, g, 2 * dl, target[0], target[1], s, act_rng, greedy)
                 counts[name][dl][0] += int(ok)
                 counts[name][dl][1] += 1
         print(f"goal_reaching: {n + 1}/{args.starts} starts, {time.perf_counter() - started:.0f} s", file=sys.stderr)

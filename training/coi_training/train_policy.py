@@ -42,12 +42,14 @@ def batch_tensors(data: PlayData, split: str, pairs, rows):
     return to_tensors(*data.hindsight_batch(split, pairs, rows))
 
 
-def mixed_batch(data, pairs, rows, dagger, dagger_rows, rng, drop_goal):
+def mixed_batch(data, pairs, rows, dagger, dagger_rows, rng):
     """Play-data hindsight rows and DAgger rows in one batch."""
     play = data.hindsight_batch("train", pairs, rows)
     if dagger is None or len(dagger_rows) == 0:
         return to_tensors(*play)
-    labelled = dagger.batch(dagger_rows, rng, drop_goal)
+    # DAgger states keep their oracle goal: their labels follow five tasks' instructions, which
+    # a policy without a goal cannot tell apart, so the unconditional policy learns from play.
+    labelled = dagger.batch(dagger_rows, rng, drop_goal=0.0)
     return to_tensors(*(np.concatenate([a, b]) for a, b in zip(play, labelled)))
 
 
@@ -262,7 +264,7 @@ def main() -> None:
             t0 = time.perf_counter()
             drng = np.random.default_rng([args.seed, 99, step])
             dagger_rows = drng.integers(0, len(dagger), n_dagger) if dagger is not None else np.zeros(0, np.int64)
-            batch = mixed_batch(data, pairs, order[pos : pos + n_play], dagger, dagger_rows, drng, args.drop_goal)
+            batch = mixed_batch(data, pairs, order[pos : pos + n_play], dagger, dagger_rows, drng)
             pos += n_play
             loss, acc = loss_on(net, *batch) if teacher is None else distill_loss(net, teacher, args.distill_guidance,
                                                                                    *batch)
