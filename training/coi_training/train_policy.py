@@ -175,9 +175,11 @@ def provenance_lines(meta: dict) -> str:
     d = meta.get("dagger")
     if not d:
         return lines
-    return lines + (f"- **DAgger**: started from `{d['init']}`; {d['share']:.0%} of every batch from {d['samples']:,} states of "
-            f"{d['episodes']} `coi dagger` rollouts, φ {d.get('goal_encoder', 'trained')} ({', '.join(f'`{r}`' for r in d['rounds'])}), labelled with the "
-            f"scripted expert's action, paired with the oracle goal the policy acted on.\n")
+    use = ("as inputs only (the targets are the teacher's logits)" if "distilled_guidance" in meta else
+           "labelled with the scripted expert's action, paired with the oracle goal the policy acted on")
+    return lines + (f"- **DAgger states**: started from `{d['init']}`; {d['share']:.0%} of every batch from {d['samples']:,} "
+                    f"states of {d['episodes']} `coi dagger` rollouts ({', '.join(f'`{r}`' for r in d['rounds'])}), "
+                    f"φ {d.get('goal_encoder', 'trained')}, {use}.\n")
 
 
 def main() -> None:

@@ -9,10 +9,10 @@ use rand::{Rng, SeedableRng, rngs::SmallRng};
 
 use crate::policy::{Decision, Observation, Policy, PolicyError};
 
-/// The guidance scale chosen by the goal-reaching curve (`coi_training.goal_reaching`, 200
-/// held-out starts: mean success over Δ = 2…40 of 0.513 at scale 2, 0.494 at 3, 0.483 at 1,
-/// 0.442 with no goal; see `models/weights/policy_net.md`).
-pub const DEFAULT_GUIDANCE: f64 = 2.0;
+/// The guidance scale of the committed PolicyNet: 1, one pass per frame. Its weights are the
+/// guided policy (scale 2) distilled into the plain one, chosen on the validation split and
+/// on training seeds (see `models/weights/policy_net.md`); a larger scale still works.
+pub const DEFAULT_GUIDANCE: f64 = 1.0;
 
 /// Settings of the learned policy.
 #[derive(Debug, Clone, Copy, PartialEq)]
