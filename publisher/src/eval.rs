@@ -431,7 +431,7 @@ fn run_cell(
     let mut units = Vec::new();
     let mut missed_deadlines = Vec::new();
     let mut explore = Vec::new();
-    for ep_dir in list_episodes(&dir.join("episodes")) {
+    for ep_dir in completed_episodes(&dir.join("episodes"))? {
         let e = Episode::load_without_images(&ep_dir)?;
         units.push(task.units(&e));
         missed_deadlines.push(e.action_missed.iter().map(|&m| u64::from(m)).sum());
@@ -491,6 +491,30 @@ fn run_cell(
     };
     write_json(&dir.join("cell.json"), &cell)?;
     Ok(cell)
+}
+
+/// The recorded episodes of a cell, one per episode index: a restarted env-bridge reruns the
+/// episode it died in into a fresh folder (`….r1`), leaving the cut one behind incomplete, so
+/// each index keeps its last complete attempt.
+fn completed_episodes(root: &Path) -> anyhow::Result<Vec<PathBuf>> {
+    let mut by_index: BTreeMap<u64, PathBuf> = BTreeMap::new();
+    let mut cut = BTreeMap::new();
+    for dir in list_episodes(root) {
+        let path = dir.join(coi_recording::META_FILE);
+        let meta: coi_recording::EpisodeMeta = read_json(&path)?;
+        if meta.complete {
+            by_index.insert(meta.episode, dir);
+        } else {
+            cut.insert(meta.episode, dir);
+        }
+    }
+    if let Some((index, dir)) = cut.iter().find(|(i, _)| !by_index.contains_key(i)) {
+        bail!(
+            "episode {index} has no complete recording ({} was cut short)",
+            dir.display()
+        );
+    }
+    Ok(by_index.into_values().collect())
 }
 
 /// Runs (or resumes) the evaluation and writes `eval.json`, `eval.md` and `eval.png`.
@@ -719,6 +743,38 @@ mod tests {
                 );
             }
         }
+    }
+
+    fn episode_folder(root: &Path, name: &str, episode: u64, complete: bool) -> PathBuf {
+        let dir = root.join(name);
+        std::fs::create_dir_all(&dir).expect("dir");
+        let meta = coi_recording::EpisodeMeta {
+            format: coi_recording::EpisodeMeta::FORMAT,
+            episode,
+            seed: episode,
+            rules: serde_json::Value::Null,
+            chunk_steps: 64,
+            steps: 0,
+            chunks: 0,
+            instructions: Default::default(),
+            event_names: Vec::new(),
+            complete,
+            died: false,
+        };
+        write_json(&dir.join(coi_recording::META_FILE), &meta).expect("meta");
+        dir
+    }
+
+    #[test]
+    fn a_restarted_episode_counts_once_by_its_complete_attempt() {
+        let root = tempfile::tempdir().expect("tempdir");
+        episode_folder(root.path(), "ep-00000-seed-0", 0, false);
+        let retry = episode_folder(root.path(), "ep-00000-seed-0.r1", 0, true);
+        let next = episode_folder(root.path(), "ep-00001-seed-1", 1, true);
+        assert_eq!(completed_episodes(root.path()).expect("episodes"), [retry, next]);
+        episode_folder(root.path(), "ep-00002-seed-2", 2, false);
+        let err = completed_episodes(root.path()).expect_err("a cut episode without retry");
+        assert!(err.to_string().contains("episode 2"), "{err}");
     }
 
     fn cell(task: EvalTask, method: Method, misses: u64) -> Cell {
