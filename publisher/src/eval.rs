@@ -771,7 +771,10 @@ mod tests {
         episode_folder(root.path(), "ep-00000-seed-0", 0, false);
         let retry = episode_folder(root.path(), "ep-00000-seed-0.r1", 0, true);
         let next = episode_folder(root.path(), "ep-00001-seed-1", 1, true);
-        assert_eq!(completed_episodes(root.path()).expect("episodes"), [retry, next]);
+        assert_eq!(
+            completed_episodes(root.path()).expect("episodes"),
+            [retry, next]
+        );
         episode_folder(root.path(), "ep-00002-seed-2", 2, false);
         let err = completed_episodes(root.path()).expect_err("a cut episode without retry");
         assert!(err.to_string().contains("episode 2"), "{err}");
