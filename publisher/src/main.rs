@@ -396,16 +396,8 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             weights_dir,
         } => {
             let config = eval::EvalConfig {
-                tasks: if tasks.is_empty() {
-                    eval::EvalTask::ALL.to_vec()
-                } else {
-                    tasks
-                },
-                methods: if methods.is_empty() {
-                    eval::Method::ALL.to_vec()
-                } else {
-                    methods
-                },
+                tasks: or_default(tasks, &eval::EvalTask::ALL),
+                methods: or_default(methods, &eval::Method::ALL),
                 seeds,
                 first_seed,
                 steps,
@@ -437,16 +429,11 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             jobs,
         } => {
             let config = eval::EvalConfig {
-                tasks: if tasks.is_empty() {
-                    eval::EvalTask::ALL.to_vec()
-                } else {
-                    tasks
-                },
-                methods: if methods.is_empty() {
-                    vec![eval::Method::Oracle, eval::Method::Unconditional]
-                } else {
-                    methods
-                },
+                tasks: or_default(tasks, &eval::EvalTask::ALL),
+                methods: or_default(
+                    methods,
+                    &[eval::Method::Oracle, eval::Method::Unconditional],
+                ),
                 seeds,
                 first_seed: coi_dataset::DAGGER_SEEDS.start + offset,
                 steps,
@@ -575,5 +562,14 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             std::thread::sleep(std::time::Duration::from_millis(500));
             Ok(ExitCode::SUCCESS)
         }
+    }
+}
+
+/// What was chosen on the command line, or `default` when nothing was.
+fn or_default<T: Clone>(chosen: Vec<T>, default: &[T]) -> Vec<T> {
+    if chosen.is_empty() {
+        default.to_vec()
+    } else {
+        chosen
     }
 }
