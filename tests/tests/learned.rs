@@ -50,10 +50,18 @@ fn the_policy_net_acts_on_oracle_goals() {
     );
     assert!(run.output.status.success(), "{}", run.stderr());
     let ep = run.episode(0);
-    assert_eq!(ep["steps"], 150);
+    // Peaceful rules still keep Crafter's lava, and sampled actions follow goal arrival times,
+    // so a walk into lava can end the episode early on another machine: that is the only
+    // early end allowed.
+    let steps = ep["steps"].as_u64().expect("steps");
+    assert!(steps == 150 || ep["died"] == true, "{ep}");
+    assert!(steps >= 20, "too short to test goals: {ep}");
     assert_eq!(ep["missed_actions"], 0, "{ep}");
     let goals = ep["goals"].as_u64().expect("goals");
-    assert!(goals >= 10, "one oracle goal every 10 frames, got {goals}");
+    assert!(
+        goals >= steps / 10,
+        "one oracle goal every 10 frames, got {goals} in {steps} steps"
+    );
     assert!(ep["goals_acted_on"].as_u64().expect("acted on") > 0);
     // Every goal is a goal map of the policy's size, and none is the zero ("no goal") map.
     let card: serde_json::Value = serde_json::from_slice(
