@@ -22,7 +22,7 @@ fn write(out: &mut Output<'_>, embedding: &[f32]) -> usize {
 }
 
 /// φ(frame) with the PolicyNet's goal encoder.
-fn embed_frame(net: &PolicyNet, pixels: &[u8]) -> Result<Vec<f32>, ProduceError> {
+pub(crate) fn embed_frame(net: &PolicyNet, pixels: &[u8]) -> Result<Vec<f32>, ProduceError> {
     let t = Tensor::from_slice(pixels, (1, 64, 64, 3), &Device::Cpu).map_err(failed)?;
     net.embed_goal(&t)
         .and_then(|e| e.squeeze(0))

@@ -3,6 +3,7 @@
 //! `Goal`. Acting never waits for it.
 
 pub mod baselines;
+pub mod coi;
 pub mod delay;
 pub mod proc;
 pub mod producer;

@@ -8,9 +8,10 @@ use anyhow::Context;
 use clap::{Parser, ValueEnum};
 use coi_imaginator::Producer;
 use coi_imaginator::baselines::{MemoryProducer, Noise, OracleProducer, TextPriorProducer};
+use coi_imaginator::coi::{CoiProducer, card_decoding};
 use coi_imaginator::delay::Delay;
 use coi_imaginator::proc::{ImaginatorPorts, Schedule};
-use coi_models::{TextEncoder, WeightsError};
+use coi_models::{Decoding, TextEncoder, WeightsError};
 use coi_protocol::{Deployment, exit};
 
 /// Which goal producer runs.
@@ -26,6 +27,8 @@ enum Kind {
     Memory,
     /// Evaluation only: φ of the expert's look-ahead frame from env-bridge (`--oracle`).
     Oracle,
+    /// The Imaginator: discrete diffusion over tile tokens, then φ of the imagined frame.
+    Coi,
 }
 
 /// Produces goals for a coi deployment (`COI_DEPLOYMENT` names it).
@@ -52,6 +55,29 @@ struct Args {
     /// Seed of the noise producer.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// coi: unmasking rounds (default: the card's `decoding`, chosen on validation).
+    #[arg(long)]
+    imagine_steps: Option<usize>,
+    /// coi: classifier-free guidance on the instruction.
+    #[arg(long)]
+    text_scale: Option<f32>,
+    /// coi: classifier-free guidance on the current frame.
+    #[arg(long)]
+    image_scale: Option<f32>,
+    /// coi: logit bias against a changed inventory count.
+    #[arg(long)]
+    count_bias: Option<f32>,
+}
+
+/// The card's decoding with any flag given on the command line.
+fn decoding(args: &Args) -> anyhow::Result<Decoding> {
+    let card = card_decoding(&args.weights_dir.join("imaginator.json"))?;
+    Ok(Decoding {
+        steps: args.imagine_steps.unwrap_or(card.steps),
+        text_scale: args.text_scale.unwrap_or(card.text_scale),
+        image_scale: args.image_scale.unwrap_or(card.image_scale),
+        count_bias: args.count_bias.unwrap_or(card.count_bias),
+    })
 }
 
 fn main() -> ExitCode {
@@ -112,6 +138,12 @@ fn run() -> anyhow::Result<()> {
                 .context("opening the oracle's service")?;
             Box::new(OracleProducer::open(&policy_net, frames)?)
         }
+        Kind::Coi => Box::new(CoiProducer::open(
+            &minilm_dir(&args)?,
+            w,
+            Some(decoding(&args)?),
+            args.every,
+        )?),
     };
     let schedule = if args.continuous {
         Schedule::Continuous

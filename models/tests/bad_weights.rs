@@ -99,3 +99,41 @@ fn not_finite() {
     );
     refused(&path);
 }
+
+fn weights_file(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("weights")
+        .join(name)
+}
+
+#[test]
+fn an_imaginator_missing_a_tensor_is_refused_naming_it() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let src = weights_file("imaginator.safetensors");
+    let mut t = candle_core::safetensors::load(&src, &Device::Cpu).expect("committed imaginator");
+    t.remove("painter.blocks.1.attn.qkv.weight");
+    let path = dir.path().join("imaginator.safetensors");
+    candle_core::safetensors::save(&t, &path).expect("saving");
+    std::fs::copy(src.with_extension("json"), path.with_extension("json")).expect("card");
+    let err = coi_models::Imaginator::open(&path).expect_err("refused");
+    let text = err.to_string();
+    assert!(
+        text.contains("painter.blocks.1.attn.qkv.weight")
+            && text.contains(&path.display().to_string()),
+        "{text}"
+    );
+}
+
+#[test]
+fn a_tokenizer_whose_tables_do_not_fit_its_codebook_is_refused() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let src = weights_file("tiles.safetensors");
+    let mut t = candle_core::safetensors::load(&src, &Device::Cpu).expect("committed tokenizer");
+    let codes = t["codes"].narrow(0, 0, 10).expect("fewer codes");
+    t.insert("codes".into(), codes);
+    let path = dir.path().join("tiles.safetensors");
+    candle_core::safetensors::save(&t, &path).expect("saving");
+    let err = coi_models::Tokenizer::open(&path).expect_err("refused");
+    let text = err.to_string();
+    assert!(text.contains("do not fit 10 codes"), "{text}");
+}

@@ -204,6 +204,8 @@ pub enum Method {
     Expert,
     /// PolicyNet with the oracle's look-ahead goals (what a perfect Imaginator would give).
     Oracle,
+    /// PolicyNet with the `coi` Imaginator's goals (Chain-of-Imagination).
+    Coi,
     /// PolicyNet with STEVE-1(text) prior goals.
     TextPrior,
     /// PolicyNet with Multi-Modal Memory goals.
@@ -218,9 +220,10 @@ pub enum Method {
 
 impl Method {
     /// All methods, in table order.
-    pub const ALL: [Method; 7] = [
+    pub const ALL: [Method; 8] = [
         Self::Expert,
         Self::Oracle,
+        Self::Coi,
         Self::TextPrior,
         Self::Memory,
         Self::Noise,
@@ -233,6 +236,7 @@ impl Method {
         match self {
             Self::Expert => "expert",
             Self::Oracle => "policy-net + oracle",
+            Self::Coi => "policy-net + coi",
             Self::TextPrior => "policy-net + text-prior",
             Self::Memory => "policy-net + memory",
             Self::Noise => "policy-net + noise",
@@ -245,6 +249,7 @@ impl Method {
         match self {
             Self::Expert => "expert",
             Self::Oracle => "oracle",
+            Self::Coi => "coi",
             Self::TextPrior => "text-prior",
             Self::Memory => "memory",
             Self::Noise => "noise",
@@ -256,6 +261,7 @@ impl Method {
     fn producer(self) -> Option<&'static str> {
         match self {
             Self::Oracle => Some("oracle"),
+            Self::Coi => Some("coi"),
             Self::TextPrior => Some("text-prior"),
             Self::Memory => Some("memory"),
             Self::Noise => Some("noise"),

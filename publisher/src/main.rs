@@ -1,6 +1,7 @@
 //! `coi`: the one command of a coi deployment.
 
 mod bench;
+mod chain_view;
 mod collect;
 mod data;
 mod draw;

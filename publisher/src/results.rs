@@ -1,10 +1,5 @@
-//! Per-episode results: JSON and a PNG strip of frames above imaginations.
+//! Per-episode results (JSON; the pictures are `chain_view`'s).
 
-use std::path::Path;
-
-use anyhow::Context;
-use coi_protocol::payload::{FRAME_BYTES, FRAME_HEIGHT, FRAME_WIDTH};
-use image::{Rgb, RgbImage};
 use serde::Serialize;
 
 /// One instruction's stretch of an episode.
@@ -82,68 +77,4 @@ pub struct EpisodeResult {
     pub refusals: Vec<String>,
     /// File name of the strip image.
     pub strip: Option<String>,
-}
-
-/// Frames sampled for the strip, each with the newest imagination at that time.
-#[derive(Debug, Default)]
-pub struct Strip {
-    pairs: Vec<(Pixels, Option<Pixels>)>,
-}
-
-type Pixels = Box<[u8; FRAME_BYTES]>;
-
-/// Most pairs in one strip.
-const MAX_PAIRS: usize = 16;
-const SCALE: u32 = 2;
-const GAP: u32 = 4;
-
-impl Strip {
-    /// Adds a pair (keeps every other one once full, so the strip spans the episode).
-    pub fn push(&mut self, frame: &[u8; FRAME_BYTES], imagination: Option<&[u8; FRAME_BYTES]>) {
-        if self.pairs.len() >= MAX_PAIRS {
-            let kept: Vec<_> = self.pairs.drain(..).step_by(2).collect();
-            self.pairs = kept;
-        }
-        self.pairs
-            .push((Box::new(*frame), imagination.map(|i| Box::new(*i))));
-    }
-
-    /// Writes the strip: frames in the top row, the imagination in force below each.
-    pub fn save(&self, path: &Path) -> anyhow::Result<()> {
-        let (w, h) = (FRAME_WIDTH as u32 * SCALE, FRAME_HEIGHT as u32 * SCALE);
-        let cols = self.pairs.len().max(1) as u32;
-        let mut img =
-            RgbImage::from_pixel(cols * (w + GAP) + GAP, 2 * h + 3 * GAP, Rgb([32, 32, 32]));
-        for (i, (frame, imagination)) in self.pairs.iter().enumerate() {
-            let x0 = GAP + i as u32 * (w + GAP);
-            blit(&mut img, frame, x0, GAP);
-            match imagination {
-                Some(im) => blit(&mut img, im, x0, 2 * GAP + h),
-                None => fill(&mut img, x0, 2 * GAP + h, w, h, Rgb([90, 90, 90])),
-            }
-        }
-        img.save(path)
-            .with_context(|| format!("writing {}", path.display()))
-    }
-}
-
-fn blit(img: &mut RgbImage, pixels: &[u8; FRAME_BYTES], x0: u32, y0: u32) {
-    for y in 0..FRAME_HEIGHT as u32 * SCALE {
-        for x in 0..FRAME_WIDTH as u32 * SCALE {
-            let i = (((y / SCALE) as usize) * FRAME_WIDTH + (x / SCALE) as usize) * 3;
-            img.put_pixel(
-                x0 + x,
-                y0 + y,
-                Rgb([pixels[i], pixels[i + 1], pixels[i + 2]]),
-            );
-        }
-    }
-}
-
-fn fill(img: &mut RgbImage, x0: u32, y0: u32, w: u32, h: u32, color: Rgb<u8>) {
-    for y in 0..h {
-        for x in 0..w {
-            img.put_pixel(x0 + x, y0 + y, color);
-        }
-    }
 }

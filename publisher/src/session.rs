@@ -15,14 +15,15 @@ use coi_protocol::clock::monotonic_ns;
 use coi_protocol::iceoryx2::prelude::*;
 use coi_protocol::iceoryx2::waitset::{WaitSetAttachmentError, WaitSetRunResult};
 use coi_protocol::payload::{
-    Action, FRAME_BYTES, Frame, Goal, Imagination, Instruction, NO_GOAL, ProcessKind, ProcessState,
-    Status, Tick, WorldState,
+    Action, Frame, Goal, Imagination, Instruction, NO_GOAL, ProcessKind, ProcessState, Status,
+    Tick, WorldState,
 };
 use coi_protocol::{Deployment, Receiver, Role, Sender};
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 
-use crate::results::{EpisodeResult, Restart, Segment, Strip};
+use crate::chain_view::ChainView;
+use crate::results::{EpisodeResult, Restart, Segment};
 use crate::schedule::Schedule;
 use crate::supervisor::{Event, Supervisor, kind_by_name};
 use crate::task::{InstructionSpec, PolicyKind, TaskFile};
@@ -135,7 +136,7 @@ struct SegmentState {
 struct EpisodeState {
     result: EpisodeResult,
     misses_at_start: u64,
-    strip: Strip,
+    strip: ChainView,
     segment: SegmentState,
     last_state: Option<Box<WorldState>>,
     last_goal_seq: Option<u64>,
@@ -150,7 +151,6 @@ struct Session<'a> {
     next_instruction_id: u32,
     episode: Option<EpisodeState>,
     done: Vec<EpisodeResult>,
-    imagination: Option<Box<[u8; FRAME_BYTES]>>,
     env_misses: u64,
     frames_seen: u64,
     faults_fired: Vec<bool>,
@@ -191,7 +191,6 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunReport> {
         next_instruction_id: 1,
         episode: None,
         done: Vec::new(),
-        imagination: None,
         env_misses: 0,
         frames_seen: 0,
         faults_fired: vec![false; task.faults.len()],
@@ -526,7 +525,13 @@ impl Session<'_> {
             self.on_frame(&frame)?;
         }
         while let Some(im) = self.ports.imaginations.receive()? {
-            self.imagination = Some(Box::new(im.pixels));
+            if let Some(ep) = self
+                .episode
+                .as_mut()
+                .filter(|e| e.result.episode == im.source_episode)
+            {
+                ep.strip.on_imagination(im.source_step, &im.pixels);
+            }
         }
         while let Some(goal) = self.ports.goals.receive()? {
             if let Some(ep) = self.episode.as_mut() {
@@ -664,8 +669,6 @@ impl Session<'_> {
     }
 
     fn record_frame(&mut self, frame: &Frame) -> anyhow::Result<()> {
-        let every = self.task.strip_every.max(1);
-        let imagination = self.imagination.as_deref();
         let Some(ep) = self
             .episode
             .as_mut()
@@ -680,9 +683,7 @@ impl Session<'_> {
             ep.result.env_seconds = (frame.rendered_ns - ep.first_rendered_ns) as f64 / 1e9;
             ep.result.env_fps = frame.step as f64 / ep.result.env_seconds.max(1e-9);
         }
-        if frame.step.is_multiple_of(every) || frame.is_end() {
-            ep.strip.push(&frame.pixels, imagination);
-        }
+        ep.strip.on_frame(frame.step, &frame.pixels);
         if frame.is_end() {
             ep.result.died = frame.flags & Frame::PLAYER_DIED != 0;
             self.finish_episode()?;
@@ -723,7 +724,12 @@ impl Session<'_> {
                 strip: None,
             },
             misses_at_start: self.env_misses,
-            strip: Strip::default(),
+            strip: ChainView::new(
+                self.task.strip_every,
+                self.task.imaginator.every,
+                self.task.imaginator.enabled,
+                self.task.gif_every,
+            ),
             segment: SegmentState {
                 index,
                 spec: spec.clone(),
@@ -788,7 +794,8 @@ impl Session<'_> {
         ep.result.missed_actions = self.env_misses.saturating_sub(ep.misses_at_start);
         let name = format!("episode-{:05}", ep.result.episode);
         let strip_path = self.run_dir.join("results").join(format!("{name}.png"));
-        ep.strip.save(&strip_path)?;
+        let gif_path = strip_path.with_extension("gif");
+        ep.strip.save(&strip_path, &gif_path)?;
         ep.result.strip = Some(format!("{name}.png"));
         let json = self.run_dir.join("results").join(format!("{name}.json"));
         std::fs::write(&json, serde_json::to_vec_pretty(&ep.result)?)

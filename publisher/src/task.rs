@@ -63,9 +63,12 @@ pub struct TaskFile {
     /// Record episodes to disk.
     #[serde(default = "yes")]
     pub record: bool,
-    /// Steps between the frame/imagination pairs of the results strip.
+    /// Steps between the columns of the results strip.
     #[serde(default = "strip_every")]
     pub strip_every: u64,
+    /// Write `results/episode-N.gif` (frame | imagination in force), one GIF frame every n steps.
+    #[serde(default)]
+    pub gif_every: Option<u64>,
 }
 
 fn one() -> u64 {

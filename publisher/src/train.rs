@@ -17,6 +17,10 @@ pub enum Model {
     TextPrior,
     /// The multi-modal memory of the `memory` baseline; needs the PolicyNet.
     Memory,
+    /// The tile tokenizer (codebook over play frames) and every split's token cache.
+    Tiles,
+    /// The `coi` Imaginator (discrete diffusion over tile tokens); needs the tiles.
+    Imaginator,
 }
 
 impl Model {
@@ -26,6 +30,8 @@ impl Model {
             Model::InstructionEmbeddings => "coi_training.embed_instructions",
             Model::TextPrior => "coi_training.train_text_prior",
             Model::Memory => "coi_training.build_memory",
+            Model::Tiles => "coi_training.tokenize_play",
+            Model::Imaginator => "coi_training.train_imaginator",
         }
     }
 }

@@ -103,3 +103,70 @@ fn a_bad_weights_file_is_refused_before_acting() {
         "{log}"
     );
 }
+
+/// Pixel rows of strip row `row` (0: source frames, 1: imaginations, 2: k steps later) in
+/// column `col`: the strip draws 64×64 frames at scale 2 with 4-px gaps.
+fn strip_cell(img: &image::RgbImage, row: u32, col: u32) -> Vec<u8> {
+    let (side, gap) = (128u32, 4u32);
+    let (x0, y0) = (gap + col * (side + gap), gap + row * (side + gap));
+    let mut out = Vec::new();
+    for y in y0..y0 + side {
+        for x in x0..x0 + side {
+            out.extend_from_slice(&img.get_pixel(x, y).0);
+        }
+    }
+    out
+}
+
+#[test]
+fn the_imaginator_imagines_through_the_runtime() {
+    let _lock = pipeline_lock();
+    let dir = tempfile::tempdir().expect("tempdir");
+    let toml = task(
+        "imagined",
+        &weights_dir(),
+        "coi",
+        "strip_every = 10\ngif_every = 3\n",
+    )
+    .replace("episode_length = 150", "episode_length = 80");
+    let run = run_task(dir.path(), &toml, &deployment("imagined"));
+    assert!(run.output.status.success(), "{}", run.stderr());
+    let ep = run.episode(0);
+    let steps = ep["steps"].as_u64().expect("steps");
+    assert!(steps == 80 || ep["died"] == true, "{ep}");
+    let goals = ep["goals"].as_u64().expect("goals");
+    assert!(
+        goals >= steps / 10 / 2,
+        "imaginations every 10 frames: {goals} in {steps}"
+    );
+    assert!(
+        ep["smallest_goal_norm"].as_f64().expect("norm") > 0.1,
+        "{ep}"
+    );
+    let results = run.run_dir.expect("run dir").join("results");
+    let strip = image::open(results.join("episode-00000.png"))
+        .expect("strip")
+        .to_rgb8();
+    assert_eq!(strip.height(), 3 * 132 + 4, "frame | imagination | k later");
+    let cols = (strip.width() - 4) / 132;
+    assert!(cols >= 2, "{cols} columns");
+    // Imaginations are drawn (not the grey of a missing one) and are not copies of the frame
+    // they were imagined from.
+    let grey = [90u8, 90, 90].repeat(128 * 128);
+    let mut differs = 0;
+    for c in 0..cols {
+        let (src, im) = (strip_cell(&strip, 0, c), strip_cell(&strip, 1, c));
+        assert_ne!(im, grey, "column {c}: no imagination");
+        differs += usize::from(src != im);
+    }
+    assert!(differs > 0, "every imagination is a copy of its frame");
+    let gif = std::fs::File::open(results.join("episode-00000.gif")).expect("gif");
+    let frames = image::AnimationDecoder::into_frames(
+        image::codecs::gif::GifDecoder::new(std::io::BufReader::new(gif)).expect("gif decoder"),
+    )
+    .count();
+    assert!(
+        frames as u64 >= steps / 3,
+        "{frames} GIF frames for {steps} steps"
+    );
+}

@@ -1,0 +1,136 @@
+"""Goal Drift triplets as tile tokens, and the Imaginator's quality metrics.
+
+Reads the token caches that ``coi_training.tokenize_play`` writes beside the frame caches.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from safetensors.numpy import load_file
+
+from .data import PlayData
+from .tiles import ITEMS, MAX_COUNT, PLAYER, WORLD_TILES, Tokenizer
+
+# The inventory item whose count shows an instruction event in a frame (explore has none: its
+# imagination is judged by the displacement).
+EVENT_ITEM = {"collect_drink": "drink", "collect_sapling": "sapling", "collect_stone": "stone",
+              "collect_wood": "wood", "eat_cow": "food", "make_wood_pickaxe": "wood_pickaxe",
+              "place_stone": "stone", "place_table": "wood"}
+
+
+@dataclass
+class Triplets:
+    """Goal Drift triplets of one split with everything the Imaginator needs, row-aligned."""
+
+    cur: np.ndarray  # [N, 81] tokens of the observation
+    goal: np.ndarray  # [N, 81] tokens of the true sub-goal
+    shift: np.ndarray  # [N, 2] (dx, dy) of the player between them
+    goal_inventory: np.ndarray  # [N, 16] the sub-goal's counts (clamped at 9)
+    cur_inventory: np.ndarray  # [N, 16]
+    event: np.ndarray  # [N] event index (PlayData.event_names)
+    k: np.ndarray  # [N] steps between them
+    drift: np.ndarray  # [N] drift index (−1 ends at the event)
+    episode: np.ndarray  # [N] episode index (PlayData.episode_list)
+    obs_step: np.ndarray  # [N] step of the observation in its episode
+
+    def __len__(self) -> int:
+        return len(self.event)
+
+    def take(self, rows: np.ndarray) -> "Triplets":
+        return Triplets(**{k: v[rows] for k, v in self.__dict__.items()})
+
+
+def load_triplets(data: PlayData, split: str, variant: str = "goal_drift") -> Triplets:
+    cache = data.frames(split)
+    tiles = np.load(data.root / "cache" / f"{split}-tiles.npz")
+    t = data.triplets(variant, split)
+    keep = cache.has(t["episode"])
+    t = {k: v[keep] for k, v in t.items()}
+    obs = cache.rows(t["episode"], t["obs"])
+    goal = cache.rows(t["episode"], t["goal"])
+    tok, pos, inv = tiles["tokens"].astype(np.int64), tiles["player_pos"].astype(np.int64), tiles["inventory"]
+    inv = np.minimum(inv, MAX_COUNT).astype(np.int64)
+    return Triplets(cur=tok[obs], goal=tok[goal], shift=pos[goal] - pos[obs], goal_inventory=inv[goal],
+                    cur_inventory=inv[obs], event=t["event"].astype(np.int64), k=t["k"].astype(np.int64),
+                    drift=t["drift"].astype(np.int64), episode=t["episode"].astype(np.int64),
+                    obs_step=t["obs"].astype(np.int64))
+
+
+class Phrasings:
+    """Sentence embeddings of every phrasing (``models/weights/instruction_embeddings``)."""
+
+    def __init__(self, data: PlayData, weights_dir):
+        import json
+        from pathlib import Path
+
+        rows = json.loads((Path(weights_dir) / "instruction_embeddings.json").read_text())
+        emb = load_file(str(Path(weights_dir) / "instruction_embeddings.safetensors"))["embeddings"]
+        self.emb = emb.astype(np.float32)
+        self.by_event: dict[tuple[int, bool], np.ndarray] = {}
+        for i, name in enumerate(data.event_names):
+            for held in (False, True):
+                ids = [j for j, r in enumerate(rows) if r["event"] == name and r["held_out"] == held]
+                if ids:
+                    self.by_event[(i, held)] = np.array(ids)
+        self.texts = [r["text"] for r in rows]
+
+    def draw(self, events: np.ndarray, rng: np.random.Generator, held_out: bool = False) -> np.ndarray:
+        """One random phrasing per event: [N] row ids into ``emb``."""
+        out = np.empty(len(events), np.int64)
+        for e in np.unique(events):
+            rows = np.flatnonzero(events == e)
+            ids = self.by_event[(int(e), held_out)]
+            out[rows] = ids[rng.integers(len(ids), size=len(rows))]
+        return out
+
+
+def quality(tok: Tokenizer, trip: Triplets, world: np.ndarray, shift: np.ndarray, counts: np.ndarray,
+            event_names: list[str]) -> dict:
+    """Strict next-event accuracy (the imagined count of the instructed item equals the true
+    sub-goal's; split by whether the true count changed), displacement accuracy and tile
+    accuracy (on tiles visible in both frames), per event and overall."""
+    imagined = tok.draw_inventory(np.concatenate([world, trip.cur[:, WORLD_TILES:]], 1), counts)
+    read = tok.read_inventory(imagined)
+    true_read = tok.read_inventory(trip.goal)
+    cur_read = tok.read_inventory(trip.cur)
+    from .imaginator import shifted_canvas  # the true view overlap
+
+    canvas = shifted_canvas(trip.cur, trip.shift, -1)
+    both = canvas >= 0
+    both[:, PLAYER] = False  # the player's own tile is always in view
+    tile_ok = (world == trip.goal[:, :WORLD_TILES]) & both
+    out: dict = {"events": {}}
+    event_rows: dict[str, np.ndarray] = {}
+    for e in np.unique(trip.event):
+        event_rows[event_names[e]] = np.flatnonzero(trip.event == e)
+    pooled = {"changed": [], "unchanged": []}
+    for name, rows in sorted(event_rows.items()):
+        r: dict = {"triplets": int(len(rows)),
+                   "shift_accuracy": float((shift[rows] == np.clip(trip.shift[rows], -8, 8)).all(1).mean()),
+                   "tile_accuracy": float(tile_ok[rows].sum() / max(both[rows].sum(), 1))}
+        item = EVENT_ITEM.get(name)
+        if item is not None:
+            i = ITEMS.index(item)
+            ok = read[rows, i] == true_read[rows, i]
+            changed = true_read[rows, i] != cur_read[rows, i]
+            r["next_event"] = float(ok.mean())
+            r["next_event_changed"] = float(ok[changed].mean()) if changed.any() else None
+            r["next_event_unchanged"] = float(ok[~changed].mean()) if (~changed).any() else None
+            r["changed_share"] = float(changed.mean())
+            pooled["changed"].append(ok[changed])
+            pooled["unchanged"].append(ok[~changed])
+        out["events"][name] = r
+    ch, un = np.concatenate(pooled["changed"]), np.concatenate(pooled["unchanged"])
+    out["next_event_changed"] = float(ch.mean())
+    out["next_event_unchanged"] = float(un.mean())
+    out["next_event"] = float(np.concatenate([ch, un]).mean())
+    out["shift_accuracy"] = float((shift == np.clip(trip.shift, -8, 8)).all(1).mean())
+    out["tile_accuracy"] = float(tile_ok.sum() / max(both.sum(), 1))
+    return out
+
+
+def copy_quality(tok: Tokenizer, trip: Triplets, event_names: list[str]) -> dict:
+    """The copy-the-current-frame baseline on the same metrics."""
+    return quality(tok, trip, trip.cur[:, :WORLD_TILES], np.zeros_like(trip.shift), trip.cur_inventory, event_names)

@@ -1,0 +1,279 @@
+"""How good are the imaginations? Chooses the decoding on validation, reports on test.
+
+    python -m coi_training.imagination_report select   # validation: decoding → imaginator.json
+    python -m coi_training.imagination_report report   # test: docs/results/imagination.{md,json,png}
+
+``select`` tries unmasking rounds and the two guidance scales on the validation split and writes
+the best (mean of the changed / unchanged next-event accuracies) into the card as ``decoding``;
+``report`` measures that decoding on the test split, with train and held-out phrasings, next to
+copying the current frame, and draws a contact sheet (frame | imagination | true sub-goal).
+"""
+
+from __future__ import annotations
+
+import argparse
+import itertools
+import json
+import sys
+import zlib
+from pathlib import Path
+
+import numpy as np
+import torch
+from safetensors.torch import load_file
+
+from .data import PlayData, default_play_root
+from .imagination_data import Phrasings, copy_quality, load_triplets, quality
+from .imaginator import Imaginator, ImaginatorConfig, imagine
+from .tiles import WORLD_TILES, Tokenizer
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def load_net(weights: Path) -> tuple[Imaginator, dict]:
+    card = json.loads((weights / "imaginator.json").read_text())
+    net = Imaginator(ImaginatorConfig(**card["config"]))
+    net.load_state_dict({k: v.float() for k, v in load_file(str(weights / "imaginator.safetensors")).items()})
+    return net.eval(), card
+
+
+def run(net, tok, trip, text, how: dict, batch: int = 512) -> dict[str, np.ndarray]:
+    counts = tok.read_inventory(trip.cur)
+    parts = [imagine(net, trip.cur[i : i + batch], text[i : i + batch], trip.k[i : i + batch], how["steps"],
+                     how["text_scale"], how["image_scale"], how.get("count_bias", 0.0), counts[i : i + batch])
+             for i in range(0, len(trip), batch)]
+    return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
+
+
+def score(q: dict) -> float:
+    return 0.5 * (q["next_event_changed"] + q["next_event_unchanged"])
+
+
+def select(args) -> None:
+    data = PlayData(args.data)
+    weights = Path(args.weights)
+    tok = Tokenizer.load(weights / "tiles.safetensors")
+    net, card = load_net(weights)
+    phr = Phrasings(data, weights)
+    val = load_triplets(data, "validation")
+    val = val.take(np.random.default_rng(2).permutation(len(val))[: args.size])
+    text = phr.emb[phr.draw(val.event, np.random.default_rng(0))]
+    grid = [{"steps": 4, "text_scale": ts, "image_scale": 1.0, "count_bias": b}
+            for ts, b in itertools.product((1.0, 1.5, 2.0, 3.0), (0.0, 1.0, 1.5, 2.0, 2.5, 3.0))]
+    rows = []
+    for how in grid:
+        r = run(net, tok, val, text, how)
+        q = quality(tok, val, r["world"], r["shift"], r["inventory"], data.event_names)
+        rows.append((score(q), how, q))
+        print(f"{how}: score {score(q):.4f} changed {q['next_event_changed']:.3f} unchanged "
+              f"{q['next_event_unchanged']:.3f} shift {q['shift_accuracy']:.3f} tiles {q['tile_accuracy']:.3f}",
+              file=sys.stderr)
+    # Then rounds and image guidance around the best text guidance and bias.
+    best = max(rows, key=lambda r: r[0])
+    for steps, im in itertools.product((2, 4, 8), (1.0, 1.5)):
+        how = {**best[1], "steps": steps, "image_scale": im}
+        if how in [h for _, h, _ in rows]:
+            continue
+        r = run(net, tok, val, text, how)
+        q = quality(tok, val, r["world"], r["shift"], r["inventory"], data.event_names)
+        rows.append((score(q), how, q))
+        print(f"{how}: score {score(q):.4f} changed {q['next_event_changed']:.3f} unchanged "
+              f"{q['next_event_unchanged']:.3f} shift {q['shift_accuracy']:.3f} tiles {q['tile_accuracy']:.3f}",
+              file=sys.stderr)
+    best = max(rows, key=lambda r: r[0])
+    card["decoding"] = best[1]
+    card["decoding_selection"] = {
+        "split": "validation", "triplets": len(val),
+        "tried": [{**h, "score": round(s, 4), "next_event_changed": round(q["next_event_changed"], 4),
+                   "next_event_unchanged": round(q["next_event_unchanged"], 4)} for s, h, q in rows]}
+    (weights / "imaginator.json").write_text(json.dumps(card, indent=2) + "\n")
+    print(f"selected {best[1]} (validation score {best[0]:.4f})", file=sys.stderr)
+
+
+def contact_sheet(tok: Tokenizer, trip, imagined_tokens: np.ndarray, texts: list[str], path: Path) -> None:
+    from PIL import Image, ImageDraw
+
+    scale, gap, label = 2, 6, 14
+    side = 64 * scale
+    n = len(trip)
+    sheet = Image.new("RGB", (3 * side + 4 * gap, n * (side + label + gap) + gap), (32, 32, 32))
+    draw = ImageDraw.Draw(sheet)
+    for i in range(n):
+        y = gap + i * (side + label + gap)
+        frames = [tok.decode(trip.cur[i : i + 1])[0], tok.decode(imagined_tokens[i : i + 1])[0],
+                  tok.decode(trip.goal[i : i + 1])[0]]
+        draw.text((gap, y), f"{texts[i]!r}  k={int(trip.k[i])}", fill=(230, 230, 230))
+        for c, f in enumerate(frames):
+            img = Image.fromarray(f).resize((side, side), Image.NEAREST)
+            sheet.paste(img, (gap + c * (side + gap), y + label))
+    sheet.save(path)
+
+
+@torch.no_grad()
+def goal_reaching(data: PlayData, tok: Tokenizer, trip, imagined: np.ndarray, weights: Path, starts: int,
+                  seed: int) -> dict:
+    """The PolicyNet's closed-loop reach of the *true* sub-goal state within 2k steps (the
+    goal_reaching criterion) when its goal is the true sub-goal frame, the imagination, or none."""
+    from .data import load_episode_arrays
+    from .goal_reaching import bridge_module, make_bridge, rollout, wilson95
+    from .goals import load_policy_net
+
+    net = load_policy_net(weights / "policy_net.safetensors")
+    mod = bridge_module()
+    rng = np.random.default_rng(seed)
+    counts = {"true sub-goal": [0, 0], "imagination": [0, 0], "no goal": [0, 0]}
+    dropped = 0
+    for n, row in enumerate(rng.choice(len(trip), size=min(starts, len(trip)), replace=False)):
+        e = data.episode_list[int(trip.episode[row])]
+        t, k = int(trip.obs_step[row]), int(trip.k[row])
+        arrays = load_episode_arrays(data.root / e.path, ("frame", "action", "player_pos", "inventory"))
+        bridge = make_bridge(mod, e.rules)
+        obs = bridge.reset(e.seed)
+        for a in arrays["action"][:t]:
+            obs, _, _ = bridge.step(int(a))
+        if not np.array_equal(obs, arrays["frame"][t]):
+            dropped += 1
+            continue
+        _, mode = tok.encode_frame(obs)
+        frames = {"true sub-goal": arrays["frame"][t + k], "imagination": tok.decode(imagined[row : row + 1], mode)[0]}
+        target = (arrays["player_pos"][t + k], arrays["inventory"][t + k])
+        for name in counts:
+            if name == "no goal":
+                emb = torch.zeros_like(net.embed_goal(torch.from_numpy(frames["true sub-goal"][None].copy())))
+            else:
+                emb = net.embed_goal(torch.from_numpy(frames[name][None].copy()))
+            act_rng = np.random.default_rng([seed, n, zlib.crc32(name.encode())])
+            ok = rollout(net, bridge.fork(), obs, emb, 2 * k, target[0], target[1], 1.0, act_rng)
+            counts[name][0] += int(ok)
+            counts[name][1] += 1
+        print(f"\rgoal reaching: {n + 1}/{starts} starts", end="", file=sys.stderr)
+    print(file=sys.stderr)
+    return {name: {"reached": c[0] / max(c[1], 1), "ci95": wilson95(*c), "starts": c[1]} for name, c in counts.items()} | {
+        "dropped_replays": dropped}
+
+
+def report(args) -> None:
+    data = PlayData(args.data)
+    weights = Path(args.weights)
+    tok = Tokenizer.load(weights / "tiles.safetensors")
+    net, card = load_net(weights)
+    how = card.get("decoding", {"steps": 4, "text_scale": 1.0, "image_scale": 1.0})
+    phr = Phrasings(data, weights)
+    test = load_triplets(data, args.split)
+    out: dict = {"split": args.split, "triplets": len(test), "decoding": how,
+                 "copy": copy_quality(tok, test, data.event_names)}
+    for name, held in (("coi", False), ("coi_held_out_phrasings", True)):
+        text = phr.emb[phr.draw(test.event, np.random.default_rng(0), held_out=held)]
+        r = run(net, tok, test, text, how)
+        out[name] = quality(tok, test, r["world"], r["shift"], r["inventory"], data.event_names)
+        if not held:
+            imagined = tok.draw_inventory(np.concatenate([r["world"], test.cur[:, WORLD_TILES:]], 1), r["inventory"])
+            text_rows = phr.draw(test.event, np.random.default_rng(0))
+    out["goal_reaching"] = goal_reaching(data, tok, test, imagined, weights, args.starts, 0)
+    dest = Path(args.out)
+    dest.mkdir(parents=True, exist_ok=True)
+    (dest / "imagination.json").write_text(json.dumps(out, indent=2) + "\n")
+    # Contact sheet: two triplets per event, one whose count changes where the event has an item.
+    rng = np.random.default_rng(4)
+    pick = []
+    for e in np.unique(test.event):
+        rows = np.flatnonzero(test.event == e)
+        pick += list(rng.choice(rows, size=min(2, len(rows)), replace=False))
+    pick = np.array(pick)
+    contact_sheet(tok, test.take(pick), imagined[pick], [phr.texts[j] for j in text_rows[pick]],
+                  dest / "imagination.png")
+    (dest / "imagination.md").write_text(markdown(out, card, data.event_names))
+    write_card(weights, card, out)
+    print((dest / "imagination.md").read_text())
+
+
+def write_card(weights: Path, card: dict, out: dict) -> None:
+    """``imaginator.md``: what the weights are, how they were trained and chosen, what they score."""
+    c, v, q, cp = card["config"], card["validation"], out["coi"], out["copy"]
+    latency = card.get("latency_ms")
+    lat = (f"p50 {latency['p50']:.1f} ms, p99 {latency['p99']:.1f} ms per imagination + φ on one core "
+           f"(`{latency['command']}`)" if latency else "not measured yet")
+    text = f"""# `coi` Imaginator (`imaginator.safetensors`)
+
+Absorbing-state discrete diffusion over Crafter's tile tokens (`tiles.safetensors`, `tiles.md`): given
+the current frame's 81 tokens, the instruction (all-MiniLM-L6-v2 sentence embedding → {c['text_tokens']} tokens)
+and the horizon k, `motion` predicts where the view goes (displacement, |dx|, |dy| ≤ {c['max_shift']}) and the
+sub-goal's inventory; `painter` fills the world tiles of the shifted canvas in {card.get('decoding', {}).get('steps', 4)}
+unmasking rounds. Architecture: `training/coi_training/imaginator.py` = `models/src/imaginator.rs`
+({card['params']:,} parameters: width {c['dim']}, {c['motion_layers']} + {c['painter_layers']} blocks,
+{c['heads']} heads; stored as float16 values). The Goal Generator is the identity path: the PolicyNet's φ of the
+imagined frame (`imaginator-proc --producer coi`).
+
+- **Data**: `{card['data']}`, {card['train_triplets']:,} Goal Drift triplets of the train split (k ∈
+  {card['horizons']}), balanced by event; text, image and both dropped 5% each (guidance).
+- **Command**: `python -m coi_training.train_imaginator {card['command']}`
+  ({card['train_wall_s'] / 60:.0f} min of step time, {card['threads']} threads, this machine).
+- **Checkpoint**: step {card['selected_step']}, the best on 3,000 validation triplets (mean of the
+  changed / unchanged next-event accuracies).
+- **Decoding**: {card.get('decoding')}, chosen on the validation split
+  (`python -m coi_training.imagination_report select`; every setting tried is in `imaginator.json`).
+- **Test split** ({out['triplets']:,} triplets, `python -m coi_training.imagination_report report`,
+  details in `docs/results/imagination.md`): next-event accuracy where the count changes
+  {q['next_event_changed']:.3f} (copy 0), where it does not {q['next_event_unchanged']:.3f} (copy 1),
+  all {q['next_event']:.3f} (copy {cp['next_event']:.3f}); displacement {q['shift_accuracy']:.3f}
+  (copy {cp['shift_accuracy']:.3f}); tiles visible in both frames {q['tile_accuracy']:.3f} (copy {cp['tile_accuracy']:.3f}).
+- **Latency**: {lat}.
+- **Parity**: `imaginator.golden.safetensors` (validation inputs → PyTorch's logits and imagined tokens,
+  unguided and guided); `cargo test -p coi-models --test imaginator_parity` checks candle against it.
+"""
+    (weights / "imaginator.md").write_text(text)
+
+
+def markdown(out: dict, card: dict, names) -> str:
+    def cell(v):
+        return "—" if v is None else f"{v:.3f}"
+
+    rows = [f"# Imagination quality ({out['split']} split, {out['triplets']:,} Goal Drift triplets)", "",
+            f"Decoding: {out['decoding']} (chosen on the validation split). Produced by "
+            "`python -m coi_training.imagination_report report`.", "",
+            "Strict next-event accuracy: the imagined frame's count of the instructed item (read from its "
+            "inventory tiles) equals the true sub-goal's. *changed*: triplets where the true count differs "
+            "from the current frame's (copying scores 0 there); *unchanged*: where it does not (copying "
+            "scores 1). Shift: the imagined displacement of the view equals the true one. Tiles: world tiles "
+            "visible in both frames (the player's own tile excluded) that equal the true sub-goal's.", "",
+            "| | next event, changed | unchanged | all | shift | tiles |", "|---|---|---|---|---|---|"]
+    for name in ("coi", "coi_held_out_phrasings", "copy"):
+        q = out[name]
+        rows.append(f"| {name} | {cell(q['next_event_changed'])} | {cell(q['next_event_unchanged'])} | "
+                    f"{cell(q['next_event'])} | {cell(q['shift_accuracy'])} | {cell(q['tile_accuracy'])} |")
+    rows += ["", "Per event (coi with train phrasings | copy):", "",
+             "| event | triplets | changed share | changed | unchanged | shift | tiles | copy tiles |",
+             "|---|---|---|---|---|---|---|---|"]
+    for ev, q in out["coi"]["events"].items():
+        c = out["copy"]["events"][ev]
+        rows.append(f"| {ev} | {q['triplets']} | {cell(q.get('changed_share'))} | {cell(q.get('next_event_changed'))} | "
+                    f"{cell(q.get('next_event_unchanged'))} | {cell(q['shift_accuracy'])} | {cell(q['tile_accuracy'])} | "
+                    f"{cell(c['tile_accuracy'])} |")
+    g = out["goal_reaching"]
+    rows += ["", f"PolicyNet goal reaching from {g['no goal']['starts']} test triplets' observations (replayed in Crafter): "
+             "reaching the true sub-goal's state (within 1 tile, same non-vital inventory) within 2k steps, "
+             "95% Wilson intervals:", "", "| goal | reached | 95% |", "|---|---|---|"]
+    for name in ("true sub-goal", "imagination", "no goal"):
+        rows.append(f"| {name} | {g[name]['reached']:.3f} | {g[name]['ci95']} |")
+    rows += ["", "![contact sheet](imagination.png)", "",
+             "Contact sheet: frame | imagination | true sub-goal, two test triplets per event.", ""]
+    return "\n".join(rows)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("mode", choices=("select", "report"))
+    ap.add_argument("--data", default=default_play_root())
+    ap.add_argument("--weights", default=str(REPO / "models/weights"))
+    ap.add_argument("--out", default=str(REPO / "docs/results"))
+    ap.add_argument("--split", default="test")
+    ap.add_argument("--size", type=int, default=3000, help="select: validation triplets")
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--starts", type=int, default=200, help="report: goal-reaching start states")
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    select(args) if args.mode == "select" else report(args)
+
+
+if __name__ == "__main__":
+    main()
