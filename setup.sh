@@ -1,6 +1,6 @@
 #!/usr/bin/env bash
-# Installs what is missing, builds coi, and runs one episode of the pipeline with the expert.
-#   ./setup.sh            install + build + one episode (tasks/expert-wood.toml)
+# Installs what is missing, builds coi, and runs one episode of the Chain-of-Imagination agent.
+#   ./setup.sh            install + build + one episode (tasks/chain-of-imagination.toml)
 #   ./setup.sh --no-run   install + build only (used by ./test.sh)
 #   ./setup.sh --training also install the training packages (PyTorch, ~5 GB) for `coi train`
 # What it installs: libclang (iceoryx2's bindgen needs it) through apt when absent, and a
@@ -53,6 +53,6 @@ say "building coi (release)"
 cargo build --release --bins --quiet
 
 if [ "$run_demo" = 1 ]; then
-  say "running one episode: target/release/coi run tasks/expert-wood.toml"
-  target/release/coi run tasks/expert-wood.toml
+  say "running one episode: target/release/coi run tasks/chain-of-imagination.toml"
+  target/release/coi run tasks/chain-of-imagination.toml
 fi

@@ -46,7 +46,7 @@ pub fn card_decoding(path: &Path) -> Result<Decoding, WeightsError> {
         steps: d["steps"].as_u64().unwrap_or(4) as usize,
         text_scale: d["text_scale"].as_f64().unwrap_or(1.0) as f32,
         image_scale: d["image_scale"].as_f64().unwrap_or(1.0) as f32,
-        count_bias: d["count_bias"].as_f64().unwrap_or(0.0) as f32,
+        change_threshold: d["change_threshold"].as_f64().map(|t| t as f32),
     })
 }
 

@@ -64,9 +64,9 @@ struct Args {
     /// coi: classifier-free guidance on the current frame.
     #[arg(long)]
     image_scale: Option<f32>,
-    /// coi: logit bias against a changed inventory count.
+    /// coi: least probability of a changed inventory count for the imagination to change it.
     #[arg(long)]
-    count_bias: Option<f32>,
+    change_threshold: Option<f32>,
 }
 
 /// The card's decoding with any flag given on the command line.
@@ -76,7 +76,7 @@ fn decoding(args: &Args) -> anyhow::Result<Decoding> {
         steps: args.imagine_steps.unwrap_or(card.steps),
         text_scale: args.text_scale.unwrap_or(card.text_scale),
         image_scale: args.image_scale.unwrap_or(card.image_scale),
-        count_bias: args.count_bias.unwrap_or(card.count_bias),
+        change_threshold: args.change_threshold.or(card.change_threshold),
     })
 }
 

@@ -287,9 +287,10 @@ pub struct Decoding {
     pub text_scale: f32,
     /// Classifier-free guidance on the current frame (1: none).
     pub image_scale: f32,
-    /// Subtracted from the logit of every inventory count other than the current one: training
-    /// weights changed counts up, and this undoes that prior shift at the decision.
-    pub count_bias: f32,
+    /// An item's count changes only where the predicted probability that it differs from the
+    /// current count is at least this (then to the likeliest other count); `None`: argmax.
+    /// Training weights changed counts up, so plain argmax over-predicts change.
+    pub change_threshold: Option<f32>,
 }
 
 /// The Imaginator.
@@ -421,19 +422,27 @@ impl Imaginator {
         };
         let c = first_argmax(&shift.to_vec1::<f32>()?);
         let side = cfg.side();
-        let k = cfg.max_shift as i64;
-        let shift = ((c % side) as i64 - k, (c / side) as i64 - k);
+        let max_shift = cfg.max_shift as i64;
+        let shift = ((c % side) as i64 - max_shift, (c / side) as i64 - max_shift);
         let inv = inv.to_vec2::<f32>()?;
         let inventory: [usize; ITEMS.len()] = std::array::from_fn(|i| {
-            let mut row = inv[i].clone();
-            if how.count_bias != 0.0 && cur_counts[i] >= 0 {
-                for (c, l) in row.iter_mut().enumerate() {
-                    if c as i64 != cur_counts[i] {
-                        *l -= how.count_bias;
-                    }
-                }
+            let row = &inv[i];
+            let best = first_argmax(row);
+            let (Some(tau), Ok(cur)) = (how.change_threshold, usize::try_from(cur_counts[i]))
+            else {
+                return best;
+            };
+            let cur = cur.min(COUNTS - 1);
+            let max = row.iter().copied().fold(f32::NEG_INFINITY, f32::max);
+            let z: f32 = row.iter().map(|&l| (l - max).exp()).sum();
+            let stay = (row[cur] - max).exp() / z;
+            if 1.0 - stay >= tau {
+                let mut other = row.clone();
+                other[cur] = f32::NEG_INFINITY;
+                first_argmax(&other)
+            } else {
+                cur
             }
-            first_argmax(&row)
         });
 
         let canvas = shifted_canvas(cur, shift, cfg.unknown_id() as usize);
@@ -474,15 +483,17 @@ impl Imaginator {
             };
             let prob = candle_nn::ops::softmax_last_dim(&logits.to_dtype(DType::F32)?)?;
             let prob = prob.to_vec2::<f32>()?;
-            let mut masked: Vec<(usize, f32, u32)> = (0..WORLD_TILES)
+            // Confidence in steps of 1e-4, ties to the lower position: equal contexts give
+            // confidences equal up to float noise, which must not decide the order.
+            let mut masked: Vec<(usize, i64, u32)> = (0..WORLD_TILES)
                 .filter(|&p| x[p] == cfg.mask_id())
                 .map(|p| {
                     let best = first_argmax(&prob[p]);
-                    (p, prob[p][best], best as u32)
+                    (p, (prob[p][best] * 1e4).floor() as i64, best as u32)
                 })
                 .collect();
             let reveal = masked.len().saturating_sub(left);
-            masked.sort_by(|a, b| b.1.total_cmp(&a.1)); // stable: ties keep the lower position first
+            masked.sort_by_key(|m| std::cmp::Reverse(m.1)); // stable: ties keep the lower position first
             for &(p, _, token) in &masked[..reveal] {
                 x[p] = token;
             }

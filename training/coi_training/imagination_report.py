@@ -40,7 +40,7 @@ def load_net(weights: Path) -> tuple[Imaginator, dict]:
 def run(net, tok, trip, text, how: dict, batch: int = 512) -> dict[str, np.ndarray]:
     counts = tok.read_inventory(trip.cur)
     parts = [imagine(net, trip.cur[i : i + batch], text[i : i + batch], trip.k[i : i + batch], how["steps"],
-                     how["text_scale"], how["image_scale"], how.get("count_bias", 0.0), counts[i : i + batch])
+                     how["text_scale"], how["image_scale"], how.get("change_threshold"), counts[i : i + batch])
              for i in range(0, len(trip), batch)]
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
 
@@ -58,8 +58,8 @@ def select(args) -> None:
     val = load_triplets(data, "validation")
     val = val.take(np.random.default_rng(2).permutation(len(val))[: args.size])
     text = phr.emb[phr.draw(val.event, np.random.default_rng(0))]
-    grid = [{"steps": 4, "text_scale": ts, "image_scale": 1.0, "count_bias": b}
-            for ts, b in itertools.product((1.0, 1.5, 2.0, 3.0), (0.0, 1.0, 1.5, 2.0, 2.5, 3.0))]
+    grid = [{"steps": 4, "text_scale": ts, "image_scale": 1.0, "change_threshold": t}
+            for ts, t in itertools.product((1.0, 2.0), (None, 0.5, 0.6, 0.7, 0.75, 0.8, 0.85, 0.9))]
     rows = []
     for how in grid:
         r = run(net, tok, val, text, how)

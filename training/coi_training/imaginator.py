@@ -188,15 +188,16 @@ def unmask_schedule(steps: int) -> list[int]:
 
 @torch.no_grad()
 def imagine(net: Imaginator, cur: np.ndarray, text: np.ndarray, k: np.ndarray, steps: int = 4,
-            text_scale: float = 1.0, image_scale: float = 1.0, count_bias: float = 0.0,
+            text_scale: float = 1.0, image_scale: float = 1.0, change_threshold: float | None = None,
             cur_counts: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """Deterministic imagination for a batch: current tokens [N, 81], sentence embeddings
     [N, 384], horizons [N] (steps ahead) → world tokens [N, 63], shift [N, 2], inventory
     counts [N, 16].
 
-    ``count_bias`` is subtracted from the logit of every count other than the current one
-    (``cur_counts`` [N, 16], −1 where unknown): training weights changed counts up, and this
-    undoes that prior shift at the decision (chosen on validation)."""
+    With ``change_threshold`` τ and the current counts (``cur_counts`` [N, 16], −1 where
+    unknown), an item's count changes only where the predicted probability that it differs
+    from the current one is at least τ (then to the likeliest other count): training weights
+    changed counts up, so plain argmax over-predicts change (τ is chosen on validation)."""
     cfg = net.cfg
     n = len(cur)
     cur_t = torch.as_tensor(cur, dtype=torch.long)
@@ -209,13 +210,14 @@ def imagine(net: Imaginator, cur: np.ndarray, text: np.ndarray, k: np.ndarray, s
         shift_logits = s_u + text_scale * (shift_logits - s_u)
         inv_logits = i_u + text_scale * (inv_logits - i_u)
     shift = class_shift(shift_logits.argmax(-1).numpy(), cfg.max_shift)
-    if count_bias and cur_counts is not None:
-        same = torch.zeros_like(inv_logits, dtype=torch.bool)
-        cc = torch.as_tensor(cur_counts, dtype=torch.long)
-        known = cc >= 0
-        same[known] = F.one_hot(cc[known], MAX_COUNT + 1).bool()
-        inv_logits = torch.where(same | ~known[..., None], inv_logits, inv_logits - count_bias)
     counts = inv_logits.argmax(-1).numpy()
+    if change_threshold is not None and cur_counts is not None:
+        prob = inv_logits.softmax(-1).numpy()
+        known = cur_counts >= 0
+        cc = np.clip(cur_counts, 0, MAX_COUNT)
+        stay = np.take_along_axis(prob, cc[..., None], -1)[..., 0]
+        other = np.where(np.arange(MAX_COUNT + 1) == cc[..., None], -np.inf, inv_logits.numpy()).argmax(-1)
+        counts = np.where(known, np.where(1 - stay >= change_threshold, other, cc), counts)
     canvas = torch.as_tensor(shifted_canvas(cur, shift, cfg.unknown_id), dtype=torch.long)
     null = torch.full_like(canvas, cfg.null_id)
     x = torch.full((n, WORLD_TILES), cfg.mask_id, dtype=torch.long)
@@ -224,12 +226,14 @@ def imagine(net: Imaginator, cur: np.ndarray, text: np.ndarray, k: np.ndarray, s
         prob = logits.softmax(-1)
         conf, pred = prob.max(-1)
         masked = x == cfg.mask_id
-        conf = torch.where(masked, conf, torch.full_like(conf, -1.0))
-        k = masked.sum(1) - left  # tiles to reveal this round
+        # Order by confidence in steps of 1e-4, ties to the lower position: equal contexts give
+        # confidences equal up to float noise, which must not decide the order.
+        conf = torch.where(masked, torch.floor(conf * 1e4), torch.full_like(conf, -1.0))
+        n_reveal = masked.sum(1) - left  # tiles to reveal this round
         order = torch.sort(conf, dim=1, descending=True, stable=True).indices
         rank = torch.empty_like(order)
         rank.scatter_(1, order, torch.arange(WORLD_TILES).expand(n, -1).contiguous())
-        reveal = masked & (rank < k[:, None])
+        reveal = masked & (rank < n_reveal[:, None])
         x = torch.where(reveal, pred, x)
     return {"world": x.numpy(), "shift": shift, "inventory": counts}
 

@@ -221,7 +221,7 @@ def export(net: Imaginator, out_dir: Path, meta: dict, val, phr: Phrasings, tok:
         paint_null = net.painter(x_t, torch.full_like(canvas, net.cfg.null_id), text_t, ~yes, k_t)
     cur_counts = tok.read_inventory(cur)
     imagined = imagine(net, cur, text, k, 4, 1.0, 1.0)
-    guided = imagine(net, cur, text, k, 4, 2.0, 1.5, 2.0, cur_counts)
+    guided = imagine(net, cur, text, k, 4, 2.0, 1.5, 0.7, cur_counts)
     g = {"cur": cur, "text": text, "k": k, "cur_counts": cur_counts.astype(np.int64), "shift_logits": shift_logits, "inventory_logits": inv_logits,
          "canvas": canvas, "x_t": x_t, "paint_logits": paint, "paint_null_logits": paint_null,
          "world": imagined["world"], "shift": imagined["shift"], "inventory": imagined["inventory"],
