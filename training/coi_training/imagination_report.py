@@ -208,8 +208,7 @@ imagined frame (`imaginator-proc --producer coi`).
   {card['horizons']}), balanced by event; text, image and both dropped 5% each (guidance).
 - **Command**: `python -m coi_training.train_imaginator {card['command']}`
   ({card['train_wall_s'] / 60:.0f} min of step time, {card['threads']} threads, this machine).
-- **Checkpoint**: step {card['selected_step']}, the best on 3,000 validation triplets (mean of the
-  changed / unchanged next-event accuracies).
+- **Checkpoint**: step {card['selected_step']}: {card.get('checkpoint_selection', {}).get('rule', 'the best on 3,000 validation triplets (mean of the changed / unchanged next-event accuracies)')}.
 - **Decoding**: {card.get('decoding')}, chosen on the validation split
   (`python -m coi_training.imagination_report select`; every setting tried is in `imaginator.json`).
 - **Test split** ({out['triplets']:,} triplets, `python -m coi_training.imagination_report report`,
