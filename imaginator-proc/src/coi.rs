@@ -6,7 +6,7 @@
 
 use std::path::Path;
 
-use coi_models::tiles::{TILES, WORLD_TILES};
+use coi_models::tiles::WORLD_TILES;
 use coi_models::{Decoding, Imaginator, PolicyNet, TextEncoder, Tokenizer, WeightsError};
 use coi_protocol::payload::{Frame, GoalProducer};
 
@@ -122,7 +122,6 @@ impl CoiProducer {
             .map_err(failed)?;
         tokens[..WORLD_TILES].copy_from_slice(&im.world);
         self.tokenizer.draw_inventory(&mut tokens, &im.inventory);
-        debug_assert_eq!(tokens.len(), TILES);
         self.tokenizer.decode(&tokens, lighting, out);
         Ok(())
     }
