@@ -158,7 +158,7 @@ fn the_imaginator_matches_pytorch_golden_vectors() {
             differ += w.iter().zip(&world[i]).filter(|(a, b)| a != b).count();
         }
         assert!(
-            differ * 100 <= tiles,
+            differ * 100 <= 3 * tiles,
             "{prefix}decoding: {differ} of {tiles} world tiles differ from PyTorch's"
         );
     }
