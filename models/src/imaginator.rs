@@ -16,7 +16,7 @@ use candle_core::{DType, Device, IndexOp, Module, Result, Tensor};
 use candle_nn::{Embedding, LayerNorm, Linear, VarBuilder, embedding, layer_norm, linear};
 use serde::{Deserialize, Serialize};
 
-use crate::tiles::{COUNTS, GRID, ITEMS, TILES, WORLD_ROWS, WORLD_TILES};
+use crate::tiles::{COUNTS, GRID, INVENTORY_ITEMS, TILES, WORLD_ROWS, WORLD_TILES};
 
 const QUERIES: usize = 2;
 
@@ -187,7 +187,7 @@ impl Motion {
             blocks: blocks(vb.clone(), cfg, cfg.motion_layers)?,
             norm: layer_norm(cfg.dim, 1e-5, vb.pp("norm"))?,
             shift: linear(cfg.dim, cfg.side() * cfg.side(), vb.pp("shift"))?,
-            inventory: linear(cfg.dim, ITEMS.len() * COUNTS, vb.pp("inventory"))?,
+            inventory: linear(cfg.dim, INVENTORY_ITEMS.len() * COUNTS, vb.pp("inventory"))?,
         })
     }
 
@@ -211,10 +211,10 @@ impl Motion {
         let n = t.dim(1)?;
         let x = self.norm.forward(&x.narrow(1, n, QUERIES)?)?;
         let shift = self.shift.forward(&x.i((.., 0))?)?;
-        let inv = self
-            .inventory
-            .forward(&x.i((.., 1))?)?
-            .reshape((b, ITEMS.len(), COUNTS))?;
+        let inv =
+            self.inventory
+                .forward(&x.i((.., 1))?)?
+                .reshape((b, INVENTORY_ITEMS.len(), COUNTS))?;
         Ok((shift, inv))
     }
 }
@@ -275,7 +275,7 @@ pub struct Imagined {
     /// Displacement of the view (dx, dy) in tiles.
     pub shift: (i64, i64),
     /// Count per inventory item.
-    pub inventory: [usize; ITEMS.len()],
+    pub inventory: [usize; INVENTORY_ITEMS.len()],
 }
 
 /// How to decode.
@@ -399,7 +399,7 @@ impl Imaginator {
         text: &[f32],
         k: usize,
         how: Decoding,
-        cur_counts: &[i64; ITEMS.len()],
+        cur_counts: &[i64; INVENTORY_ITEMS.len()],
     ) -> Result<Imagined> {
         let cfg = &self.cfg;
         let k = k.min(cfg.max_horizon) as u32;
@@ -425,7 +425,7 @@ impl Imaginator {
         let max_shift = cfg.max_shift as i64;
         let shift = ((c % side) as i64 - max_shift, (c / side) as i64 - max_shift);
         let inv = inv.to_vec2::<f32>()?;
-        let inventory: [usize; ITEMS.len()] = std::array::from_fn(|i| {
+        let inventory: [usize; INVENTORY_ITEMS.len()] = std::array::from_fn(|i| {
             let row = &inv[i];
             let best = first_argmax(row);
             let (Some(tau), Ok(cur)) = (how.change_threshold, usize::try_from(cur_counts[i]))

@@ -15,13 +15,9 @@ use candle_core::{D, DType, Device, Module, Result, Tensor};
 use candle_nn::{Linear, VarBuilder, linear};
 use serde::{Deserialize, Serialize};
 
-/// Crafter's 17 actions.
-pub const NUM_ACTIONS: usize = 17;
-/// Tiles per side of the frame's grid.
-pub const GRID: usize = 9;
-/// Pixels per tile side.
-pub const TILE: usize = 7;
-const CELLS: usize = GRID * GRID;
+use crate::tiles::{GRID, TILE, TILES as CELLS};
+pub use coi_protocol::payload::NUM_ACTIONS;
+
 /// Side of the map after the stride-2 convolution (9 → 5).
 const GRID_OUT: usize = GRID.div_ceil(2);
 

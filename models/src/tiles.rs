@@ -26,25 +26,8 @@ pub const WORLD_TILES: usize = GRID * WORLD_ROWS;
 pub const TILES: usize = GRID * GRID;
 /// The player's tile.
 pub const PLAYER: usize = 3 * GRID + 4;
-/// Crafter's inventory items, in slot order.
-pub const ITEMS: [&str; 16] = [
-    "health",
-    "food",
-    "drink",
-    "energy",
-    "sapling",
-    "wood",
-    "stone",
-    "coal",
-    "iron",
-    "diamond",
-    "wood_pickaxe",
-    "stone_pickaxe",
-    "iron_pickaxe",
-    "wood_sword",
-    "stone_sword",
-    "iron_sword",
-];
+/// Slot `i` of the inventory rows shows item `i` of this order.
+pub use coi_protocol::payload::INVENTORY_ITEMS;
 /// Counts a slot can show (Crafter draws 0–9).
 pub const COUNTS: usize = 10;
 const TILE_BYTES: usize = TILE * TILE * 3;
@@ -285,12 +268,16 @@ impl Tokenizer {
     }
 
     /// The counts the inventory slots show (−1 where a slot shows a code never seen there).
-    pub fn read_inventory(&self, tokens: &[usize; TILES]) -> [i64; ITEMS.len()] {
+    pub fn read_inventory(&self, tokens: &[usize; TILES]) -> [i64; INVENTORY_ITEMS.len()] {
         std::array::from_fn(|i| self.slot_count[i][tokens[WORLD_TILES + i]])
     }
 
     /// Redraws the inventory slots for `counts`; a (slot, count) never seen keeps its code.
-    pub fn draw_inventory(&self, tokens: &mut [usize; TILES], counts: &[usize; ITEMS.len()]) {
+    pub fn draw_inventory(
+        &self,
+        tokens: &mut [usize; TILES],
+        counts: &[usize; INVENTORY_ITEMS.len()],
+    ) {
         for (i, &n) in counts.iter().enumerate() {
             let code = self.slot_code[i][n.min(COUNTS - 1)];
             if code >= 0 {

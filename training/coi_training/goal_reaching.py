@@ -42,6 +42,19 @@ def make_bridge(mod, rules):
                       rules["constant_daylight"], rules.get("start_inventory", {}))
 
 
+def replay(mod, root: Path, episode, t: int):
+    """(bridge at step ``t`` of a recorded episode, its frame, the episode's arrays), rebuilt by
+    replaying the recorded actions from the seed; None when the frame differs from the recording."""
+    arrays = load_episode_arrays(root / episode.path, ("frame", "action", "player_pos", "inventory"))
+    bridge = make_bridge(mod, episode.rules)
+    obs = bridge.reset(episode.seed)
+    for a in arrays["action"][:t]:
+        obs, _, _ = bridge.step(int(a))
+    if not np.array_equal(obs, arrays["frame"][t]):
+        return None
+    return bridge, obs, arrays
+
+
 def state_of(bridge):
     s = bridge.state()
     return (s[0], s[1]), np.asarray(s[6])
@@ -148,15 +161,12 @@ def main() -> None:
     dropped = 0
     for n in range(args.starts):
         e = episodes[rng.integers(len(episodes))]
-        arrays = load_episode_arrays(data.root / e.path, ("frame", "action", "player_pos", "inventory"))
         t = int(rng.integers(0, e.steps - max(deltas) - 1))
-        bridge = make_bridge(mod, e.rules)
-        obs = bridge.reset(e.seed)
-        for a in arrays["action"][:t]:
-            obs, _, _ = bridge.step(int(a))
-        if not np.array_equal(obs, arrays["frame"][t]):
+        replayed = replay(mod, data.root, e, t)
+        if replayed is None:
             dropped += 1
             continue
+        bridge, obs, arrays = replayed
         for dl in deltas:
             goal_frame = torch.from_numpy(arrays["frame"][t + dl][None].copy())
             emb = net.embed_goal(goal_frame)

@@ -61,25 +61,23 @@ def select(args) -> None:
     grid = [{"steps": 4, "text_scale": ts, "image_scale": 1.0, "change_threshold": t}
             for ts, t in itertools.product((1.0, 2.0), (None, 0.5, 0.6, 0.7, 0.75, 0.8, 0.85, 0.9))]
     rows = []
-    for how in grid:
+
+    def measure(how: dict) -> None:
         r = run(net, tok, val, text, how)
         q = quality(tok, val, r["world"], r["shift"], r["inventory"], data.event_names)
         rows.append((score(q), how, q))
         print(f"{how}: score {score(q):.4f} changed {q['next_event_changed']:.3f} unchanged "
               f"{q['next_event_unchanged']:.3f} shift {q['shift_accuracy']:.3f} tiles {q['tile_accuracy']:.3f}",
               file=sys.stderr)
-    # Then rounds and image guidance around the best text guidance and bias.
+
+    for how in grid:
+        measure(how)
+    # Then rounds and image guidance around the best text guidance and threshold.
     best = max(rows, key=lambda r: r[0])
     for steps, im in itertools.product((2, 4, 8), (1.0, 1.5)):
         how = {**best[1], "steps": steps, "image_scale": im}
-        if how in [h for _, h, _ in rows]:
-            continue
-        r = run(net, tok, val, text, how)
-        q = quality(tok, val, r["world"], r["shift"], r["inventory"], data.event_names)
-        rows.append((score(q), how, q))
-        print(f"{how}: score {score(q):.4f} changed {q['next_event_changed']:.3f} unchanged "
-              f"{q['next_event_unchanged']:.3f} shift {q['shift_accuracy']:.3f} tiles {q['tile_accuracy']:.3f}",
-              file=sys.stderr)
+        if how not in [h for _, h, _ in rows]:
+            measure(how)
     best = max(rows, key=lambda r: r[0])
     card["decoding"] = best[1]
     card["decoding_selection"] = {
@@ -114,8 +112,7 @@ def goal_reaching(data: PlayData, tok: Tokenizer, trip, imagined: np.ndarray, we
                   seed: int) -> dict:
     """The PolicyNet's closed-loop reach of the *true* sub-goal state within 2k steps (the
     goal_reaching criterion) when its goal is the true sub-goal frame, the imagination, or none."""
-    from .data import load_episode_arrays
-    from .goal_reaching import bridge_module, make_bridge, rollout, wilson95
+    from .goal_reaching import bridge_module, replay, rollout, wilson95
     from .goals import load_policy_net
 
     net = load_policy_net(weights / "policy_net.safetensors")
@@ -126,14 +123,11 @@ def goal_reaching(data: PlayData, tok: Tokenizer, trip, imagined: np.ndarray, we
     for n, row in enumerate(rng.choice(len(trip), size=min(starts, len(trip)), replace=False)):
         e = data.episode_list[int(trip.episode[row])]
         t, k = int(trip.obs_step[row]), int(trip.k[row])
-        arrays = load_episode_arrays(data.root / e.path, ("frame", "action", "player_pos", "inventory"))
-        bridge = make_bridge(mod, e.rules)
-        obs = bridge.reset(e.seed)
-        for a in arrays["action"][:t]:
-            obs, _, _ = bridge.step(int(a))
-        if not np.array_equal(obs, arrays["frame"][t]):
+        replayed = replay(mod, data.root, e, t)
+        if replayed is None:
             dropped += 1
             continue
+        bridge, obs, arrays = replayed
         _, mode = tok.encode_frame(obs)
         frames = {"true sub-goal": arrays["frame"][t + k], "imagination": tok.decode(imagined[row : row + 1], mode)[0]}
         target = (arrays["player_pos"][t + k], arrays["inventory"][t + k])
@@ -218,7 +212,7 @@ imagined frame (`imaginator-proc --producer coi`).
   (copy {cp['shift_accuracy']:.3f}); tiles visible in both frames {q['tile_accuracy']:.3f} (copy {cp['tile_accuracy']:.3f}).
 - **Latency**: {lat}.
 - **Parity**: `imaginator.golden.safetensors` (validation inputs → PyTorch's logits and imagined tokens,
-  unguided and guided); `cargo test -p coi-models --test imaginator_parity` checks candle against it.
+  unguided and guided); `cargo test -p coi-models --test parity` checks candle against it.
 """
     (weights / "imaginator.md").write_text(text)
 
