@@ -35,6 +35,10 @@ pub struct PolicyNetConfig {
     pub trunk: usize,
     /// Hidden size of the action head.
     pub hidden: usize,
+    /// Earlier frames stacked after the current one; this model implements 0 (the trainer's
+    /// `--history 1` was measured and not adopted, see the model card).
+    #[serde(default)]
+    pub history: usize,
 }
 
 impl PolicyNetConfig {
@@ -150,6 +154,12 @@ impl PolicyNet {
             candle_core::bail!(
                 "fusion {:?}: the Rust PolicyNet implements only \"tile\"",
                 cfg.fusion
+            );
+        }
+        if cfg.history != 0 {
+            candle_core::bail!(
+                "history {}: the Rust PolicyNet sees the current frame only",
+                cfg.history
             );
         }
         let trunk_vb = vb.pp("trunk").pp("conv");

@@ -79,6 +79,22 @@ fn wrong_shape() {
 }
 
 #[test]
+fn a_network_that_also_sees_earlier_frames_is_refused() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let mut t = tensors();
+    let patch = t["frame_encoder.patch.weight"].clone();
+    let grown = Tensor::cat(&[&patch, &patch.zeros_like().expect("zeros")], 1).expect("cat");
+    t.insert("frame_encoder.patch.weight".into(), grown);
+    let path = write(dir.path(), &t);
+    let card = std::fs::read_to_string(path.with_extension("json")).expect("card");
+    let mut card: serde_json::Value = serde_json::from_str(&card).expect("json");
+    card["config"]["history"] = 1.into();
+    std::fs::write(path.with_extension("json"), card.to_string()).expect("card");
+    let text = refused(&path);
+    assert!(text.contains("history 1"), "{text}");
+}
+
+#[test]
 fn not_finite() {
     let dir = tempfile::tempdir().expect("tempdir");
     let mut t = tensors();

@@ -194,6 +194,12 @@ impl ExploreEpisode {
     }
 }
 
+/// The oracle's goal interval and look-ahead, k: the best mean share of the expert on the
+/// training seeds among k ∈ {2, 3, 5, 10} (the PolicyNet learned hindsight gaps from 2 on;
+/// `models/weights/policy_net.md`). The other goal producers keep `--every` (10; for `coi`
+/// the best of {2, 4, 10} on the same seeds).
+pub const ORACLE_EVERY: u64 = 2;
+
 /// A method: who acts, and who makes its goals.
 #[derive(
     Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize, clap::ValueEnum,
@@ -283,14 +289,28 @@ pub struct EvalConfig {
     pub first_seed: u64,
     /// Steps per episode.
     pub steps: u32,
-    /// A new goal every k frames (and the oracle's look-ahead).
+    /// A new goal every k frames.
     pub every: u64,
+    /// The oracle's own k (a new look-ahead goal every k frames, k steps ahead), where it is not
+    /// `every`; absent in evaluations made before it existed, which used `every`.
+    #[serde(default)]
+    pub oracle_every: Option<u64>,
     /// PolicyNet classifier-free guidance scale.
     pub guidance: f64,
     /// DAgger rollouts (`coi dagger`): record the expert's label at every state, on seeds of
     /// the DAgger range instead of the evaluation range.
     #[serde(default)]
     pub labels: bool,
+}
+
+impl EvalConfig {
+    /// The goal interval of `method`.
+    pub fn every_of(&self, method: Method) -> u64 {
+        match (method, self.oracle_every) {
+            (Method::Oracle, Some(k)) => k,
+            _ => self.every,
+        }
+    }
 }
 
 /// Options of one invocation.
@@ -354,15 +374,17 @@ fn task_file(
         _ => serde_json::json!({"kind": "policy-net", "guidance": cfg.guidance}),
     };
     let imaginator = match method.producer() {
-        Some(p) => serde_json::json!({"enabled": true, "producer": p, "every": cfg.every}),
+        Some(p) => {
+            serde_json::json!({"enabled": true, "producer": p, "every": cfg.every_of(method)})
+        }
         None => serde_json::json!({"enabled": false}),
     };
     // DAgger rollouts without a goal still record the oracle's look-aheads: every state they
     // visit is paired with the goal the oracle would have shown there.
     let oracle = (method == Method::Oracle || (cfg.labels && method == Method::Unconditional))
         .then_some(OracleConfig {
-            every: cfg.every,
-            horizon: cfg.every,
+            every: cfg.every_of(method),
+            horizon: cfg.every_of(method),
         });
     let task = serde_json::json!({
         "name": format!("eval-{}-{}", task.slug(), method.slug()),
@@ -548,6 +570,7 @@ pub fn eval(opts: &EvalOptions) -> anyhow::Result<Vec<Cell>> {
             old.first_seed,
             old.steps,
             old.every,
+            old.every_of(Method::Oracle),
             old.guidance,
             old.labels,
         ) != (
@@ -555,6 +578,7 @@ pub fn eval(opts: &EvalOptions) -> anyhow::Result<Vec<Cell>> {
             cfg.first_seed,
             cfg.steps,
             cfg.every,
+            cfg.every_of(Method::Oracle),
             cfg.guidance,
             cfg.labels,
         ) {
@@ -621,12 +645,18 @@ pub fn eval(opts: &EvalOptions) -> anyhow::Result<Vec<Cell>> {
 pub fn markdown(cfg: &EvalConfig, cells: &[Cell]) -> String {
     let mut s = format!(
         "Units gained in {} steps (explore: largest distance from spawn, tiles), mean ± 95% CI over {} seeds \
-         ({}..{}), evaluation rules; a new goal every {} frames, guidance {}.\n\n| method |",
+         ({}..{}), evaluation rules; a new goal every {} frames{}, guidance {}.\n\n| method |",
         cfg.steps,
         cfg.seeds,
         cfg.first_seed,
         cfg.first_seed + cfg.seeds,
         cfg.every,
+        match cfg.oracle_every {
+            Some(k) if k != cfg.every && cfg.methods.contains(&Method::Oracle) => {
+                format!(" (the oracle's: every {k} frames, {k} steps ahead)")
+            }
+            _ => String::new(),
+        },
         cfg.guidance
     );
     for t in &cfg.tasks {
@@ -786,6 +816,35 @@ mod tests {
         assert!(err.to_string().contains("episode 2"), "{err}");
     }
 
+    #[test]
+    fn only_the_oracle_takes_its_own_goal_interval() {
+        let cfg = EvalConfig {
+            tasks: vec![EvalTask::Wood],
+            methods: vec![Method::Oracle, Method::Coi],
+            seeds: 1,
+            first_seed: 0,
+            steps: 100,
+            every: 10,
+            oracle_every: Some(2),
+            guidance: 1.0,
+            labels: false,
+        };
+        let weights = Path::new("models/weights");
+        let oracle = task_file(&cfg, EvalTask::Wood, Method::Oracle, weights).expect("task");
+        assert_eq!(oracle.imaginator.every, 2);
+        let look = oracle.oracle.expect("the oracle row publishes look-aheads");
+        assert_eq!((look.every, look.horizon), (2, 2));
+        let coi = task_file(&cfg, EvalTask::Wood, Method::Coi, weights).expect("task");
+        assert_eq!(coi.imaginator.every, 10);
+        assert!(coi.oracle.is_none());
+        let before = EvalConfig {
+            oracle_every: None,
+            ..cfg
+        };
+        let oracle = task_file(&before, EvalTask::Wood, Method::Oracle, weights).expect("task");
+        assert_eq!(oracle.imaginator.every, 10);
+    }
+
     fn cell(task: EvalTask, method: Method, misses: u64) -> Cell {
         let units = vec![10.0, 20.0];
         let (mean, ci95) = mean_ci(&units);
@@ -811,6 +870,7 @@ mod tests {
             first_seed: 0,
             steps: 1000,
             every: 10,
+            oracle_every: None,
             guidance: 2.0,
             labels: false,
         };

@@ -173,9 +173,13 @@ enum Command {
         /// Steps per episode.
         #[arg(long, default_value_t = 1000)]
         steps: u32,
-        /// A new goal every k frames (and the oracle's look-ahead).
+        /// A new goal every k frames.
         #[arg(long, default_value_t = 10)]
         every: u64,
+        /// The oracle's k: a new look-ahead goal every k frames, k steps ahead (chosen on
+        /// training seeds, `models/weights/policy_net.md`).
+        #[arg(long, default_value_t = eval::ORACLE_EVERY)]
+        oracle_every: u64,
         /// PolicyNet classifier-free guidance scale.
         #[arg(long, default_value_t = coi_policy::policies::learned::DEFAULT_GUIDANCE)]
         guidance: f64,
@@ -214,6 +218,9 @@ enum Command {
         /// A new goal every k frames (and the oracle's look-ahead).
         #[arg(long, default_value_t = 10)]
         every: u64,
+        /// The oracle's own k, where it differs from `--every`.
+        #[arg(long)]
+        oracle_every: Option<u64>,
         /// PolicyNet classifier-free guidance scale.
         #[arg(long, default_value_t = coi_policy::policies::learned::DEFAULT_GUIDANCE)]
         guidance: f64,
@@ -392,6 +399,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             first_seed,
             steps,
             every,
+            oracle_every,
             guidance,
             jobs,
             weights_dir,
@@ -403,6 +411,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 first_seed,
                 steps,
                 every,
+                oracle_every: Some(oracle_every),
                 guidance,
                 labels: false,
             };
@@ -426,6 +435,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             offset,
             steps,
             every,
+            oracle_every,
             guidance,
             jobs,
         } => {
@@ -439,6 +449,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 first_seed: coi_dataset::DAGGER_SEEDS.start + offset,
                 steps,
                 every,
+                oracle_every,
                 guidance,
                 labels: true,
             };

@@ -44,8 +44,8 @@ class DaggerData:
     """All labelled states of the given rounds, in memory: frames, goal frames, labels."""
 
     def __init__(self, roots: list[str | Path]):
-        obs, goal_index, labels, oracle = [], [], [], []
-        self.episodes, self.skipped, n_oracle = 0, [], 0
+        frames, state, prev, goal_index, labels, oracle = [], [], [], [], [], []
+        self.episodes, self.skipped, n_oracle, n_frames = 0, [], 0, 0
         for root in roots:
             folders = episode_folders(root)
             if not folders:
@@ -63,13 +63,20 @@ class DaggerData:
                 source = np.where(e["goal_step"] >= 0, e["goal_step"], np.arange(len(e["goal_step"])))
                 at = np.searchsorted(e["oracle_step"], source, side="right") - 1
                 has_goal = at >= 0
-                obs.append(e["frame"][keep])
+                steps = np.arange(len(keep))
+                frames.append(e["frame"])
+                state.append((n_frames + steps)[keep])
+                # The frame one step earlier, for a policy with history (the first stands in).
+                prev.append((n_frames + np.maximum(steps - 1, 0))[keep])
                 goal_index.append(np.where(has_goal, at + n_oracle, -1)[keep])
                 labels.append(e["expert_action"][keep].astype(np.int16))
                 oracle.append(e["oracle_frame"])
                 n_oracle += len(e["oracle_frame"])
+                n_frames += len(keep)
                 self.episodes += 1
-        self.obs = np.concatenate(obs)
+        self.frames = np.concatenate(frames)
+        self.state = np.concatenate(state)
+        self.prev = np.concatenate(prev)
         self.goal_index = np.concatenate(goal_index)
         self.labels = np.concatenate(labels)
         self.oracle = np.concatenate(oracle) if n_oracle else np.zeros((1, 64, 64, 3), np.uint8)
@@ -77,11 +84,14 @@ class DaggerData:
     def __len__(self) -> int:
         return len(self.labels)
 
-    def batch(self, rows: np.ndarray, rng: np.random.Generator, drop_goal: float):
+    def batch(self, rows: np.ndarray, rng: np.random.Generator, drop_goal: float, history: int = 0):
         """(obs, goal frame, expert action, has goal, is label) as ``PlayData.hindsight_batch``;
         a goal is dropped with probability ``drop_goal`` (unconditional training on these states)."""
+        if history > 1:
+            raise ValueError("DAgger states keep one earlier frame")
         gi = self.goal_index[rows]
         has_goal = (gi >= 0) & (rng.random(len(rows)) >= drop_goal)
         goal = self.oracle[np.where(has_goal, gi, 0)]
         goal[~has_goal] = 0
-        return self.obs[rows], goal, self.labels[rows], has_goal, np.ones(len(rows), dtype=bool)
+        obs = [self.frames[self.state[rows]]] + ([self.frames[self.prev[rows]]] if history else [])
+        return np.concatenate(obs, axis=-1), goal, self.labels[rows], has_goal, np.ones(len(rows), dtype=bool)

@@ -262,9 +262,11 @@ class PlayData:
             self._caches[split] = FrameCache(self, split)
         return self._caches[split]
 
-    def hindsight_batch(self, split: str, pairs: dict[str, np.ndarray], rows: np.ndarray):
-        """(obs uint8 [B,64,64,3], goal uint8 [B,64,64,3], action int16 [B], has_goal bool [B],
-        expert bool [B]: the action is the expert's, not a perturbation or the missing last one)."""
+    def hindsight_batch(self, split: str, pairs: dict[str, np.ndarray], rows: np.ndarray, history: int = 0):
+        """(obs uint8 [B,64,64,3·(1+history)], goal uint8 [B,64,64,3], action int16 [B], has_goal
+        bool [B], expert bool [B]: the action is the expert's, not a perturbation or the missing
+        last one). With ``history`` the frames 1…history steps earlier follow the current one
+        channel-wise (the episode's first frame stands in before its start)."""
         cache = self.frames(split)
         ep, step, goal = pairs["episode"][rows], pairs["step"][rows], pairs["goal"][rows]
         keep = cache.has(ep)
@@ -276,7 +278,8 @@ class PlayData:
         goal_frames[~has_goal] = 0
         action = np.asarray(cache.actions[obs_rows])
         expert = (np.asarray(cache.perturbed[obs_rows]) == 0) & (action >= 0)
-        return cache.frames[obs_rows], goal_frames, action, has_goal, expert
+        obs = [cache.frames[cache.rows(ep, np.maximum(step - j, 0))] for j in range(history + 1)]
+        return np.concatenate(obs, axis=-1), goal_frames, action, has_goal, expert
 
     def triplet_batch(self, split: str, triplets: dict[str, np.ndarray], rows: np.ndarray, rng: np.random.Generator):
         """(obs, sub-goal, instruction texts, k) for the given triplet rows; a random train phrasing each."""

@@ -61,16 +61,20 @@ def state_of(bridge):
 
 
 @torch.no_grad()
-def rollout(net, bridge, obs, goal_emb, budget, target_pos, target_inv, scale, rng, greedy=False):
+def rollout(net, bridge, obs, goal_emb, budget, target_pos, target_inv, scale, rng, greedy=False, prev=None):
     """Steps the policy up to ``budget`` times (sampling its actions, or the most likely with
-    ``greedy``); True as soon as the state matches."""
+    ``greedy``); True as soon as the state matches. ``prev``: the frame before ``obs``, for a
+    policy that also sees the last frame."""
+    prev = obs if prev is None else prev
     for _ in range(budget):
-        logits = guided_logits(net, torch.from_numpy(obs[None].copy()), goal_emb, scale)[0]
+        seen = np.concatenate([obs, prev], axis=-1) if net.cfg.history else obs
+        logits = guided_logits(net, torch.from_numpy(seen[None].copy()), goal_emb, scale)[0]
         if greedy:
             action = int(logits.argmax())
         else:
             p = torch.softmax(logits, 0).numpy().astype(np.float64)
             action = int(rng.choice(len(p), p=p / p.sum()))
+        prev = obs
         obs, done, _dead = bridge.step(action)
         pos, inv = state_of(bridge)
         if max(abs(pos[0] - target_pos[0]), abs(pos[1] - target_pos[1])) <= 1 and \
@@ -176,7 +180,8 @@ def main() -> None:
             runs += [("no goal", torch.zeros_like(emb), 1.0, False)]
             for name, g, s, greedy in runs:
                 act_rng = np.random.default_rng([args.seed, n, dl, zlib.crc32(name.encode())])
-                ok = rollout(net, bridge.fork(), obs, g, 2 * dl, target[0], target[1], s, act_rng, greedy)
+                ok = rollout(net, bridge.fork(), obs, g, 2 * dl, target[0], target[1], s, act_rng, greedy,
+                             prev=arrays["frame"][max(t - 1, 0)])
                 counts[name][dl][0] += int(ok)
                 counts[name][dl][1] += 1
         print(f"goal_reaching: {n + 1}/{args.starts} starts, {time.perf_counter() - started:.0f} s", file=sys.stderr)

@@ -42,6 +42,7 @@ class PolicyNetConfig:
     goal_channels: int = 12  # channels of the goal map
     trunk: int = 128  # channels after the fusion
     hidden: int = 256  # head
+    history: int = 0  # earlier frames stacked after the current one, channel-wise (0: none)
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -51,6 +52,10 @@ class PolicyNetConfig:
         return GRID if self.fusion == "tile" else 16
 
     @property
+    def frame_channels(self) -> int:
+        return 3 * (1 + self.history)
+
+    @property
     def goal_dim(self) -> int:
         return self.goal_channels * self.grid * self.grid
 
@@ -58,9 +63,9 @@ class PolicyNetConfig:
 class TileEncoder(nn.Module):
     """Frame → [B, out, 9, 9]: one feature vector per 7-px tile."""
 
-    def __init__(self, width: int, out: int, relu_out: bool):
+    def __init__(self, width: int, out: int, relu_out: bool, channels: int = 3):
         super().__init__()
-        self.patch = nn.Conv2d(3, width, TILE, stride=TILE)
+        self.patch = nn.Conv2d(channels, width, TILE, stride=TILE)
         self.mix = nn.Conv2d(width, out, 1)
         self.relu_out = relu_out
 
@@ -72,9 +77,9 @@ class TileEncoder(nn.Module):
 class StrideEncoder(nn.Module):
     """Frame → [B, out, 16, 16] with two 4×4 stride-2 convolutions."""
 
-    def __init__(self, width: int, out: int, relu_out: bool):
+    def __init__(self, width: int, out: int, relu_out: bool, channels: int = 3):
         super().__init__()
-        self.conv = nn.ModuleList([nn.Conv2d(3, width, 4, stride=2, padding=1), nn.Conv2d(width, out, 4, stride=2, padding=1)])
+        self.conv = nn.ModuleList([nn.Conv2d(channels, width, 4, stride=2, padding=1), nn.Conv2d(width, out, 4, stride=2, padding=1)])
         self.relu_out = relu_out
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -113,7 +118,7 @@ class Head(nn.Module):
 
 
 def to_input(frames_u8: torch.Tensor) -> torch.Tensor:
-    """uint8 [B, 64, 64, 3] (as recorded) → float [B, 3, 64, 64] in [0, 1]."""
+    """uint8 [B, 64, 64, C] (as recorded; C = 3 per stacked frame) → float [B, C, 64, 64] in [0, 1]."""
     return frames_u8.permute(0, 3, 1, 2).float() / 255.0
 
 
@@ -124,7 +129,7 @@ class PolicyNet(nn.Module):
             raise ValueError(f"unknown fusion {cfg.fusion!r}")
         self.cfg = cfg
         encoder = TileEncoder if cfg.fusion == "tile" else StrideEncoder
-        self.frame_encoder = encoder(cfg.width, cfg.width, relu_out=True)
+        self.frame_encoder = encoder(cfg.width, cfg.width, relu_out=True, channels=cfg.frame_channels)
         self.goal_encoder = encoder(cfg.width if cfg.fusion == "tile" else 32, cfg.goal_channels, relu_out=False)
         self.trunk = Trunk(cfg)
         self.head = Head(self.trunk.out_dim, cfg.hidden)
@@ -134,6 +139,7 @@ class PolicyNet(nn.Module):
         return self.goal_encoder(to_input(goal_u8)).flatten(1)
 
     def encode_frame(self, obs_u8: torch.Tensor) -> torch.Tensor:
+        """uint8 [B, 64, 64, frame_channels]: the current frame, then ``history`` earlier ones."""
         return self.frame_encoder(to_input(obs_u8))
 
     def act(self, features: torch.Tensor, goal: torch.Tensor) -> torch.Tensor:

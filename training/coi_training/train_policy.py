@@ -14,6 +14,7 @@ and ``policy_net.golden.safetensors`` (fixed inputs → outputs for the Rust par
 from __future__ import annotations
 
 import argparse
+from dataclasses import replace
 import json
 import os
 import sys
@@ -23,9 +24,7 @@ from pathlib import Path
 import numpy as np
 import torch
 import torch.nn.functional as F
-from safetensors.torch import save_file
-
-from safetensors.torch import load_file
+from safetensors.torch import load_file, save_file
 
 from .dagger import DaggerData
 from .data import PlayData, default_play_root, default_run, display_path
@@ -38,18 +37,18 @@ def to_tensors(obs, goal, action, has_goal, expert):
             torch.from_numpy(action.astype(np.int64)), torch.from_numpy(has_goal), torch.from_numpy(expert))
 
 
-def batch_tensors(data: PlayData, split: str, pairs, rows):
-    return to_tensors(*data.hindsight_batch(split, pairs, rows))
+def batch_tensors(data: PlayData, split: str, pairs, rows, history: int):
+    return to_tensors(*data.hindsight_batch(split, pairs, rows, history))
 
 
-def mixed_batch(data, pairs, rows, dagger, dagger_rows, rng):
+def mixed_batch(data, pairs, rows, dagger, dagger_rows, rng, history: int):
     """Play-data hindsight rows and DAgger rows in one batch."""
-    play = data.hindsight_batch("train", pairs, rows)
+    play = data.hindsight_batch("train", pairs, rows, history)
     if dagger is None or len(dagger_rows) == 0:
         return to_tensors(*play)
     # DAgger states keep their oracle goal: their labels follow five tasks' instructions, which
     # a policy without a goal cannot tell apart, so the unconditional policy learns from play.
-    labelled = dagger.batch(dagger_rows, rng, drop_goal=0.0)
+    labelled = dagger.batch(dagger_rows, rng, drop_goal=0.0, history=history)
     return to_tensors(*(np.concatenate([a, b]) for a, b in zip(play, labelled)))
 
 
@@ -69,7 +68,8 @@ def distill_loss(net: PolicyNet, teacher: PolicyNet, scale: float, obs, goal, ac
     where none is, so it acts in one pass what the teacher needs two for."""
     with torch.no_grad():
         emb = teacher.embed_goal(goal) * has_goal[:, None].float()
-        target = torch.where(has_goal[:, None], guided_logits(teacher, obs, emb, scale), teacher(obs, emb))
+        seen = obs[..., : teacher.cfg.frame_channels]  # a teacher without history sees the current frame
+        target = torch.where(has_goal[:, None], guided_logits(teacher, seen, emb, scale), teacher(seen, emb))
     logits = net(obs, net.embed_goal(goal) * has_goal[:, None].float())
     loss = F.kl_div(F.log_softmax(logits, 1), F.log_softmax(target, 1), log_target=True, reduction="batchmean")
     correct = (logits.argmax(1) == target.argmax(1)).float().mean()
@@ -93,6 +93,18 @@ def validate(net: PolicyNet, data: PlayData, batches: list) -> dict:
     return out
 
 
+def with_history(state: dict, history: int) -> dict:
+    """Weights of a network with fewer stacked frames, grown to ``history``: the new frames'
+    input weights start at zero, so the grown network acts exactly as the one it came from."""
+    w = state["frame_encoder.patch.weight"]
+    grow = 3 * (1 + history) - w.shape[1]
+    if grow < 0:
+        raise ValueError(f"--init sees {w.shape[1] // 3 - 1} earlier frames, more than --history {history}")
+    if grow:
+        state = {**state, "frame_encoder.patch.weight": torch.cat([w, w.new_zeros(w.shape[0], grow, *w.shape[2:])], 1)}
+    return state
+
+
 def round_to_half(net: PolicyNet) -> None:
     """Rounds the weights to float16 values (half the file size); everything after — the
     validation figures in the card and the golden vectors — uses the rounded network."""
@@ -108,7 +120,7 @@ def real_pairs(batches: list, count: int = 8):
     obs, goal, act = [], [], []
     for b_obs, b_goal, b_action, has_goal, expert in batches:
         for i in range(len(b_obs)):
-            if has_goal[i] and expert[i] and not torch.equal(b_obs[i, :49], b_goal[i, :49]):
+            if has_goal[i] and expert[i] and not torch.equal(b_obs[i, :49, :, :3], b_goal[i, :49]):
                 obs.append(b_obs[i])
                 goal.append(b_goal[i])
                 act.append(b_action[i])
@@ -125,8 +137,8 @@ def export(net: PolicyNet, out_dir: Path, meta: dict, real: tuple) -> None:
     (out_dir / "policy_net.json").write_text(json.dumps({"config": config, **meta}, indent=2) + "\n")
     # Golden vectors: seeded frames → φ embeddings and logits, checked by the Rust parity test.
     g = torch.Generator().manual_seed(1234)
-    obs = torch.randint(0, 256, (4, 64, 64, 3), generator=g, dtype=torch.uint8)
     goal = torch.randint(0, 256, (4, 64, 64, 3), generator=g, dtype=torch.uint8)
+    obs = torch.randint(0, 256, (4, 64, 64, net.cfg.frame_channels), generator=g, dtype=torch.uint8)
     net.eval()
     with torch.no_grad():
         emb = net.embed_goal(goal)
@@ -200,6 +212,8 @@ def main() -> None:
     ap.add_argument("--goal-channels", type=int, default=PolicyNetConfig.goal_channels)
     ap.add_argument("--trunk", type=int, default=PolicyNetConfig.trunk)
     ap.add_argument("--hidden", type=int, default=PolicyNetConfig.hidden)
+    ap.add_argument("--history", type=int, default=PolicyNetConfig.history, choices=(0, 1),
+                    help="earlier frames the policy also sees (0 or 1)")
     ap.add_argument("--init", help="start from these weights (a policy_net.safetensors), not from scratch")
     ap.add_argument("--dagger", nargs="*", default=[], help="`coi dagger` round folders to aggregate")
     ap.add_argument("--freeze-goal-encoder", action="store_true",
@@ -218,12 +232,15 @@ def main() -> None:
     out.mkdir(parents=True, exist_ok=True)
     data = PlayData(args.data)
     cfg = PolicyNetConfig(fusion=args.fusion, width=args.width, goal_channels=args.goal_channels, trunk=args.trunk,
-                          hidden=args.hidden)
+                          hidden=args.hidden, history=args.history)
     if cfg.goal_dim > 1024:
         ap.error(f"a goal map of {cfg.goal_dim} floats does not fit the Goal payload (1024)")
     net = PolicyNet(cfg)
+    init_cfg = cfg
     if args.init:
-        net.load_state_dict({k: v.float() for k, v in load_file(args.init).items()})
+        init = {k: v.float() for k, v in load_file(args.init).items()}
+        init_cfg = replace(cfg, history=init["frame_encoder.patch.weight"].shape[1] // 3 - 1)
+        net.load_state_dict(with_history(init, cfg.history))
     dagger = DaggerData(args.dagger) if args.dagger else None
     n_dagger = int(round(args.batch * args.dagger_share)) if dagger is not None else 0
     if dagger is not None:
@@ -233,8 +250,8 @@ def main() -> None:
     if args.distill_guidance is not None:
         if not args.init:
             ap.error("--distill-guidance needs --init (the teacher)")
-        teacher = PolicyNet(cfg)
-        teacher.load_state_dict(net.state_dict())
+        teacher = PolicyNet(init_cfg)
+        teacher.load_state_dict(init)
         teacher.eval().requires_grad_(False)
     if args.freeze_goal_encoder:
         net.goal_encoder.requires_grad_(False)
@@ -252,7 +269,8 @@ def main() -> None:
     hs = dict(gap_min=args.gap_min, gap_max=args.gap_max, drop_goal=args.drop_goal, seed=args.seed)
     val_pairs = data.hindsight("validation", **{**hs, "drop_goal": 0.0}, epoch=0)
     vrng = np.random.default_rng(7)
-    val_batches = [batch_tensors(data, "validation", val_pairs, vrng.integers(0, len(val_pairs["step"]), 256))
+    val_batches = [batch_tensors(data, "validation", val_pairs, vrng.integers(0, len(val_pairs["step"]), 256),
+                                 cfg.history)
                    for _ in range(8)]
     if not args.export_only:  # an export leaves the training curve alone
         log, writer = open_log(out / "log.csv", ["step", "epoch", "loss", "acc", "samples_per_s", "val_loss_goal",
@@ -266,7 +284,7 @@ def main() -> None:
             t0 = time.perf_counter()
             drng = np.random.default_rng([args.seed, 99, step])
             dagger_rows = drng.integers(0, len(dagger), n_dagger) if dagger is not None else np.zeros(0, np.int64)
-            batch = mixed_batch(data, pairs, order[pos : pos + n_play], dagger, dagger_rows, drng)
+            batch = mixed_batch(data, pairs, order[pos : pos + n_play], dagger, dagger_rows, drng, cfg.history)
             pos += n_play
             loss, acc = loss_on(net, *batch) if teacher is None else distill_loss(net, teacher, args.distill_guidance,
                                                                                    *batch)
@@ -308,7 +326,7 @@ def main() -> None:
     # What a goal embedding looks like, for the `noise` baseline's random goals.
     final_stats = {"goal_embedding_std": float(goals.std()), "goal_embedding_mean_norm": float(goals.norm(dim=1).mean())}
     meta = {"command": (f"--fusion {cfg.fusion} --width {cfg.width} --goal-channels {cfg.goal_channels} --trunk {cfg.trunk} "
-                        f"--hidden {cfg.hidden} --steps {step} --batch {args.batch} --lr {args.lr} "
+                        f"--hidden {cfg.hidden} --history {cfg.history} --steps {step} --batch {args.batch} --lr {args.lr} "
                         f"--gap-min {args.gap_min} --gap-max {args.gap_max} --drop-goal {args.drop_goal} --seed {args.seed}"), "steps": step, "batch": args.batch, "lr": args.lr, "threads": args.threads, "train_wall_s": round(wall, 1),
             "hindsight": hs, "validation": final, **final_stats, "data": display_path(args.data),
             "frames_train": int(sum(e.steps for e in data.episodes("train")))}
