@@ -42,14 +42,14 @@ def batch_tensors(data: PlayData, split: str, pairs, rows, history: int):
 
 
 def mixed_batch(data, pairs, rows, dagger, dagger_rows, rng, history: int):
-    """Play-data hindsight rows and DAgger rows in one batch."""
+    """Play-data hindsight rows, then DAgger rows, in one batch; and how many rows are play's."""
     play = data.hindsight_batch("train", pairs, rows, history)
     if dagger is None or len(dagger_rows) == 0:
-        return to_tensors(*play)
+        return to_tensors(*play), len(play[0])
     # DAgger states keep their oracle goal: their labels follow five tasks' instructions, which
     # a policy without a goal cannot tell apart, so the unconditional policy learns from play.
     labelled = dagger.batch(dagger_rows, rng, drop_goal=0.0, history=history)
-    return to_tensors(*(np.concatenate([a, b]) for a, b in zip(play, labelled)))
+    return to_tensors(*(np.concatenate([a, b]) for a, b in zip(play, labelled))), len(play[0])
 
 
 def loss_on(net: PolicyNet, obs, goal, action, has_goal, expert):
@@ -74,6 +74,20 @@ def distill_loss(net: PolicyNet, teacher: PolicyNet, scale: float, obs, goal, ac
     loss = F.kl_div(F.log_softmax(logits, 1), F.log_softmax(target, 1), log_target=True, reduction="batchmean")
     correct = (logits.argmax(1) == target.argmax(1)).float().mean()
     return loss, correct
+
+
+def batch_loss(net: PolicyNet, teacher: PolicyNet | None, scale: float, dagger_labels: bool, batch, n_play: int):
+    """The loss of one batch: cross-entropy on the labels; with a teacher, distillation — on
+    every row, or, with ``dagger_labels``, on the play rows while the DAgger rows learn the
+    expert's labels (weighted by their share of the batch)."""
+    if teacher is None:
+        return loss_on(net, *batch)
+    if not dagger_labels or n_play == len(batch[0]):
+        return distill_loss(net, teacher, scale, *batch)
+    play, labelled = (tuple(t[:n_play] for t in batch), tuple(t[n_play:] for t in batch))
+    share = len(labelled[0]) / len(batch[0])
+    (l_play, a_play), (l_dagger, a_dagger) = distill_loss(net, teacher, scale, *play), loss_on(net, *labelled)
+    return (1 - share) * l_play + share * l_dagger, (1 - share) * a_play + share * a_dagger
 
 
 @torch.no_grad()
@@ -187,8 +201,8 @@ def provenance_lines(meta: dict) -> str:
     d = meta.get("dagger")
     if not d:
         return lines
-    use = ("as inputs only (the targets are the teacher's logits)" if "distilled_guidance" in meta else
-           "labelled with the scripted expert's action, paired with the oracle goal the policy acted on")
+    use = ("as inputs only (the targets are the teacher's logits)" if "distilled_guidance" in meta and not d.get("labels")
+           else "labelled with the scripted expert's action, paired with the oracle goal the policy acted on")
     return lines + (f"- **DAgger states**: started from `{d['init']}`; {d['share']:.0%} of every batch from {d['samples']:,} "
                     f"states of {d['episodes']} `coi dagger` rollouts ({', '.join(f'`{r}`' for r in d['rounds'])}), "
                     f"φ {d.get('goal_encoder', 'trained')}, {use}.\n")
@@ -220,6 +234,8 @@ def main() -> None:
                     help="keep φ as initialised, so every goal producer trained on it stays valid")
     ap.add_argument("--distill-guidance", type=float, metavar="SCALE",
                     help="distil the --init network's guided policy at SCALE into the plain one (labels unused)")
+    ap.add_argument("--dagger-labels", action="store_true",
+                    help="with --distill-guidance: the DAgger states learn the expert's labels, not the teacher's logits")
     ap.add_argument("--dagger-share", type=float, default=0.5, help="share of every batch from the DAgger states")
     ap.add_argument("--checkpoint-every", type=int, default=250)
     ap.add_argument("--validate-every", type=int, default=500)
@@ -284,10 +300,10 @@ def main() -> None:
             t0 = time.perf_counter()
             drng = np.random.default_rng([args.seed, 99, step])
             dagger_rows = drng.integers(0, len(dagger), n_dagger) if dagger is not None else np.zeros(0, np.int64)
-            batch = mixed_batch(data, pairs, order[pos : pos + n_play], dagger, dagger_rows, drng, cfg.history)
+            batch, rows_play = mixed_batch(data, pairs, order[pos : pos + n_play], dagger, dagger_rows, drng,
+                                           cfg.history)
             pos += n_play
-            loss, acc = loss_on(net, *batch) if teacher is None else distill_loss(net, teacher, args.distill_guidance,
-                                                                                   *batch)
+            loss, acc = batch_loss(net, teacher, args.distill_guidance, args.dagger_labels, batch, rows_play)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -339,11 +355,13 @@ def main() -> None:
         meta["command"] += f" --distill-guidance {args.distill_guidance}"
         meta["distilled_guidance"] = args.distill_guidance
     if dagger is not None:
+        meta["command"] += " --dagger-labels" if args.dagger_labels else ""
         meta["command"] += f" --dagger-share {args.dagger_share} --dagger " + " ".join(display_path(r) for r in args.dagger)
         meta["dagger"] = {"init": display_path(args.init) if args.init else "scratch", "share": args.dagger_share,
                           "samples": len(dagger), "episodes": dagger.episodes,
                           "rounds": [display_path(r) for r in args.dagger],
-                          "goal_encoder": "frozen" if args.freeze_goal_encoder else "trained"}
+                          "goal_encoder": "frozen" if args.freeze_goal_encoder else "trained",
+                          "labels": args.dagger_labels or teacher is None}
     export(net, Path(args.export), meta, real_pairs(val_batches))
     print(f"train_policy: exported to {args.export}: {json.dumps(final)}", file=sys.stderr)
 
