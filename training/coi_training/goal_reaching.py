@@ -85,6 +85,38 @@ def rollout(net, bridge, obs, goal_emb, budget, target_pos, target_inv, scale, r
     return False
 
 
+def goal_kind(arrays, t: int, dl: int) -> tuple[bool, bool]:
+    """(the non-vital inventory differs at t+Δ, the player's position at t+Δ lies inside the
+    current frame's 9×7 view: at most 4 tiles across and 3 up or down)."""
+    inv = arrays["inventory"]
+    dx, dy = (np.asarray(arrays["player_pos"][t + dl], np.int64) - np.asarray(arrays["player_pos"][t], np.int64))
+    return (not np.array_equal(inv[t][VITALS:], inv[t + dl][VITALS:]), bool(abs(dx) <= 4 and abs(dy) <= 3))
+
+
+def breakdown(kinds, deltas) -> dict:
+    """Success rate and count per Δ and kind of goal."""
+    out = {}
+    for dl in deltas:
+        rows = [k for k in kinds if k[0] == dl]
+        per = {}
+        for label, pick in (("inventory changes", lambda k: k[1]), ("inventory same", lambda k: not k[1]),
+                            ("goal in view", lambda k: k[2]), ("goal out of view", lambda k: not k[2])):
+            hits = [k[3] for k in rows if pick(k)]
+            per[label] = {"n": len(hits), "reached": float(np.mean(hits)) if hits else float("nan")}
+        out[str(dl)] = per
+    return out
+
+
+def breakdown_lines(table: dict) -> list[str]:
+    if not table:
+        return []
+    labels = list(next(iter(table.values())))
+    lines = ["main curve by kind of goal (reached, n):", "Δ    " + " | ".join(f"{lab:>20}" for lab in labels)]
+    for dl, per in table.items():
+        lines.append(f"{dl:<4} " + " | ".join(f"{per[lab]['reached']:>13.2f} ({per[lab]['n']:>3})" for lab in labels))
+    return lines
+
+
 def wilson95(hits, n):
     """95% Wilson score interval of a success rate (well-behaved near 0 and 1)."""
     if n == 0:
@@ -141,6 +173,9 @@ def main() -> None:
     ap.add_argument("--scales", default="1,3,6", help="guidance scales (the first is also the main curve)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--greedy", action="store_true", help="also the most likely action at each scale")
+    ap.add_argument("--breakdown", action="store_true",
+                    help="also the main curve's success by kind of goal: the non-vital inventory changes or not, "
+                         "the goal position in the current view or not")
     ap.add_argument("--out", default="runs/goal_reaching")
     ap.add_argument("--replot", metavar="JSON", help="only redraw the chart of an earlier run's JSON")
     args = ap.parse_args()
@@ -163,6 +198,7 @@ def main() -> None:
         counts |= {f"greedy {s:g}": {d: [0, 0] for d in deltas} for s in scales}
     counts["no goal"] = {d: [0, 0] for d in deltas}
     dropped = 0
+    kinds = []  # (Δ, inventory changes, goal position in view, reached) of the main curve
     for n in range(args.starts):
         e = episodes[rng.integers(len(episodes))]
         t = int(rng.integers(0, e.steps - max(deltas) - 1))
@@ -184,6 +220,8 @@ def main() -> None:
                              prev=arrays["frame"][max(t - 1, 0)])
                 counts[name][dl][0] += int(ok)
                 counts[name][dl][1] += 1
+                if name == runs[0][0]:
+                    kinds.append((dl, *goal_kind(arrays, t, dl), ok))
         print(f"goal_reaching: {n + 1}/{args.starts} starts, {time.perf_counter() - started:.0f} s", file=sys.stderr)
     curves = {name: {str(d): (c[0] / c[1] if c[1] else float("nan")) for d, c in per.items()} for name, per in counts.items()}
     ci95 = {name: {str(d): wilson95(*c) for d, c in per.items()} for name, per in counts.items()}
@@ -192,6 +230,8 @@ def main() -> None:
               "starts": args.starts, "dropped_replays": dropped,
               "trials_per_point": {str(d): counts["no goal"][d][1] for d in deltas},
               "wall_s": round(time.perf_counter() - started, 1), "split": args.split}
+    if args.breakdown:
+        result["breakdown"] = breakdown(kinds, deltas)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "goal_reaching.json").write_text(json.dumps(result, indent=2) + "\n")
@@ -199,6 +239,8 @@ def main() -> None:
     print("Δ      " + " ".join(f"{d:>5}" for d in deltas))
     for name, c in curves.items():
         print(f"{name:<14}" + " ".join(f"{c[str(d)]:5.2f}" for d in deltas) + f"   mean {means[name]:.3f}")
+    for line in breakdown_lines(result.get("breakdown", {})):
+        print(line)
     print(f"goal_reaching: {dropped} replays dropped; results in {out}")
 
 
