@@ -120,13 +120,25 @@ for i in range(len(z["goal_step"])):
     assert np.array_equal(d.oracle[d.goal_index[i]], want), i
     assert int(d.labels[i]) == int(z["expert_action"][i]), i
     ok += 1
-print(json.dumps({"samples": len(d), "checked": ok, "no_goal": int((d.goal_index < 0).sum())}))
+# A policy with history sees each state's frame, then the frame one step earlier.
+labelled = z["expert_action"] >= 0
+row = np.cumsum(labelled) - 1
+obs = d.batch(row[labelled], np.random.default_rng(0), 0.0, history=1)[0]
+for j, t in enumerate(np.flatnonzero(labelled)):
+    assert np.array_equal(obs[j, ..., :3], z["frame"][t]), t
+    assert np.array_equal(obs[j, ..., 3:], z["frame"][max(t - 1, 0)]), t
+print(json.dumps({"samples": len(d), "checked": ok, "no_goal": int((d.goal_index < 0).sum()),
+                  "history_checked": int(labelled.sum())}))
 "#,
         &[&runs],
     );
     assert_eq!(checked["samples"], (n - 1) as u64, "{checked}");
     assert!(
         checked["checked"].as_u64().expect("checked") > 20,
+        "{checked}"
+    );
+    assert!(
+        checked["history_checked"].as_u64().expect("history") > 20,
         "{checked}"
     );
 }
