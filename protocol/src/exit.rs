@@ -8,6 +8,10 @@ use std::process::ExitCode;
 /// sysexits' `EX_CONFIG`.
 pub const EXIT_SETUP: u8 = 78;
 
+/// Exit status of `coi run` ended by Ctrl-C or SIGTERM, after writing its partial results:
+/// 128 + SIGINT, as a shell reports a command that Ctrl-C stopped.
+pub const EXIT_INTERRUPTED: u8 = 130;
+
 /// iceoryx2 logs errors only, unless its `IOX2_LOG_LEVEL` says otherwise.
 pub fn init_logging() {
     iceoryx2::prelude::set_log_level_from_env_or(iceoryx2::prelude::LogLevel::Error);

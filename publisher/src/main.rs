@@ -546,6 +546,10 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                     report.leftover_files
                 );
             }
+            if report.interrupted {
+                eprintln!("coi: run interrupted: partial results written");
+                return Ok(ExitCode::from(coi_protocol::exit::EXIT_INTERRUPTED));
+            }
             if let Some(failure) = report.failure {
                 eprintln!("coi: run failed: {failure}");
                 return Ok(ExitCode::FAILURE);

@@ -82,6 +82,8 @@ pub struct RunReport {
     pub restarts: Vec<(String, u32)>,
     /// Why the run failed, if it did.
     pub failure: Option<String>,
+    /// A termination request (Ctrl-C, SIGTERM) ended the run early; its results are partial.
+    pub interrupted: bool,
     /// Inputs the processes refused (e.g. invalid instructions), in order, each once.
     pub refusals: Vec<String>,
     /// Dead iceoryx2 nodes (SIGKILLed processes) whose resources the supervisor removed.
@@ -233,6 +235,7 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunReport> {
         episodes,
         restarts,
         failure,
+        interrupted: INTERRUPTED.load(Ordering::Relaxed),
         leftover_files: deployment.leftover_files(),
         refusals,
         dead_nodes_reaped,

@@ -1,7 +1,11 @@
 //! Failure behaviour with the real processes: SIGKILL each of them mid-episode.
 
 use coi_recording::Episode;
-use coi_tests::{deployment, expert_task, pipeline_lock, run_task};
+use std::path::{Path, PathBuf};
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use coi_tests::{bin_dir, deployment, expert_task, pipeline_lock, run_task};
 
 fn faults(process: &str, steps: &[u64]) -> String {
     steps
@@ -154,4 +158,63 @@ fn killing_the_env_bridge_leaves_a_readable_recording() {
         killed.frame.index_axis(ndarray::Axis(0), 0),
         rerun.frame.index_axis(ndarray::Axis(0), 0)
     );
+}
+
+/// The first recorded chunk under a `coi run --out` folder, once there is one.
+fn first_chunk(out: &Path) -> Option<PathBuf> {
+    let run = std::fs::read_dir(out).ok()?.next()?.ok()?.path();
+    let episode = std::fs::read_dir(run.join("episodes"))
+        .ok()?
+        .next()?
+        .ok()?
+        .path();
+    Some(episode.join("chunk-000000.npz")).filter(|c| c.exists())
+}
+
+#[test]
+fn ctrl_c_ends_a_run_as_interrupted_with_exit_status_130_and_its_partial_results() {
+    let _lock = pipeline_lock();
+    let dir = tempfile::tempdir().expect("tempdir");
+    let task = dir.path().join("task.toml");
+    std::fs::write(&task, expert_task("interrupt", 11, 1_000_000, "")).expect("task file");
+    let out = dir.path().join("runs");
+    let coi = Command::new(bin_dir().join("coi"))
+        .args([
+            "run",
+            "--quiet",
+            "--deployment",
+            &deployment("interrupt"),
+            "--out",
+        ])
+        .arg(&out)
+        .arg(&task)
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("starting coi");
+    // Interrupt only once the episode is truly under way: its first chunk is on disk.
+    let started = Instant::now();
+    while first_chunk(&out).is_none() {
+        assert!(
+            started.elapsed() < Duration::from_secs(180),
+            "no chunk recorded"
+        );
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    // SAFETY: kill(2) on the child we started and have not yet waited for.
+    assert_eq!(unsafe { libc::kill(coi.id() as i32, libc::SIGINT) }, 0);
+    let output = coi.wait_with_output().expect("waiting for coi");
+    let stderr = String::from_utf8_lossy(&output.stderr);
+    assert_eq!(output.status.code(), Some(130), "{stderr}");
+    assert!(stderr.contains("interrupted"), "{stderr}");
+    let run = std::fs::read_dir(&out)
+        .expect("runs")
+        .next()
+        .expect("a run folder")
+        .expect("entry")
+        .path();
+    let summary: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(run.join("summary.json")).expect("summary.json"))
+            .expect("summary");
+    let steps = summary["episodes"][0]["steps"].as_u64().expect("steps");
+    assert!(steps > 0 && steps < 1_000_000, "{summary}");
 }
