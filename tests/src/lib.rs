@@ -79,7 +79,17 @@ pub fn run_task(dir: &Path, toml: &str, deployment: &str) -> Run {
         .arg(&task)
         .output()
         .expect("starting coi");
-    let run_dir = std::fs::read_dir(&out)
+    let (run_dir, summary) = run_folder(&out);
+    Run {
+        output,
+        run_dir,
+        summary,
+    }
+}
+
+/// The run folder under a `coi run --out` folder and its `summary.json`, as far as they exist.
+pub fn run_folder(out: &Path) -> (Option<PathBuf>, Option<serde_json::Value>) {
+    let run_dir = std::fs::read_dir(out)
         .ok()
         .and_then(|mut entries| entries.next())
         .and_then(Result::ok)
@@ -88,11 +98,7 @@ pub fn run_task(dir: &Path, toml: &str, deployment: &str) -> Run {
         .as_ref()
         .and_then(|d| std::fs::read(d.join("summary.json")).ok())
         .and_then(|b| serde_json::from_slice(&b).ok());
-    Run {
-        output,
-        run_dir,
-        summary,
-    }
+    (run_dir, summary)
 }
 
 /// A task file with evaluation rules, the expert, the delay imaginator and `extra` appended.

@@ -5,7 +5,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use coi_tests::{bin_dir, deployment, expert_task, pipeline_lock, run_task};
+use coi_tests::{bin_dir, deployment, expert_task, pipeline_lock, run_folder, run_task};
 
 fn faults(process: &str, steps: &[u64]) -> String {
     steps
@@ -206,15 +206,7 @@ fn ctrl_c_ends_a_run_as_interrupted_with_exit_status_130_and_its_partial_results
     let stderr = String::from_utf8_lossy(&output.stderr);
     assert_eq!(output.status.code(), Some(130), "{stderr}");
     assert!(stderr.contains("interrupted"), "{stderr}");
-    let run = std::fs::read_dir(&out)
-        .expect("runs")
-        .next()
-        .expect("a run folder")
-        .expect("entry")
-        .path();
-    let summary: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(run.join("summary.json")).expect("summary.json"))
-            .expect("summary");
+    let summary = run_folder(&out).1.expect("summary.json");
     let steps = summary["episodes"][0]["steps"].as_u64().expect("steps");
     assert!(steps > 0 && steps < 1_000_000, "{summary}");
 }

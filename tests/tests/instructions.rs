@@ -6,7 +6,7 @@ use std::time::{Duration, Instant};
 
 use coi_protocol::payload::{INSTRUCTION_MAX_BYTES, Instruction};
 use coi_protocol::{Deployment, Role};
-use coi_tests::{bin_dir, deployment, expert_task, pipeline_lock, run_task};
+use coi_tests::{bin_dir, deployment, expert_task, pipeline_lock, run_folder, run_task};
 
 fn task_with_instruction(text: &str) -> String {
     format!(
@@ -117,15 +117,9 @@ fn invalid_instructions_from_a_peer_are_refused_and_the_run_goes_on() {
         "the run failed after invalid instructions"
     );
     assert!(started.elapsed() < Duration::from_secs(30));
-    let run_dir = std::fs::read_dir(dir.path().join("runs"))
-        .expect("runs")
-        .next()
-        .expect("one run")
-        .expect("entry")
-        .path();
-    let summary: serde_json::Value =
-        serde_json::from_slice(&std::fs::read(run_dir.join("summary.json")).expect("summary"))
-            .expect("json");
+    let summary = run_folder(&dir.path().join("runs"))
+        .1
+        .expect("summary.json");
     let ep = &summary["episodes"][0];
     assert_eq!(
         ep["restarts"],
