@@ -93,5 +93,7 @@ class DaggerData:
         has_goal = (gi >= 0) & (rng.random(len(rows)) >= drop_goal)
         goal = self.oracle[np.where(has_goal, gi, 0)]
         goal[~has_goal] = 0
-        obs = [self.frames[self.state[rows]]] + ([self.frames[self.prev[rows]]] if history else [])
-        return np.concatenate(obs, axis=-1), goal, self.labels[rows], has_goal, np.ones(len(rows), dtype=bool)
+        obs = self.frames[self.state[rows]]
+        if history:
+            obs = np.concatenate([obs, self.frames[self.prev[rows]]], axis=-1)
+        return obs, goal, self.labels[rows], has_goal, np.ones(len(rows), dtype=bool)

@@ -278,8 +278,11 @@ class PlayData:
         goal_frames[~has_goal] = 0
         action = np.asarray(cache.actions[obs_rows])
         expert = (np.asarray(cache.perturbed[obs_rows]) == 0) & (action >= 0)
-        obs = [cache.frames[cache.rows(ep, np.maximum(step - j, 0))] for j in range(history + 1)]
-        return np.concatenate(obs, axis=-1), goal_frames, action, has_goal, expert
+        obs = cache.frames[obs_rows]
+        if history:
+            earlier = [cache.frames[cache.rows(ep, np.maximum(step - j, 0))] for j in range(1, history + 1)]
+            obs = np.concatenate([obs, *earlier], axis=-1)
+        return obs, goal_frames, action, has_goal, expert
 
     def triplet_batch(self, split: str, triplets: dict[str, np.ndarray], rows: np.ndarray, rng: np.random.Generator):
         """(obs, sub-goal, instruction texts, k) for the given triplet rows; a random train phrasing each."""

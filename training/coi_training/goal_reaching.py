@@ -26,6 +26,7 @@ import torch
 from .data import PlayData, default_play_root, load_episode_arrays
 from .goals import load_policy_net
 from .policy_net import guided_logits
+from .tiles import GRID, WORLD_ROWS
 
 VITALS = 4  # health, food, drink, energy come first in Crafter's inventory order
 
@@ -87,10 +88,11 @@ def rollout(net, bridge, obs, goal_emb, budget, target_pos, target_inv, scale, r
 
 def goal_kind(arrays, t: int, dl: int) -> tuple[bool, bool]:
     """(the non-vital inventory differs at t+Δ, the player's position at t+Δ lies inside the
-    current frame's 9×7 view: at most 4 tiles across and 3 up or down)."""
+    current frame's 9×7 world view, centred on the player)."""
     inv = arrays["inventory"]
     dx, dy = (np.asarray(arrays["player_pos"][t + dl], np.int64) - np.asarray(arrays["player_pos"][t], np.int64))
-    return (not np.array_equal(inv[t][VITALS:], inv[t + dl][VITALS:]), bool(abs(dx) <= 4 and abs(dy) <= 3))
+    in_view = abs(dx) <= GRID // 2 and abs(dy) <= WORLD_ROWS // 2
+    return (not np.array_equal(inv[t][VITALS:], inv[t + dl][VITALS:]), bool(in_view))
 
 
 def breakdown(kinds, deltas) -> dict:

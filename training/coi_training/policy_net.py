@@ -30,9 +30,9 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from .tiles import GRID, TILE  # 63 px = 9 tiles of 7 px; row and column 63 are black
+
 NUM_ACTIONS = 17
-TILE = 7
-GRID = 9  # 63 px = 9 tiles of 7 px; row and column 63 are black
 
 
 @dataclass(frozen=True)
