@@ -6,4 +6,17 @@ cd "$(dirname "$0")"
 ./setup.sh --no-run
 cargo fmt --all -- --check
 cargo clippy --all-targets --quiet -- -D warnings
+# Every deployment the tests open must be gone afterwards: nothing new in /dev/shm, in
+# iceoryx2's root folder or in coi's registry of deployment owners.
+shared_files() {
+  find /dev/shm /tmp/iceoryx2 -name 'coi_*' 2>/dev/null | sort
+  find /tmp/iceoryx2/coi-deployments -type f 2>/dev/null | sort
+}
+before=$(shared_files)
 cargo test --workspace --release
+left=$(comm -13 <(echo "$before") <(shared_files))
+if [ -n "$left" ]; then
+  echo "test.sh: the test suite left $(echo "$left" | wc -l) shared-memory files behind, e.g.:" >&2
+  echo "$left" | head -5 >&2
+  exit 1
+fi

@@ -127,6 +127,11 @@ impl BridgePorts {
             _node: node,
         })
     }
+
+    /// The heartbeat, for reports before [`run`] starts (a slow start).
+    pub fn heartbeat(&self) -> &Heartbeat {
+        &self.heartbeat
+    }
 }
 
 struct Loop<'a> {

@@ -77,13 +77,29 @@ fn run() -> anyhow::Result<()> {
         labels: args.labels,
     };
     let python = PythonEnv::locate().map_err(|detail| CrafterError::Missing { detail })?;
-    let crafter = Crafter::open(&python, &config.rules).context("starting Crafter")?;
     if let Some(steps) = args.bench_steps {
+        let crafter = Crafter::open(&python, &config.rules).context("starting Crafter")?;
         return bench_steps(&crafter, config.seed, steps);
     }
     let deployment = Deployment::from_env().context("opening the deployment")?;
     let ports = BridgePorts::open(&deployment, config.oracle.is_some())
         .context("opening the bridge's ports")?;
+    // A cold start (interpreter, crafter, numba) takes seconds: the imports run beside this
+    // thread, which keeps saying "starting". The interpreter is this thread's (Python's main
+    // thread), initialised first.
+    let started = std::time::Instant::now();
+    pyo3::Python::initialize();
+    let crafter = ports
+        .heartbeat()
+        .while_starting("importing Crafter", || {
+            Crafter::open(&python, &config.rules)
+        })
+        .context("reporting the start")?
+        .context("starting Crafter")?;
+    eprintln!(
+        "env-bridge: Crafter started in {} ms",
+        started.elapsed().as_millis()
+    );
     let summary = coi_env_bridge::run(&ports, &crafter, &config).context("running episodes")?;
     eprintln!(
         "env-bridge: {} episodes, {} frames, {} missed actions, {} missed ticks{}",

@@ -115,6 +115,10 @@ fn run() -> anyhow::Result<()> {
     let args = Args::parse();
     let deployment = Deployment::from_env().context("opening the deployment")?;
     let ports = ImaginatorPorts::open(&deployment).context("opening the imaginator's ports")?;
+    ports
+        .heartbeat()
+        .starting("loading the goal producer")
+        .context("reporting the start")?;
     let w = &args.weights_dir;
     let policy_net = w.join("policy_net.safetensors");
     let mut producer: Box<dyn Producer> = match args.producer {

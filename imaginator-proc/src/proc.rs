@@ -48,6 +48,11 @@ impl ImaginatorPorts {
         })
     }
 
+    /// The heartbeat, for reports before the loop starts (loading a model).
+    pub fn heartbeat(&self) -> &Heartbeat {
+        &self.heartbeat
+    }
+
     /// One more receiver on the imaginator's node, for a producer that reads a service of
     /// its own (the oracle's look-ahead frames).
     pub fn extra_receiver<T: coi_protocol::Topic>(

@@ -66,6 +66,12 @@ fn main() -> ExitCode {
 
 fn run() -> anyhow::Result<()> {
     let args = Args::parse();
+    let deployment = Deployment::from_env().context("opening the deployment")?;
+    let ports = PolicyPorts::open(&deployment).context("opening the policy's ports")?;
+    ports
+        .heartbeat()
+        .starting("loading the policy")
+        .context("reporting the start")?;
     let mut policy: Box<dyn Policy> = match args.policy {
         Kind::Expert => Box::new(Expert::new(ExpertConfig {
             survival: args.survival,
@@ -83,8 +89,6 @@ fn run() -> anyhow::Result<()> {
     if args.perturb > 0.0 {
         policy = Box::new(Perturbed::new(policy, args.perturb, args.seed));
     }
-    let deployment = Deployment::from_env().context("opening the deployment")?;
-    let ports = PolicyPorts::open(&deployment).context("opening the policy's ports")?;
     let config = PolicyConfig {
         sync_every: args.sync_every,
         sync_timeout: Duration::from_millis(args.sync_timeout_ms),

@@ -16,6 +16,9 @@ use coi_protocol::{
 use crate::policy::{Observation, Policy, PolicyError};
 
 const WORLD_HISTORY: usize = 8;
+/// Longest wait of a (re)started policy for the goal in force: more than the imaginator's
+/// heartbeat period, on whose tick it connects newcomers even when no frame comes.
+const GOAL_HISTORY_WAIT: Duration = Duration::from_millis(300);
 
 /// The policy process's ports.
 #[derive(Debug)]
@@ -42,6 +45,11 @@ impl PolicyPorts {
             heartbeat: Heartbeat::new(deployment.sender(&node)?, ProcessKind::Policy),
             _node: node,
         })
+    }
+
+    /// The heartbeat, for reports before the loop starts (loading a model).
+    pub fn heartbeat(&self) -> &Heartbeat {
+        &self.heartbeat
     }
 }
 
@@ -161,6 +169,7 @@ pub fn run(
         counters: Counters::default(),
     };
     st.heartbeat(ProcessState::Running, "")?;
+    st.await_goal_in_force(&waitset)?;
     loop {
         let result = waitset
             .wait_and_process_once(|_| CallbackProgression::Continue)
@@ -186,6 +195,35 @@ pub fn run(
 }
 
 impl State<'_> {
+    /// Before the first action: a restarted policy takes the goal in force. The goal service
+    /// keeps the newest goal (history 1); a live imaginator hands it over, and notifies, as soon
+    /// as it sees the new subscriber (on its next frame or tick). Bounded by
+    /// [`GOAL_HISTORY_WAIT`] for an imaginator busy imagining; without a goal publisher (a
+    /// first start, a dead imaginator) there is nothing to wait for.
+    fn await_goal_in_force(&mut self, waitset: &WaitSet<ipc::Service>) -> Result<(), ProcError> {
+        if self.ports.goals.publishers() == 0 {
+            return Ok(());
+        }
+        let deadline = Instant::now() + GOAL_HISTORY_WAIT;
+        while let Some(left) = deadline.checked_duration_since(Instant::now()) {
+            self.ports.goals.drain_events()?;
+            if let Some(goal) = self.ports.goals.latest()? {
+                self.goal.receive(goal);
+                return Ok(());
+            }
+            let result = waitset
+                .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, left)
+                .map_err(|e| ProcError::WaitSet(format!("{e:?}")))?;
+            if matches!(
+                result,
+                WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
+            ) {
+                return Ok(());
+            }
+        }
+        Ok(())
+    }
+
     fn receive_side_inputs(&mut self) -> Result<(), ProcError> {
         self.ports.goals.drain_events()?;
         if let Some(goal) = self.ports.goals.latest()? {

@@ -30,6 +30,14 @@ pub enum DeploymentError {
     /// A port could not be opened.
     #[error(transparent)]
     Port(#[from] PortError),
+    /// The registry of deployment owners could not be written.
+    #[error("registering the deployment in {path}: {detail}")]
+    Registry {
+        /// The registry folder.
+        path: PathBuf,
+        /// The I/O error.
+        detail: String,
+    },
 }
 
 /// The role a node plays, which names the node.
@@ -85,7 +93,7 @@ impl Deployment {
         Self::new(&name)
     }
 
-    fn prefix_of(name: &str) -> String {
+    pub(crate) fn prefix_of(name: &str) -> String {
         format!("coi_{name}_")
     }
 
@@ -127,7 +135,7 @@ impl Deployment {
             .notifier_builder()
             .create()
             .map_err(|e| PortError::new("create notifier", T::SERVICE, e))?;
-        Ok(Sender::new(publisher, notifier))
+        Ok(Sender::new(publisher, notifier, pubsub))
     }
 
     /// Opens (or creates) `T`'s service and a receiver that buffers up to `buffer` samples
@@ -149,7 +157,7 @@ impl Deployment {
             .listener_builder()
             .create()
             .map_err(|e| PortError::new("create listener", T::SERVICE, e))?;
-        Ok(Receiver::new(subscriber, listener))
+        Ok(Receiver::new(subscriber, listener, pubsub))
     }
 
     /// Counts this deployment's nodes as (alive, dead), removing the stale resources of every
@@ -190,6 +198,21 @@ impl Deployment {
         unsafe {
             let _ = iceoryx2::testing::remove_global_mgmt_segment::<ipc::Service>(&self.config);
         }
+        // A node killed while it was being created leaves records that iceoryx2 lists neither
+        // as alive nor as dead. With no node alive, whatever of the prefix remains is garbage,
+        // except the files of a deployment whose name extends this one (`a` and `a_b` share
+        // the prefix `coi_a_`).
+        let longer: Vec<String> = crate::registry::registered_names()
+            .into_iter()
+            .filter(|other| other.starts_with(&format!("{}_", self.name)))
+            .map(|other| Self::prefix_of(&other))
+            .collect();
+        for file in self.leftover_files() {
+            let name = file.file_name().map(|f| f.to_string_lossy().into_owned());
+            if !name.is_some_and(|f| longer.iter().any(|p| f.starts_with(p))) {
+                let _ = std::fs::remove_file(file);
+            }
+        }
         Ok(true)
     }
 
@@ -225,7 +248,8 @@ fn service_name<T: Topic>() -> Result<ServiceName, PortError> {
         .map_err(|e| PortError::new("name service", T::SERVICE, e))
 }
 
-/// Nodes per service: the three workers, a restarted overlap of each, the supervisor, probes.
+/// Nodes per service: the three workers, a restarted overlap of each, the supervisor, and five
+/// more for probes and outside observers (each observer is a node of its own).
 const MAX_NODES: usize = 12;
 
 fn open_pubsub<T: Topic>(

@@ -2,6 +2,7 @@
 //! noteworthy happens.
 
 use std::cell::Cell;
+use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 use crate::clock::monotonic_ns;
@@ -48,6 +49,41 @@ impl Heartbeat {
     /// Whether [`Self::PERIOD`] has passed since the last one.
     pub fn due(&self) -> bool {
         self.last.get().is_none_or(|t| t.elapsed() >= Self::PERIOD)
+    }
+
+    /// Says "starting" at once: ports are open, the work is not (an interpreter importing, a
+    /// model loading). Until a process reports anything else, the supervisor applies its
+    /// startup timeout instead of the heartbeat timeout.
+    pub fn starting(&self, what: &str) -> Result<(), PortError> {
+        self.send(ProcessState::Starting, &Counters::default(), what)
+    }
+
+    /// Runs a slow start (`work`) on a scoped thread while this thread says "starting" every
+    /// [`Self::PERIOD`], so a long cold start is never mistaken for a hang. The thread's panic,
+    /// if any, resumes here.
+    pub fn while_starting<T: Send>(
+        &self,
+        what: &str,
+        work: impl FnOnce() -> T + Send,
+    ) -> Result<T, PortError> {
+        std::thread::scope(|scope| {
+            let (done, finished) = mpsc::sync_channel(1);
+            let worker = scope.spawn(move || {
+                let value = work();
+                // The receiver lives until the scope ends; a failed send cannot happen.
+                let _ = done.send(());
+                value
+            });
+            loop {
+                self.starting(what)?;
+                if finished.recv_timeout(Self::PERIOD) != Err(mpsc::RecvTimeoutError::Timeout) {
+                    break;
+                }
+            }
+            Ok(worker
+                .join()
+                .unwrap_or_else(|panic| std::panic::resume_unwind(panic)))
+        })
     }
 
     /// Sends a status now.

@@ -13,12 +13,14 @@ mod heartbeat;
 mod inbox;
 pub mod payload;
 mod ports;
+mod registry;
 mod topic;
 
 pub use deployment::{DEPLOYMENT_ENV, Deployment, DeploymentError, Role};
 pub use heartbeat::{Counters, Heartbeat};
 pub use inbox::InstructionInbox;
 pub use ports::{PortError, Receiver, Sender};
+pub use registry::{Registration, StillAlive, Swept, sweep_stale_deployments};
 pub use topic::Topic;
 
 /// Re-exported so that processes use the same iceoryx2 as the contract.

@@ -4,6 +4,8 @@
 //! notification on the event service of the same name, and every receiver is attached to a
 //! WaitSet through its listener.
 
+use std::cell::Cell;
+
 use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::port::publisher::Publisher;
@@ -12,6 +14,7 @@ use iceoryx2::port::update_connections::UpdateConnections;
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
 use iceoryx2::sample_mut::SampleMut;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 
 use crate::topic::Topic;
 
@@ -38,21 +41,30 @@ impl PortError {
     }
 }
 
+/// The service a port belongs to (for its live counts of publishers and subscribers).
+pub(crate) type PubSub<T> = PubSubFactory<ipc::Service, T, ()>;
+
 /// Sends samples of `T`, written in place in shared memory, and wakes the receivers.
 #[derive(Debug)]
 pub struct Sender<T: Topic> {
     publisher: Publisher<ipc::Service, T, ()>,
     notifier: Notifier<ipc::Service>,
+    service: PubSub<T>,
+    /// Subscribers connected at the last [`Self::update_connections`].
+    subscribers: Cell<usize>,
 }
 
 impl<T: Topic> Sender<T> {
     pub(crate) fn new(
         publisher: Publisher<ipc::Service, T, ()>,
         notifier: Notifier<ipc::Service>,
+        service: PubSub<T>,
     ) -> Self {
         Self {
             publisher,
             notifier,
+            service,
+            subscribers: Cell::new(0),
         }
     }
 
@@ -89,10 +101,19 @@ impl<T: Topic> Sender<T> {
     }
 
     /// Connects subscribers that appeared since the last send, delivering the history to them.
+    /// When a service with history gained a subscriber, also notifies, so that the newcomer
+    /// (a restarted process) wakes for the sample it was just handed.
     pub fn update_connections(&self) -> Result<(), PortError> {
         self.publisher
             .update_connections()
-            .map_err(|e| PortError::new("update connections", T::SERVICE, e))
+            .map_err(|e| PortError::new("update connections", T::SERVICE, e))?;
+        let now = self.service.dynamic_config().number_of_subscribers();
+        if T::HISTORY > 0 && now > self.subscribers.replace(now) {
+            self.notifier
+                .notify()
+                .map_err(|e| PortError::new("notify", T::SERVICE, e))?;
+        }
+        Ok(())
     }
 }
 
@@ -101,17 +122,25 @@ impl<T: Topic> Sender<T> {
 pub struct Receiver<T: Topic> {
     subscriber: Subscriber<ipc::Service, T, ()>,
     listener: Listener<ipc::Service>,
+    service: PubSub<T>,
 }
 
 impl<T: Topic> Receiver<T> {
     pub(crate) fn new(
         subscriber: Subscriber<ipc::Service, T, ()>,
         listener: Listener<ipc::Service>,
+        service: PubSub<T>,
     ) -> Self {
         Self {
             subscriber,
             listener,
+            service,
         }
+    }
+
+    /// Publishers connected to the service now (a SIGKILLed one counts until it is reaped).
+    pub fn publishers(&self) -> usize {
+        self.service.dynamic_config().number_of_publishers()
     }
 
     /// Consumes pending wake-ups; call it whenever the WaitSet reports this receiver, or the

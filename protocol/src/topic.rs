@@ -1,9 +1,14 @@
 //! How each payload's service is named and sized.
 //!
 //! Every process opens a service with the constants of its payload type, so the settings can
-//! never disagree between processes. Sizes are what the deployment needs, no more: each
-//! publisher reserves roughly `(max_subscribers × buffer + history + loans)` payloads of shared
-//! memory.
+//! never disagree between processes. The service is opened as `coi/<SERVICE>` (e.g. `coi/frame`)
+//! in the deployment's iceoryx2 prefix `coi_<deployment>_`, together with an event service of the
+//! same name; `docs/payloads.md` lists every service with its settings for foreign clients.
+//!
+//! Sizes are what the deployment needs plus room for two outside observers per service, no
+//! more: each publisher reserves `max_subscribers × (buffer + 2 borrowed) + history + 2 loaned`
+//! payloads of shared memory, so memory grows with `max_subscribers × buffer` (for `coi/frame`,
+//! 6 × (4 + 2) + 2 = 38 frames, about 470 KB per publisher).
 
 use core::fmt::Debug;
 
@@ -15,7 +20,7 @@ use crate::payload::{
 
 /// A payload type with its service name and sizing.
 pub trait Topic: Debug + ZeroCopySend + PlacementDefault + 'static {
-    /// Service name within the deployment.
+    /// Service name within the deployment; opened as `coi/<SERVICE>`.
     const SERVICE: &'static str;
     /// Samples a late subscriber receives on connecting.
     const HISTORY: usize = 0;
@@ -24,8 +29,12 @@ pub trait Topic: Debug + ZeroCopySend + PlacementDefault + 'static {
     /// Publishers at once (a restarted process may overlap its dead predecessor until the
     /// dead node is cleaned up).
     const MAX_PUBLISHERS: usize = 2;
-    /// Subscribers at once.
-    const MAX_SUBSCRIBERS: usize = 4;
+    /// Subscribers at once, and listeners on the paired event service. The most any service has
+    /// in a deployment is 3 (`frame`: policy-proc, imaginator-proc, coi; `instruction`:
+    /// env-bridge, policy-proc, imaginator-proc); one more for a restarted process whose
+    /// SIGKILLed predecessor still holds its slot until the dead node is reaped; and two for
+    /// outside observers (a foreign client, a probe).
+    const MAX_SUBSCRIBERS: usize = 6;
 }
 
 impl Topic for Frame {

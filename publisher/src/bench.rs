@@ -214,6 +214,7 @@ fn measure(
     match transport {
         Transport::Iceoryx2 => {
             let deployment = Deployment::new(&name)?;
+            let _registration = deployment.register()?;
             let node = deployment.node(Role::Probe)?;
             let (publisher, notifier) = open_slice_sender(&node, bytes)?;
             wait_ready(&mut lines)?;

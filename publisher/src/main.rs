@@ -295,6 +295,25 @@ fn main() -> ExitCode {
     }
 }
 
+/// Removes what killed `coi` processes left in shared memory, and says so.
+fn sweep_stale() -> anyhow::Result<()> {
+    let (swept, alive) =
+        coi_protocol::sweep_stale_deployments().context("removing stale deployments")?;
+    for s in swept {
+        eprintln!(
+            "coi: removed stale deployment {} ({} files; its supervisor was gone)",
+            s.name, s.files
+        );
+    }
+    for s in alive {
+        eprintln!(
+            "coi: stale deployment {} still has {} live nodes; left alone",
+            s.name, s.nodes
+        );
+    }
+    Ok(())
+}
+
 fn bin_dir() -> anyhow::Result<PathBuf> {
     std::env::current_exe()
         .context("locating the coi binary")?
@@ -304,6 +323,7 @@ fn bin_dir() -> anyhow::Result<PathBuf> {
 }
 
 fn run(cli: Cli) -> anyhow::Result<ExitCode> {
+    sweep_stale()?;
     match cli.command {
         Command::Bench {
             raw_steps,

@@ -1,7 +1,7 @@
 //! One `coi run`: open the supervisor's ports, start the processes, publish the instruction
 //! schedule, watch everything, write results.
 
-use std::collections::BTreeSet;
+use std::collections::{BTreeMap, BTreeSet};
 use std::ffi::OsString;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -29,7 +29,6 @@ use crate::supervisor::{Event, Supervisor, kind_by_name};
 use crate::task::{InstructionSpec, PolicyKind, TaskFile};
 
 const TICK: Duration = Duration::from_millis(50);
-const READY_TIMEOUT: Duration = Duration::from_secs(5);
 const SHUTDOWN_GRACE: Duration = Duration::from_secs(3);
 
 /// Set once any session of this process saw SIGINT/SIGTERM. iceoryx2 turns the signal into
@@ -99,6 +98,8 @@ pub struct RunReport {
 struct Ports {
     _node: Node<ipc::Service>,
     instructions: Sender<Instruction>,
+    /// Every instruction published, the session's own and others' (`coi instruct`).
+    all_instructions: Receiver<Instruction>,
     ticks: Sender<Tick>,
     status: Receiver<Status>,
     frames: Receiver<Frame>,
@@ -113,6 +114,7 @@ impl Ports {
         let node = deployment.node(Role::Supervisor)?;
         Ok(Self {
             instructions: deployment.sender(&node)?,
+            all_instructions: deployment.receiver(&node, 4)?,
             ticks: deployment.sender(&node)?,
             status: deployment.receiver(&node, 16)?,
             frames: deployment.receiver(&node, 4)?,
@@ -133,6 +135,9 @@ struct SegmentState {
     success_step: Option<u64>,
     /// The most units seen so far (explore's distance can shrink again; counts cannot).
     units: f64,
+    /// The id of an instruction published from outside the schedule (`coi instruct`) that
+    /// this segment follows; `None` for the schedule's own.
+    outside_id: Option<u32>,
 }
 
 struct EpisodeState {
@@ -165,6 +170,8 @@ struct Session<'a> {
     log_episodes: bool,
     /// Episode whose first instruction was already published ahead of its first frame.
     first_published_for: Option<u64>,
+    /// Instructions others published into the deployment, by id.
+    outside_instructions: BTreeMap<u32, String>,
 }
 
 /// Runs a task to the end (all episodes) and returns the report.
@@ -184,6 +191,8 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunReport> {
     }
     std::fs::write(run_dir.join("task.json"), serde_json::to_vec_pretty(task)?)?;
     let deployment = Deployment::new(&opts.deployment)?;
+    // Dropped last: if this run dies on an error path, the next `coi` finds its leftovers.
+    let _registration = deployment.register()?;
     let ports = Ports::open(&deployment).context("opening the supervisor's ports")?;
     let mut session = Session {
         task,
@@ -201,6 +210,7 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunReport> {
         bar: (opts.progress && std::io::stderr().is_terminal()).then(ProgressBar::hidden),
         dead_nodes_reaped: 0,
         first_published_for: None,
+        outside_instructions: BTreeMap::new(),
         frame_counter: opts.frame_counter.clone(),
         log_episodes: opts.log_episodes,
     };
@@ -395,7 +405,7 @@ impl Session<'_> {
         let _actions = waitset.attach_notification(&ports.actions).map_err(ws)?;
         let _tick = waitset.attach_interval(TICK).map_err(ws)?;
         // The env starts once the workers said they run, so its first frames find a policy.
-        let ready_by = Instant::now() + READY_TIMEOUT;
+        let ready_by = Instant::now() + Duration::from_millis(self.task.restart.startup_timeout_ms);
         let mut ready = BTreeSet::new();
         while ready.len() < kinds.len() && Instant::now() < ready_by {
             let r = waitset
@@ -406,6 +416,12 @@ impl Session<'_> {
             }
             self.ports.status.drain_events()?;
             while let Some(s) = self.ports.status.receive()? {
+                if let (Some(kind), Some(state)) = (
+                    ProcessKind::from_u32(s.process),
+                    ProcessState::from_u32(s.state),
+                ) {
+                    supervisor.heartbeat(kind, s.pid, state);
+                }
                 if s.state == ProcessState::Running as u32 {
                     ready.insert(s.process);
                 }
@@ -475,12 +491,8 @@ impl Session<'_> {
                 // SIGKILLed peers leave stale shared memory (and keep counting as subscribers).
                 self.dead_nodes_reaped += deployment.reap_dead_nodes()?.1;
                 last_reap = Instant::now();
-                let timeout = Duration::from_millis(self.task.restart.heartbeat_timeout_ms);
-                for kind in supervisor.kill_unresponsive(timeout) {
-                    self.println(&format!(
-                        "{} sent no heartbeat for {timeout:?}: killed",
-                        kind.name()
-                    ));
+                for killed in supervisor.kill_unresponsive() {
+                    self.println(&killed.to_string());
                 }
             }
             self.ports.instructions.update_connections()?;
@@ -497,8 +509,11 @@ impl Session<'_> {
         p.imaginations.drain_events()?;
         p.actions.drain_events()?;
         while let Some(s) = self.ports.status.receive()? {
-            if let Some(kind) = ProcessKind::from_u32(s.process) {
-                supervisor.heartbeat(kind, s.pid);
+            if let (Some(kind), Some(state)) = (
+                ProcessKind::from_u32(s.process),
+                ProcessState::from_u32(s.state),
+            ) {
+                supervisor.heartbeat(kind, s.pid, state);
             }
             if s.process == ProcessKind::EnvBridge as u32 {
                 self.env_misses = s.misses;
@@ -518,6 +533,13 @@ impl Session<'_> {
         }
         while let Some(state) = self.ports.states.receive()? {
             self.on_state(&state, supervisor)?;
+        }
+        while let Some(instruction) = self.ports.all_instructions.receive()? {
+            let own = (1..self.next_instruction_id).contains(&instruction.id);
+            if let (false, Ok(text)) = (own, instruction.text()) {
+                self.outside_instructions
+                    .insert(instruction.id, text.to_string());
+            }
         }
         while let Some(frame) = self.ports.frames.receive()? {
             // The env sends a step's state before its frame: handle any state that arrived
@@ -639,6 +661,7 @@ impl Session<'_> {
                     started: true,
                     success_step: None,
                     units: 0.0,
+                    outside_id: None,
                 };
             }
         }
@@ -672,6 +695,7 @@ impl Session<'_> {
     }
 
     fn record_frame(&mut self, frame: &Frame) -> anyhow::Result<()> {
+        self.follow_outside_instruction(frame);
         let Some(ep) = self
             .episode
             .as_mut()
@@ -740,6 +764,7 @@ impl Session<'_> {
                 started: true,
                 success_step: None,
                 units: 0.0,
+                outside_id: None,
             },
             last_state: Some(Box::new(*state)),
             last_goal_seq: None,
@@ -764,6 +789,44 @@ impl Session<'_> {
             self.publish_instruction(&spec.text)?;
         }
         Ok(())
+    }
+
+    /// A frame rendered under an instruction from outside the schedule opens a segment of its
+    /// own; it stays in force (no switch rule) until the next instruction or the episode's end.
+    fn follow_outside_instruction(&mut self, frame: &Frame) {
+        let id = frame.instruction_id;
+        let Some(text) = self.outside_instructions.get(&id).cloned() else {
+            return;
+        };
+        let Some(ep) = self
+            .episode
+            .as_ref()
+            .filter(|e| e.result.episode == frame.episode && e.segment.outside_id != Some(id))
+        else {
+            return;
+        };
+        let (index, start) = match ep.last_state.as_deref() {
+            Some(state) => (ep.segment.index, Box::new(*state)),
+            None => return,
+        };
+        self.close_segment();
+        if let Some(ep) = self.episode.as_mut() {
+            ep.segment = SegmentState {
+                index,
+                spec: InstructionSpec {
+                    text,
+                    frames: None,
+                    achievement: None,
+                    count: None,
+                    until_success: false,
+                },
+                start,
+                started: true,
+                success_step: None,
+                units: 0.0,
+                outside_id: Some(id),
+            };
+        }
     }
 
     fn close_segment(&mut self) {

@@ -14,7 +14,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use coi_protocol::exit::EXIT_SETUP;
-use coi_protocol::payload::ProcessKind;
+use coi_protocol::payload::{ProcessKind, ProcessState};
 
 use crate::task::RestartPolicy;
 
@@ -48,6 +48,28 @@ pub enum Event {
     },
 }
 
+/// A process killed for silence.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Unresponsive {
+    /// Which.
+    pub kind: ProcessKind,
+    /// How long it was silent.
+    pub timeout: Duration,
+    /// Whether it was still starting (the startup timeout applied).
+    pub starting: bool,
+}
+
+impl std::fmt::Display for Unresponsive {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let what = if self.starting {
+            "did not finish starting within"
+        } else {
+            "sent no heartbeat for"
+        };
+        write!(f, "{} {what} {:?}: killed", self.kind.name(), self.timeout)
+    }
+}
+
 #[derive(Debug)]
 struct Supervised {
     kind: ProcessKind,
@@ -60,6 +82,8 @@ struct Supervised {
     done: bool,
     /// Last sign of life: the spawn, or a heartbeat from the current pid.
     last_sign: Instant,
+    /// Whether the current pid reported anything but "starting" (its start is over).
+    ready: bool,
 }
 
 /// The supervised processes of one deployment.
@@ -98,6 +122,7 @@ impl Supervisor {
             log: log_dir.join(format!("{}.log", kind.name())),
             done: false,
             last_sign: Instant::now(),
+            ready: false,
         };
         p.child = Some(spawn(&self.deployment, &p)?);
         self.procs.push(p);
@@ -128,27 +153,40 @@ impl Supervisor {
         }
     }
 
-    /// Notes a heartbeat from `pid` (ignored unless it is the current process of `kind`).
-    pub fn heartbeat(&mut self, kind: ProcessKind, pid: u32) {
+    /// Notes a heartbeat in `state` from `pid` (ignored unless it is the current process of
+    /// `kind`).
+    pub fn heartbeat(&mut self, kind: ProcessKind, pid: u32, state: ProcessState) {
         for p in self.procs.iter_mut().filter(|p| p.kind == kind) {
             if p.child.as_ref().is_some_and(|c| c.id() == pid) {
                 p.last_sign = Instant::now();
+                p.ready |= state != ProcessState::Starting;
             }
         }
     }
 
-    /// SIGKILLs every running process silent for longer than `timeout` (its exit is then
-    /// handled as any other); returns which.
-    pub fn kill_unresponsive(&mut self, timeout: Duration) -> Vec<ProcessKind> {
+    /// SIGKILLs every running process that is silent for longer than the heartbeat timeout,
+    /// or, while it has not finished starting, longer than the startup timeout (its exit is
+    /// then handled as any other); returns which, with the timeout that applied.
+    pub fn kill_unresponsive(&mut self) -> Vec<Unresponsive> {
         let mut killed = Vec::new();
         for p in &mut self.procs {
+            let (timeout, starting) = if p.ready {
+                (self.policy.heartbeat_timeout_ms, false)
+            } else {
+                (self.policy.startup_timeout_ms, true)
+            };
+            let timeout = Duration::from_millis(timeout);
             if let Some(child) = &p.child
                 && p.last_sign.elapsed() > timeout
             {
                 // SAFETY: kill(2) on our own unreaped child.
                 unsafe { libc::kill(child.id() as i32, libc::SIGKILL) };
                 p.last_sign = Instant::now();
-                killed.push(p.kind);
+                killed.push(Unresponsive {
+                    kind: p.kind,
+                    timeout,
+                    starting,
+                });
             }
         }
         killed
@@ -176,6 +214,7 @@ impl Supervisor {
                 p.restarts += 1;
                 p.child = Some(spawn(&self.deployment, p)?);
                 p.last_sign = Instant::now();
+                p.ready = false;
                 events.push(Event::Restarted(p.kind));
             }
         }

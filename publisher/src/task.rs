@@ -221,6 +221,10 @@ pub struct RestartPolicy {
     /// A process silent (no status heartbeat) this long is deemed hung, SIGKILLed and
     /// restarted, ms. Processes send one every 250 ms.
     pub heartbeat_timeout_ms: u64,
+    /// The same for a process that has not finished starting (it reported nothing yet, or
+    /// only "starting": importing an interpreter, loading a model, compiling on a cold
+    /// machine), ms.
+    pub startup_timeout_ms: u64,
 }
 
 impl Default for RestartPolicy {
@@ -230,6 +234,7 @@ impl Default for RestartPolicy {
             backoff_ms: 50,
             backoff_max_ms: 2000,
             heartbeat_timeout_ms: 5000,
+            startup_timeout_ms: 120_000,
         }
     }
 }

@@ -147,3 +147,76 @@ fn invalid_instructions_from_a_peer_are_refused_and_the_run_goes_on() {
     }
     assert_eq!(ep["steps"], 400);
 }
+
+#[test]
+fn an_instruction_from_coi_instruct_gets_a_segment_of_its_own_in_the_results() {
+    let _lock = pipeline_lock();
+    let dir = tempfile::tempdir().expect("tempdir");
+    let name = deployment("instruct-segment");
+    let task = dir.path().join("task.toml");
+    let extra = "[pacing]\nmode = \"real-time\"\nfps = 50\n";
+    std::fs::write(&task, expert_task("instruct-segment", 3, 600, extra)).expect("task file");
+    let runs = dir.path().join("runs");
+    let coi = Command::new(bin_dir().join("coi"))
+        .args(["run", "--quiet", "--deployment", &name, "--out"])
+        .arg(&runs)
+        .arg(&task)
+        .spawn()
+        .expect("coi run");
+    // Instruct once the episode is truly under way: its first chunk (64 steps) is on disk.
+    let under_way = || {
+        std::fs::read_dir(&runs)
+            .into_iter()
+            .flatten()
+            .flatten()
+            .flat_map(|run| coi_recording::list_episodes(&run.path().join("episodes")))
+            .any(|ep| ep.join("chunk-000000.npz").exists())
+    };
+    let wait_until = Instant::now() + Duration::from_secs(60);
+    while !under_way() && Instant::now() < wait_until {
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    assert!(under_way(), "the episode did not get under way");
+    let instruct = Command::new(bin_dir().join("coi"))
+        .args([
+            "instruct",
+            "--deployment",
+            &name,
+            "--id",
+            "1000000",
+            "drink water",
+        ])
+        .output()
+        .expect("coi instruct");
+    assert!(instruct.status.success(), "{instruct:?}");
+    let mut coi = coi;
+    assert!(coi.wait().expect("coi exit").success());
+    let (run_dir, summary) = run_folder(&runs);
+    let summary = summary.expect("summary.json");
+    let segments = summary["episodes"][0]["segments"]
+        .as_array()
+        .expect("segments")
+        .clone();
+    let outside: Vec<_> = segments
+        .iter()
+        .filter(|s| s["instruction"] == "drink water")
+        .collect();
+    assert_eq!(outside.len(), 1, "{segments:?}");
+    let start = outside[0]["start_step"].as_u64().expect("start");
+    assert!(
+        start > 0 && outside[0]["task"] == "collect_drink",
+        "{segments:?}"
+    );
+    // The recording agrees: the frames from that step on were rendered under its id.
+    let episodes = coi_recording::list_episodes(&run_dir.expect("run dir").join("episodes"));
+    let rec = coi_recording::Episode::load(&episodes[0]).expect("recording");
+    let first = rec
+        .instruction_id
+        .iter()
+        .position(|&id| id == 1_000_000)
+        .expect("frames under the outside instruction");
+    assert!(
+        (first as u64).abs_diff(start) <= 1,
+        "segment starts at {start}, recording at {first}"
+    );
+}

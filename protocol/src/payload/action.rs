@@ -18,36 +18,50 @@ pub enum ActionSource {
     Learned = 3,
 }
 
-/// The policy's answer to one frame, published by `policy-proc` on service `action`.
+/// The policy's answer to one frame, published by `policy-proc` on service `coi/action`.
 ///
 /// Size 48 bytes, alignment 8.
 #[derive(Debug, Clone, Copy, ZeroCopySend, PlacementDefault)]
 #[type_name("coi::Action")]
 #[repr(C)]
 pub struct Action {
-    /// Episode of the frame this action answers.
+    /// Offset 0, `u64`. Episode of the frame this action answers.
     pub episode: u64,
-    /// Step of the frame this action answers; env-bridge applies it to that frame only.
+    /// Offset 8, `u64`. Step of the frame this action answers; env-bridge applies it to that frame
+    /// only.
     pub step: u64,
-    /// Sequence number of the goal the policy acted on, [`NO_GOAL`] if none.
+    /// Offset 16, `u64`. Sequence number of the goal the policy acted on, [`NO_GOAL`] if none.
     pub goal_seq: u64,
-    /// Step of the frame that goal was made from (its `Goal::source_step`), [`NO_GOAL`] if
-    /// none: with the oracle, the recorder joins it to the look-ahead frame the policy acted on.
+    /// Offset 24, `u64`. Step of the frame that goal was made from (its `Goal::source_step`),
+    /// [`NO_GOAL`] if none: with the oracle, the recorder joins it to the look-ahead frame the
+    /// policy acted on.
     pub goal_step: u64,
-    /// Time from receiving the frame to sending this action, ns.
+    /// Offset 32, `u64`. Time from receiving the frame to sending this action, ns.
     pub decide_ns: u64,
-    /// Crafter action index, `0..17`: noop, move_left, move_right, move_up, move_down, do,
-    /// sleep, place_stone, place_table, place_furnace, place_plant, make_wood_pickaxe,
-    /// make_stone_pickaxe, make_iron_pickaxe, make_wood_sword, make_stone_sword,
+    /// Offset 40, `u8`. Crafter action index, `0..17`: noop, move_left, move_right, move_up,
+    /// move_down, do, sleep, place_stone, place_table, place_furnace, place_plant,
+    /// make_wood_pickaxe, make_stone_pickaxe, make_iron_pickaxe, make_wood_sword, make_stone_sword,
     /// make_iron_sword. env-bridge treats anything else as noop.
     pub action: u8,
-    /// [`ActionSource`] as its `u8` value.
+    /// Offset 41, `u8`. [`ActionSource`] as its `u8` value.
     pub source: u8,
-    /// Bit flags: [`Action::PERTURBED`].
+    /// Offset 42, `u8`. Bit flags: [`Action::PERTURBED`].
     pub flags: u8,
-    /// Padding, always 0.
+    /// Offset 43, `[u8; 5]`. Padding, always 0.
     pub reserved: [u8; 5],
 }
+
+assert_layout!(Action, size 48, align 8, {
+    episode: 0,
+    step: 8,
+    goal_seq: 16,
+    goal_step: 24,
+    decide_ns: 32,
+    action: 40,
+    source: 41,
+    flags: 42,
+    reserved: 43,
+});
 
 impl Action {
     /// The action is a deliberate perturbation (data collection), not the policy's choice.

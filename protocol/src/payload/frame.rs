@@ -9,33 +9,47 @@ pub const FRAME_CHANNELS: usize = 3;
 /// Bytes of one frame's pixels.
 pub const FRAME_BYTES: usize = FRAME_WIDTH * FRAME_HEIGHT * FRAME_CHANNELS;
 
-/// One rendered Crafter observation, published by `env-bridge` on service `frame`.
+/// One rendered Crafter observation, published by `env-bridge` on service `coi/frame`.
 ///
 /// Size 12,336 bytes, alignment 8.
 #[derive(Debug, Clone, Copy, ZeroCopySend, PlacementDefault)]
 #[type_name("coi::Frame")]
 #[repr(C)]
 pub struct Frame {
-    /// Episode counter of this env-bridge run, starting at 0.
+    /// Offset 0, `u64`. Episode counter of this env-bridge run, starting at 0.
     pub episode: u64,
-    /// Step within the episode: 0 is the observation after reset, step `s` the observation
-    /// after the `s`-th action.
+    /// Offset 8, `u64`. Step within the episode: 0 is the observation after reset, step `s` the
+    /// observation after the `s`-th action.
     pub step: u64,
-    /// World seed of the episode (Crafter's `Env(seed=...)`).
+    /// Offset 16, `u64`. World seed of the episode (Crafter's `Env(seed=...)`).
     pub seed: u64,
-    /// When Crafter finished rendering this frame, monotonic ns.
+    /// Offset 24, `u64`. When Crafter finished rendering this frame, monotonic ns.
     pub rendered_ns: u64,
-    /// When the sample was sent, monotonic ns (rendered → sent is the bridge's own overhead).
+    /// Offset 32, `u64`. When the sample was sent, monotonic ns (rendered → sent is the bridge's
+    /// own overhead).
     pub sent_ns: u64,
-    /// Bit flags: [`Frame::EPISODE_START`], [`Frame::EPISODE_END`], [`Frame::PLAYER_DIED`].
+    /// Offset 40, `u32`. Bit flags: [`Frame::EPISODE_START`], [`Frame::EPISODE_END`],
+    /// [`Frame::PLAYER_DIED`].
     pub flags: u32,
-    /// Id of the instruction in force when this frame was rendered (0 = none yet).
+    /// Offset 44, `u32`. Id of the instruction in force when this frame was rendered (0 = none
+    /// yet).
     pub instruction_id: u32,
-    /// RGB pixels, row-major `[y][x][c]`, `c` in R, G, B order, 0..=255. Rows 0–48 show the
-    /// 9×7-tile world view (7 px per tile, the player at tile column 4, row 3); rows 49–62 the
-    /// inventory.
+    /// Offset 48, `[u8; 12288]`. RGB pixels, row-major `[y][x][c]`, `c` in R, G, B order, 0..=255.
+    /// Rows 0–48 show the 9×7-tile world view (7 px per tile, the player at tile column 4, row 3);
+    /// rows 49–62 the inventory.
     pub pixels: [u8; FRAME_BYTES],
 }
+
+assert_layout!(Frame, size 12_336, align 8, {
+    episode: 0,
+    step: 8,
+    seed: 16,
+    rendered_ns: 24,
+    sent_ns: 32,
+    flags: 40,
+    instruction_id: 44,
+    pixels: 48,
+});
 
 impl Frame {
     /// The first frame of an episode (the observation after reset).

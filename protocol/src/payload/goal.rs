@@ -37,39 +37,51 @@ impl GoalProducer {
     }
 }
 
-/// A goal embedding for the policy, published by `imaginator-proc` on service `goal`
+/// A goal embedding for the policy, published by `imaginator-proc` on service `coi/goal`
 /// (history 1, so a restarted policy gets the newest goal at once).
 ///
-/// Size 4,136 bytes, alignment 8.
+/// Size 4,144 bytes, alignment 8.
 #[derive(Debug, Clone, Copy, ZeroCopySend, PlacementDefault)]
 #[type_name("coi::Goal")]
 #[repr(C)]
 pub struct Goal {
-    /// Sequence number, increasing across restarts of the producer (it starts from the
-    /// newest sequence it can still see), never 0 and never [`crate::payload::NO_GOAL`].
+    /// Offset 0, `u64`. Sequence number, increasing across restarts of the producer (it starts from
+    /// the newest sequence it can still see), never 0 and never [`crate::payload::NO_GOAL`].
     pub seq: u64,
-    /// Episode of the frame the goal was made from.
+    /// Offset 8, `u64`. Episode of the frame the goal was made from.
     pub source_episode: u64,
-    /// Step of the frame the goal was made from.
+    /// Offset 16, `u64`. Step of the frame the goal was made from.
     pub source_step: u64,
-    /// When the producer published it, monotonic ns.
+    /// Offset 24, `u64`. When the producer published it, monotonic ns.
     pub published_ns: u64,
-    /// Instruction id the goal was made for.
+    /// Offset 32, `u32`. Instruction id the goal was made for.
     pub instruction_id: u32,
-    /// [`GoalProducer`] as its `u32` value.
+    /// Offset 36, `u32`. [`GoalProducer`] as its `u32` value.
     pub producer: u32,
-    /// Number of valid entries in `embedding`, `0..=1024`; 0 means "no embedding" (the
-    /// policy then acts unconditionally).
+    /// Offset 40, `u32`. Number of valid entries in `embedding`, `0..=1024`; 0 means "no embedding"
+    /// (the policy then acts unconditionally).
     pub dim: u32,
-    /// Padding, always 0.
+    /// Offset 44, `u32`. Padding, always 0.
     pub reserved: u32,
-    /// The embedding; entries at `dim..` are 0. Finite f32 values. For the PolicyNet it is
-    /// a *spatial* goal: φ(goal frame) as a `C × 9 × 9` map over Crafter's 9×9 tile grid
-    /// (row-major cells, the player's tile at row 3, column 4), flattened channel-major
+    /// Offset 48, `[f32; 1024]`. The embedding; entries at `dim..` are 0. Finite f32 values. For
+    /// the PolicyNet it is a *spatial* goal: φ(goal frame) as a `C × 9 × 9` map over Crafter's 9×9
+    /// tile grid (row-major cells, the player's tile at row 3, column 4), flattened channel-major
     /// (`embedding[c·81 + row·9 + col]`); `C` and `dim = C·81` are in the policy's
     /// `policy_net.json` (`config.goal_channels`, `config.goal_dim`).
     pub embedding: [f32; GOAL_MAX_DIM],
 }
+
+assert_layout!(Goal, size 4_144, align 8, {
+    seq: 0,
+    source_episode: 8,
+    source_step: 16,
+    published_ns: 24,
+    instruction_id: 32,
+    producer: 36,
+    dim: 40,
+    reserved: 44,
+    embedding: 48,
+});
 
 impl Goal {
     /// The valid part of the embedding (clamped to the maximum if `dim` is corrupt).

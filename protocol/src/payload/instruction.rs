@@ -24,22 +24,29 @@ pub enum InstructionError {
 }
 
 /// The natural-language instruction in force, published by the `coi` supervisor on service
-/// `instruction` (history 1, so a process that starts late gets the one in force).
+/// `coi/instruction` (history 1, so a process that starts late gets the one in force).
 ///
 /// Size 272 bytes, alignment 8.
 #[derive(Debug, Clone, Copy, ZeroCopySend, PlacementDefault)]
 #[type_name("coi::Instruction")]
 #[repr(C)]
 pub struct Instruction {
-    /// Instruction id, unique within a run, increasing; 0 is never used.
+    /// Offset 0, `u32`. Instruction id, unique within a run, increasing; 0 is never used.
     pub id: u32,
-    /// Number of valid bytes in `text`, 1..=256.
+    /// Offset 4, `u32`. Number of valid bytes in `text`, 1..=256.
     pub len: u32,
-    /// When it was published, monotonic ns.
+    /// Offset 8, `u64`. When it was published, monotonic ns.
     pub published_ns: u64,
-    /// UTF-8 text; bytes at `len..` are 0.
+    /// Offset 16, `[u8; 256]`. UTF-8 text; bytes at `len..` are 0.
     pub text: [u8; INSTRUCTION_MAX_BYTES],
 }
+
+assert_layout!(Instruction, size 272, align 8, {
+    id: 0,
+    len: 4,
+    published_ns: 8,
+    text: 16,
+});
 
 impl Instruction {
     /// Checks a candidate instruction text: non-empty, at most 256 bytes, valid UTF-8.

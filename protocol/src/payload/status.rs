@@ -48,39 +48,62 @@ pub enum ProcessState {
     Failed = 4,
 }
 
-/// Heartbeat of one process, on service `status`; sent about every 250 ms and whenever
+impl ProcessState {
+    /// Decodes the `u32` stored in [`Status::state`].
+    pub fn from_u32(value: u32) -> Option<Self> {
+        [Self::Starting, Self::Running, Self::Finished, Self::Failed]
+            .into_iter()
+            .find(|s| *s as u32 == value)
+    }
+}
+
+/// Heartbeat of one process, on service `coi/status`; sent about every 250 ms and whenever
 /// something noteworthy happens (an episode ends, an input is refused).
 ///
-/// Size 200 bytes, alignment 8.
+/// Size 192 bytes, alignment 8.
 #[derive(Debug, Clone, Copy, ZeroCopySend, PlacementDefault)]
 #[type_name("coi::Status")]
 #[repr(C)]
 pub struct Status {
-    /// When sent, monotonic ns.
+    /// Offset 0, `u64`. When sent, monotonic ns.
     pub sent_ns: u64,
-    /// Current episode (env-bridge) or episode of the newest frame seen (others).
+    /// Offset 8, `u64`. Current episode (env-bridge) or episode of the newest frame seen (others).
     pub episode: u64,
-    /// Newest frame step handled.
+    /// Offset 16, `u64`. Newest frame step handled.
     pub step: u64,
-    /// Frames handled since the process started.
+    /// Offset 24, `u64`. Frames handled since the process started.
     pub frames: u64,
-    /// Outputs since start: frames sent, actions sent or goals published.
+    /// Offset 32, `u64`. Outputs since start: frames sent, actions sent or goals published.
     pub outputs: u64,
-    /// env-bridge: frames whose action missed its deadline (noop applied); others: inputs
-    /// refused.
+    /// Offset 40, `u64`. env-bridge: frames whose action missed its deadline (noop applied);
+    /// others: inputs refused.
     pub misses: u64,
-    /// [`ProcessKind`] as `u32`.
+    /// Offset 48, `u32`. [`ProcessKind`] as `u32`.
     pub process: u32,
-    /// [`ProcessState`] as `u32`.
+    /// Offset 52, `u32`. [`ProcessState`] as `u32`.
     pub state: u32,
-    /// Operating-system process id.
+    /// Offset 56, `u32`. Operating-system process id.
     pub pid: u32,
-    /// Number of valid bytes in `message`.
+    /// Offset 60, `u32`. Number of valid bytes in `message`.
     pub message_len: u32,
-    /// UTF-8 message (e.g. why an instruction was refused); may be cut at a byte boundary
-    /// that is not a char boundary, so decode lossily.
+    /// Offset 64, `[u8; 128]`. UTF-8 message (e.g. why an instruction was refused); may be cut at a
+    /// byte boundary that is not a char boundary, so decode lossily.
     pub message: [u8; STATUS_MESSAGE_BYTES],
 }
+
+assert_layout!(Status, size 192, align 8, {
+    sent_ns: 0,
+    episode: 8,
+    step: 16,
+    frames: 24,
+    outputs: 32,
+    misses: 40,
+    process: 48,
+    state: 52,
+    pid: 56,
+    message_len: 60,
+    message: 64,
+});
 
 impl Status {
     /// Sets the message, cut to [`STATUS_MESSAGE_BYTES`].

@@ -1,7 +1,7 @@
 use iceoryx2::prelude::*;
 
 /// The supervisor has handled a step: any instruction switch it decided on that step's state
-/// is already published. Sent by `coi` on service `tick` when the run keeps the schedule in
+/// is already published. Sent by `coi` on service `coi/tick` when the run keeps the schedule in
 /// step with the env (`sync_schedule`); env-bridge then waits for it before the next step, so
 /// switches land on the same step in every run.
 ///
@@ -10,8 +10,13 @@ use iceoryx2::prelude::*;
 #[type_name("coi::Tick")]
 #[repr(C)]
 pub struct Tick {
-    /// Episode of the handled frame.
+    /// Offset 0, `u64`. Episode of the handled frame.
     pub episode: u64,
-    /// Step of the handled frame.
+    /// Offset 8, `u64`. Step of the handled frame.
     pub step: u64,
 }
+
+assert_layout!(Tick, size 16, align 8, {
+    episode: 0,
+    step: 8,
+});

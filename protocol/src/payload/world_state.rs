@@ -92,47 +92,64 @@ pub mod semantic {
 }
 
 /// Privileged Crafter state for the same step as the [`super::Frame`] with equal
-/// `episode`/`step`, published by `env-bridge` on service `world_state`. Only the scripted
+/// `episode`/`step`, published by `env-bridge` on service `coi/world_state`. Only the scripted
 /// expert, metrics and the recorder read it; learned policies never do.
 ///
-/// Size 4,232 bytes, alignment 8.
+/// Size 4,240 bytes, alignment 8.
 #[derive(Debug, Clone, Copy, ZeroCopySend, PlacementDefault)]
 #[type_name("coi::WorldState")]
 #[repr(C)]
 pub struct WorldState {
-    /// Episode, as in the frame.
+    /// Offset 0, `u64`. Episode, as in the frame.
     pub episode: u64,
-    /// Step, as in the frame.
+    /// Offset 8, `u64`. Step, as in the frame.
     pub step: u64,
-    /// Player position in world tiles, x (0 = west edge).
+    /// Offset 16, `i32`. Player position in world tiles, x (0 = west edge).
     pub player_x: i32,
-    /// Player position in world tiles, y (0 = north edge; the frame's "up").
+    /// Offset 20, `i32`. Player position in world tiles, y (0 = north edge; the frame's "up").
     pub player_y: i32,
-    /// World width in tiles.
+    /// Offset 24, `u32`. World width in tiles.
     pub world_width: u32,
-    /// World height in tiles.
+    /// Offset 28, `u32`. World height in tiles.
     pub world_height: u32,
-    /// Daylight in `0.0..=1.0` (1 = full day).
+    /// Offset 32, `f32`. Daylight in `0.0..=1.0` (1 = full day).
     pub daylight: f32,
-    /// Facing direction x, one of -1, 0, 1.
+    /// Offset 36, `i8`. Facing direction x, one of -1, 0, 1.
     pub facing_x: i8,
-    /// Facing direction y, one of -1, 0, 1 (exactly one of the two is non-zero).
+    /// Offset 37, `i8`. Facing direction y, one of -1, 0, 1 (exactly one of the two is non-zero).
     pub facing_y: i8,
-    /// 1 while the player sleeps.
+    /// Offset 38, `u8`. 1 while the player sleeps.
     pub sleeping: u8,
-    /// 1 when the player died this step.
+    /// Offset 39, `u8`. 1 when the player died this step.
     pub dead: u8,
-    /// Inventory counts, 0..=9, in [`INVENTORY_ITEMS`] order.
+    /// Offset 40, `[u8; 16]`. Inventory counts, 0..=9, in [`INVENTORY_ITEMS`] order.
     pub inventory: [u8; 16],
-    /// Achievement counters (they keep counting past the inventory cap), in
+    /// Offset 56, `[u32; 22]`. Achievement counters (they keep counting past the inventory cap), in
     /// [`ACHIEVEMENTS`] order.
     pub achievements: [u32; 22],
-    /// Semantic window centred on the player, indexed `[x][y]` (`semantic[x * 64 + y]`):
-    /// entry `(x, y)` is world tile `(player_x - 32 + x, player_y - 32 + y)`, the player at
-    /// `(32, 32)`; tiles outside the world are [`semantic::NONE`]. Ids in [`semantic`];
-    /// creatures are drawn over their tile's material.
+    /// Offset 144, `[u8; 4096]`. Semantic window centred on the player, indexed `[x][y]`
+    /// (`semantic[x * 64 + y]`): entry `(x, y)` is world tile `(player_x - 32 + x, player_y - 32 +
+    /// y)`, the player at `(32, 32)`; tiles outside the world are [`semantic::NONE`]. Ids in
+    /// [`semantic`]; creatures are drawn over their tile's material.
     pub semantic: [u8; SEMANTIC_SIZE * SEMANTIC_SIZE],
 }
+
+assert_layout!(WorldState, size 4_240, align 8, {
+    episode: 0,
+    step: 8,
+    player_x: 16,
+    player_y: 20,
+    world_width: 24,
+    world_height: 28,
+    daylight: 32,
+    facing_x: 36,
+    facing_y: 37,
+    sleeping: 38,
+    dead: 39,
+    inventory: 40,
+    achievements: 56,
+    semantic: 144,
+});
 
 impl WorldState {
     /// Semantic id at window offset `(dx, dy)` from the player, [`semantic::NONE`] outside.

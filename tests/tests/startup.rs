@@ -1,0 +1,56 @@
+//! The startup contract: a process says "starting" at once and "running" when it is; the
+//! supervisor gives a start its own, longer timeout and applies the heartbeat timeout after.
+
+use coi_tests::{deployment, expert_task, pipeline_lock, run_task};
+
+/// env-bridge's own account of how long its start took (its log line).
+fn start_ms(log: &str) -> Option<u64> {
+    log.lines()
+        .find_map(|l| l.strip_prefix("env-bridge: Crafter started in "))
+        .and_then(|rest| rest.strip_suffix(" ms"))
+        .and_then(|ms| ms.parse().ok())
+}
+
+#[test]
+fn a_start_slower_than_the_heartbeat_timeout_is_not_mistaken_for_a_hang() {
+    let _lock = pipeline_lock();
+    let dir = tempfile::tempdir().expect("tempdir");
+    let heartbeat_ms = 600;
+    let extra = format!("[restart]\nheartbeat_timeout_ms = {heartbeat_ms}\n");
+    let run = run_task(
+        dir.path(),
+        &expert_task("slow-start", 1001, 60, &extra),
+        &deployment("slow-start"),
+    );
+    assert!(run.output.status.success(), "coi failed:\n{}", run.stderr());
+    let run_dir = run.run_dir.as_ref().expect("run dir");
+    let log = std::fs::read_to_string(run_dir.join("logs/env-bridge.log")).expect("env-bridge log");
+    let took = start_ms(&log).unwrap_or_else(|| panic!("no start time in the log:\n{log}"));
+    // The case under test: a start that outlasts the heartbeat timeout.
+    assert!(
+        took > heartbeat_ms,
+        "Crafter started in {took} ms, within the {heartbeat_ms} ms heartbeat timeout"
+    );
+    let ep = run.episode(0);
+    assert_eq!(ep["restarts"].as_array().map(Vec::len), Some(0), "{ep}");
+    assert!(!run.stderr().contains("killed"), "{}", run.stderr());
+}
+
+#[test]
+fn a_process_that_never_finishes_starting_is_killed_on_the_startup_timeout() {
+    let _lock = pipeline_lock();
+    let dir = tempfile::tempdir().expect("tempdir");
+    let extra = "[restart]\nstartup_timeout_ms = 300\nmax_restarts = 1\n";
+    let run = run_task(
+        dir.path(),
+        &expert_task("stuck-start", 1001, 60, extra),
+        &deployment("stuck-start"),
+    );
+    assert!(!run.output.status.success(), "a stuck start went unnoticed");
+    let stderr = run.stderr();
+    assert!(
+        stderr.contains("env-bridge did not finish starting within 300ms: killed"),
+        "{stderr}"
+    );
+    assert!(stderr.contains("env-bridge failed"), "{stderr}");
+}
