@@ -128,6 +128,14 @@ text = "collect stone"
     )
 }
 
+/// `[[faults]]` tables of a task file: SIGKILL `process` when the env reaches `step`.
+pub fn faults(kills: &[(&str, u64)]) -> String {
+    kills
+        .iter()
+        .map(|(process, step)| format!("[[faults]]\nprocess = \"{process}\"\nstep = {step}\n"))
+        .collect()
+}
+
 /// Runs `script` with the project venv's Python (`training/` on its path) and `args`, and
 /// parses the JSON it prints.
 pub fn python_json(script: &str, args: &[&Path]) -> serde_json::Value {

@@ -5,14 +5,7 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use coi_tests::{bin_dir, deployment, expert_task, pipeline_lock, run_folder, run_task};
-
-fn faults(process: &str, steps: &[u64]) -> String {
-    steps
-        .iter()
-        .map(|s| format!("[[faults]]\nprocess = \"{process}\"\nstep = {s}\n"))
-        .collect()
-}
+use coi_tests::{bin_dir, deployment, expert_task, faults, pipeline_lock, run_folder, run_task};
 
 #[test]
 fn killing_the_imaginator_five_times_loses_no_frame_and_no_action() {
@@ -22,7 +15,7 @@ fn killing_the_imaginator_five_times_loses_no_frame_and_no_action() {
     // A short, flat backoff: the kills come a fraction of a second apart at lockstep speed.
     let extra = format!(
         "[imaginator]\ndelay_ms = 100\nevery = 25\n\n[restart]\nbackoff_ms = 20\nbackoff_max_ms = 100\n\n{}",
-        faults("imaginator-proc", &[300, 700, 1100, 1500, 1900])
+        faults(&[300, 700, 1100, 1500, 1900].map(|s| ("imaginator-proc", s)))
     );
     let run = run_task(
         dir.path(),
@@ -88,7 +81,7 @@ fn killing_the_policy_applies_noop_on_the_deadline_and_the_restarted_policy_resu
     let name = deployment("kill-policy");
     let extra = format!(
         "[pacing]\nmode = \"lockstep\"\ndeadline_ms = 100\n\n{}",
-        faults("policy-proc", &[200])
+        faults(&[("policy-proc", 200)])
     );
     let run = run_task(
         dir.path(),
@@ -129,7 +122,7 @@ fn killing_the_env_bridge_leaves_a_readable_recording() {
     let _lock = pipeline_lock();
     let dir = tempfile::tempdir().expect("tempdir");
     let name = deployment("kill-env");
-    let extra = faults("env-bridge", &[300]);
+    let extra = faults(&[("env-bridge", 300)]);
     let run = run_task(
         dir.path(),
         &expert_task("kill-env", 1002, 400, &extra),
@@ -158,6 +151,17 @@ fn killing_the_env_bridge_leaves_a_readable_recording() {
         killed.frame.index_axis(ndarray::Axis(0), 0),
         rerun.frame.index_axis(ndarray::Axis(0), 0)
     );
+    // The killed bridge's files went with the run.
+    let summary = run.summary.as_ref().expect("summary");
+    assert_eq!(
+        summary["leftover_files"],
+        serde_json::json!([]),
+        "{summary}"
+    );
+    let files = coi_protocol::Deployment::new(&name)
+        .expect("name")
+        .leftover_files();
+    assert!(files.is_empty(), "files left behind: {files:?}");
 }
 
 /// The first recorded chunk under a `coi run --out` folder, once there is one.

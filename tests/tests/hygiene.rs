@@ -7,14 +7,7 @@ use std::time::{Duration, Instant};
 
 use coi_protocol::Deployment;
 use coi_recording::Episode;
-use coi_tests::{bin_dir, deployment, expert_task, pipeline_lock, run_task};
-
-fn faults(kills: &[(&str, u64)]) -> String {
-    kills
-        .iter()
-        .map(|(process, step)| format!("[[faults]]\nprocess = \"{process}\"\nstep = {step}\n"))
-        .collect()
-}
+use coi_tests::{bin_dir, deployment, expert_task, faults, pipeline_lock, run_task};
 
 /// Restart fast and often: the kills come a fraction of a second apart at lockstep speed.
 const RESTART: &str = "[restart]\nmax_restarts = 100\nbackoff_ms = 20\nbackoff_max_ms = 100\n";

@@ -17,6 +17,11 @@ fn a_sample_sent_in_one_deployment_never_reaches_another() {
     sender.send_with(|f| f.step = 42).expect("send");
     assert_eq!(in_a.receive().expect("receive").map(|s| s.step), Some(42));
     assert!(in_b.receive().expect("receive").is_none());
+    drop((sender, in_a, in_b, node_a, node_b));
+    for d in [a, b] {
+        assert!(d.release().expect("release"), "a node is still alive");
+        assert_eq!(d.leftover_files(), Vec::<std::path::PathBuf>::new());
+    }
 }
 
 #[test]

@@ -19,11 +19,20 @@ fn empty_venv(dir: &std::path::Path) -> std::path::PathBuf {
 fn env_bridge_without_crafter_names_the_setup_command() {
     let dir = tempfile::tempdir().expect("tempdir");
     let venv = empty_venv(dir.path());
+    let name = deployment("no-crafter");
     let out = Command::new(bin_dir().join("env-bridge"))
         .env("COI_VENV", &venv)
-        .env("COI_DEPLOYMENT", deployment("no-crafter"))
+        .env("COI_DEPLOYMENT", &name)
         .output()
         .expect("env-bridge");
+    // Started alone, the bridge opened its ports before it failed: no supervisor releases
+    // the deployment, so the test does.
+    let d = coi_protocol::Deployment::new(&name).expect("name");
+    assert!(
+        d.release().expect("release"),
+        "the bridge's node outlived it"
+    );
+    assert_eq!(d.leftover_files(), Vec::<std::path::PathBuf>::new());
     assert_eq!(
         out.status.code(),
         Some(i32::from(coi_protocol::exit::EXIT_SETUP))
