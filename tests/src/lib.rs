@@ -62,6 +62,21 @@ impl Run {
         &self.summary.as_ref().expect("summary.json")["episodes"][index]
     }
 
+    /// Asserts that nothing of the run's deployment `name` is left in shared memory: neither
+    /// by the run's own account (`summary.json`) nor on disk now.
+    pub fn assert_nothing_left(&self, name: &str) {
+        let summary = self.summary.as_ref().expect("summary.json");
+        assert_eq!(
+            summary["leftover_files"],
+            serde_json::json!([]),
+            "{summary}"
+        );
+        let files = coi_protocol::Deployment::new(name)
+            .expect("name")
+            .leftover_files();
+        assert!(files.is_empty(), "files left behind: {files:?}");
+    }
+
     /// Recorded episode folders.
     pub fn recordings(&self) -> Vec<PathBuf> {
         coi_recording::list_episodes(&self.run_dir.as_ref().expect("run dir").join("episodes"))

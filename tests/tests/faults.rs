@@ -23,7 +23,6 @@ fn killing_the_imaginator_five_times_loses_no_frame_and_no_action() {
         &name,
     );
     assert!(run.output.status.success(), "coi failed:\n{}", run.stderr());
-    let summary = run.summary.as_ref().expect("summary");
     let ep = run.episode(0);
 
     let restarts = ep["restarts"].as_array().expect("restarts");
@@ -63,15 +62,7 @@ fn killing_the_imaginator_five_times_loses_no_frame_and_no_action() {
     assert_eq!(ep["actions_that_lost_their_goal"], 0, "{ep}");
     assert!(ep["goals_acted_on"].as_u64().expect("count") >= 6, "{ep}");
 
-    assert_eq!(
-        summary["leftover_files"],
-        serde_json::json!([]),
-        "stale shared memory"
-    );
-    let node_files = coi_protocol::Deployment::new(&name)
-        .expect("name")
-        .leftover_files();
-    assert!(node_files.is_empty(), "{node_files:?}");
+    run.assert_nothing_left(&name);
 }
 
 #[test]
@@ -152,16 +143,7 @@ fn killing_the_env_bridge_leaves_a_readable_recording() {
         rerun.frame.index_axis(ndarray::Axis(0), 0)
     );
     // The killed bridge's files went with the run.
-    let summary = run.summary.as_ref().expect("summary");
-    assert_eq!(
-        summary["leftover_files"],
-        serde_json::json!([]),
-        "{summary}"
-    );
-    let files = coi_protocol::Deployment::new(&name)
-        .expect("name")
-        .leftover_files();
-    assert!(files.is_empty(), "files left behind: {files:?}");
+    run.assert_nothing_left(&name);
 }
 
 /// The first recorded chunk under a `coi run --out` folder, once there is one.

@@ -12,16 +12,6 @@ use coi_tests::{bin_dir, deployment, expert_task, faults, pipeline_lock, run_tas
 /// Restart fast and often: the kills come a fraction of a second apart at lockstep speed.
 const RESTART: &str = "[restart]\nmax_restarts = 100\nbackoff_ms = 20\nbackoff_max_ms = 100\n";
 
-fn assert_nothing_left(summary: &serde_json::Value, name: &str) {
-    assert_eq!(
-        summary["leftover_files"],
-        serde_json::json!([]),
-        "{summary}"
-    );
-    let files = Deployment::new(name).expect("name").leftover_files();
-    assert!(files.is_empty(), "files left behind: {files:?}");
-}
-
 #[test]
 fn a_restarted_policy_takes_the_goal_in_force_at_once() {
     let _lock = pipeline_lock();
@@ -47,7 +37,7 @@ fn a_restarted_policy_takes_the_goal_in_force_at_once() {
     assert_eq!(restarts.len(), 5, "{restarts:?}");
     assert!(ep["actions"].as_u64().expect("actions") > 1500, "{ep}");
     assert_eq!(ep["actions_that_lost_their_goal"], 0, "{ep}");
-    assert_nothing_left(run.summary.as_ref().expect("summary"), &name);
+    run.assert_nothing_left(&name);
 }
 
 #[test]
@@ -131,7 +121,7 @@ fn a_sigkill_storm_of_the_imaginator_and_the_policy_loses_no_frame_and_leaves_no
     assert_eq!(rec.len() as u64, steps + 1, "frames lost");
     assert!(rec.step.iter().enumerate().all(|(i, s)| *s == i as u64));
     assert!(wall < Duration::from_secs(600), "the storm took {wall:?}");
-    assert_nothing_left(run.summary.as_ref().expect("summary"), &name);
+    run.assert_nothing_left(&name);
 }
 
 /// Nodes of `deployment` alive now (counted without cleaning anything up).
