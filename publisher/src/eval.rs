@@ -349,6 +349,11 @@ pub struct Cell {
     pub largest_distance: Option<f64>,
     /// Seconds the session took.
     pub wall_s: f64,
+    /// Fingerprint of the learned weights it acted with ([`weights_fingerprint`]); absent for
+    /// the expert and random, which use none. A resumed evaluation reruns a cell whose
+    /// fingerprint is not the current one.
+    #[serde(default)]
+    pub weights: Option<String>,
 }
 
 impl Cell {
@@ -356,6 +361,36 @@ impl Cell {
     pub fn misses(&self) -> u64 {
         self.missed_deadlines.iter().sum()
     }
+}
+
+/// CRC-32 over the name and bytes of every file in the weights folder that a session loads
+/// (model cards and golden vectors excluded), in name order: any retrained or swapped model
+/// changes it. `None` for the methods that load no weights.
+pub fn weights_fingerprint(method: Method, weights_dir: &Path) -> anyhow::Result<Option<String>> {
+    if matches!(method, Method::Expert | Method::Random) {
+        return Ok(None);
+    }
+    let mut files: Vec<PathBuf> = std::fs::read_dir(weights_dir)
+        .with_context(|| format!("listing {}", weights_dir.display()))?
+        .map(|entry| entry.map(|e| e.path()))
+        .collect::<Result<_, _>>()
+        .with_context(|| format!("listing {}", weights_dir.display()))?;
+    files.retain(|p| {
+        let name = p.file_name().and_then(|n| n.to_str()).unwrap_or("");
+        p.is_file() && !name.ends_with(".md") && !name.contains(".golden.")
+    });
+    files.sort();
+    let mut hasher = crc32fast::Hasher::new();
+    for path in &files {
+        let bytes = std::fs::read(path).with_context(|| format!("reading {}", path.display()))?;
+        hasher.update(
+            path.file_name()
+                .map(|n| n.as_encoded_bytes())
+                .unwrap_or(b""),
+        );
+        hasher.update(&bytes);
+    }
+    Ok(Some(format!("crc32:{:08x}", hasher.finalize())))
 }
 
 fn cell_dir(out: &Path, task: EvalTask, method: Method) -> PathBuf {
@@ -516,6 +551,7 @@ fn run_cell(
         explore,
         largest_distance,
         wall_s: started.elapsed().as_secs_f64(),
+        weights: weights_fingerprint(method, &opts.weights_dir)?,
     };
     write_json(&dir.join("cell.json"), &cell)?;
     Ok(cell)
@@ -594,10 +630,22 @@ pub fn eval(opts: &EvalOptions) -> anyhow::Result<Vec<Cell>> {
         .iter()
         .flat_map(|t| cfg.methods.iter().map(move |m| (*t, *m)))
         .collect();
-    let done: Vec<Cell> = pairs
-        .iter()
-        .filter_map(|(t, m)| read_json::<Cell>(&cell_dir(&opts.out, *t, *m).join("cell.json")).ok())
-        .collect();
+    let mut done: Vec<Cell> = Vec::new();
+    for (task, method) in &pairs {
+        let Ok(cell) = read_json::<Cell>(&cell_dir(&opts.out, *task, *method).join("cell.json"))
+        else {
+            continue;
+        };
+        if cell.weights == weights_fingerprint(*method, &opts.weights_dir)? {
+            done.push(cell);
+        } else {
+            eprintln!(
+                "eval: {} / {} ran with other weights; running it again",
+                task.name(),
+                method.name()
+            );
+        }
+    }
     let todo: Vec<(EvalTask, Method)> = pairs
         .iter()
         .filter(|(t, m)| !done.iter().any(|c| c.task == *t && c.method == *m))
@@ -858,7 +906,28 @@ mod tests {
             ci95,
             missed_deadlines: vec![0, misses],
             wall_s: 1.0,
+            weights: None,
         }
+    }
+
+    #[test]
+    fn the_weights_fingerprint_follows_the_models_and_ignores_their_cards() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let write = |name: &str, bytes: &[u8]| std::fs::write(dir.path().join(name), bytes);
+        write("policy_net.safetensors", b"one").expect("write");
+        write("policy_net.md", b"card").expect("write");
+        let print = |m| weights_fingerprint(m, dir.path()).expect("fingerprint");
+        let first = print(Method::Oracle).expect("a learned method has one");
+        assert_eq!(print(Method::Expert), None);
+        assert_eq!(print(Method::Random), None);
+        write("policy_net.md", b"a longer card").expect("write");
+        write("policy_net.golden.safetensors", b"vectors").expect("write");
+        assert_eq!(print(Method::Oracle).as_deref(), Some(first.as_str()));
+        write("policy_net.safetensors", b"two").expect("write");
+        let retrained = print(Method::Oracle).expect("fingerprint");
+        assert_ne!(retrained, first);
+        write("imaginator.safetensors", b"three").expect("write");
+        assert_ne!(print(Method::Coi).expect("fingerprint"), retrained);
     }
 
     #[test]
