@@ -159,13 +159,20 @@ impl<T: Topic> Receiver<T> {
             .map_err(|e| PortError::new("receive", T::SERVICE, e))
     }
 
-    /// The newest unread sample, dropping older unread ones.
+    /// The newest unread sample, dropping older unread ones. It borrows one sample at a time
+    /// (an older one is released before the next is taken), so a caller that still holds a
+    /// sample of this service stays within iceoryx2's two borrowed samples per subscriber.
     pub fn latest(&self) -> Result<Option<Sample<ipc::Service, T, ()>>, PortError> {
-        let mut newest = None;
         while let Some(sample) = self.receive()? {
-            newest = Some(sample);
+            let newer = self
+                .subscriber
+                .has_samples()
+                .map_err(|e| PortError::new("look for samples", T::SERVICE, e))?;
+            if !newer {
+                return Ok(Some(sample));
+            }
         }
-        Ok(newest)
+        Ok(None)
     }
 }
 

@@ -1,0 +1,46 @@
+//! `Receiver::latest` while the caller still holds a sample of the same service: policy-proc
+//! keeps the goal in force borrowed while it takes the next one, and imaginator-proc keeps the
+//! frame it imagined from while it looks for a newer one. With two or more samples pending,
+//! holding both the kept sample and the older pending one exceeds iceoryx2's two borrowed
+//! samples per subscriber (policy-proc died of `ExceedsMaxBorrows` at a goal every 2 frames).
+
+use coi_protocol::payload::{Goal, ProcessKind};
+use coi_protocol::{Deployment, Role, Topic};
+
+#[test]
+fn the_newest_of_several_pending_samples_arrives_while_one_is_held() {
+    let deployment = Deployment::new(&format!("t{}-latest", std::process::id())).expect("name");
+    {
+        let sender_node = deployment
+            .node(Role::Process(ProcessKind::Imaginator))
+            .expect("publisher node");
+        let sender = deployment.sender::<Goal>(&sender_node).expect("sender");
+        let node = deployment
+            .node(Role::Process(ProcessKind::Policy))
+            .expect("subscriber node");
+        let goals = deployment
+            .receiver::<Goal>(&node, Goal::MAX_BUFFER)
+            .expect("receiver");
+        sender.update_connections().expect("connect");
+
+        sender.send_with(|g| g.seq = 1).expect("send");
+        let held = goals.latest().expect("latest").expect("the first goal");
+        assert_eq!(held.seq, 1);
+        for round in 0..3u64 {
+            let pending = Goal::MAX_BUFFER as u64;
+            let first = 2 + round * pending;
+            for seq in first..first + pending {
+                sender.send_with(|g| g.seq = seq).expect("send");
+            }
+            let newest = goals
+                .latest()
+                .unwrap_or_else(|e| panic!("round {round}: {e}"))
+                .expect("a pending goal");
+            assert_eq!(newest.seq, first + pending - 1, "round {round}");
+            assert!(goals.latest().expect("latest").is_none(), "round {round}");
+        }
+        assert_eq!(held.seq, 1, "the held sample stays valid");
+    }
+    assert!(deployment.release().expect("release"));
+    assert_eq!(deployment.leftover_files(), Vec::<std::path::PathBuf>::new());
+}
