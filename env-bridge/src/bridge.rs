@@ -8,7 +8,8 @@ use coi_protocol::iceoryx2::prelude::*;
 use coi_protocol::iceoryx2::sample_mut::SampleMut;
 use coi_protocol::iceoryx2::waitset::WaitSetRunResult;
 use coi_protocol::payload::{
-    Action, Frame, NO_GOAL, NUM_ACTIONS, OracleFrame, ProcessKind, ProcessState, Tick, WorldState,
+    Action, FRAME_BYTES, Frame, NO_GOAL, NUM_ACTIONS, OracleFrame, ProcessKind, ProcessState, Tick,
+    WorldState,
 };
 use coi_protocol::{
     Counters, Deployment, Heartbeat, InstructionInbox, PortError, Receiver, Role, Sender,
@@ -258,8 +259,7 @@ impl Loop<'_> {
         let mut state: Box<WorldState> = boxed_state();
         let mut frame = self.ports.frames.loan()?;
         let mut world = self.ports.states.loan()?;
-        self.crafter
-            .reset(seed, &mut frame.payload_mut().pixels, world.payload_mut())?;
+        self.generate_world(seed, &mut frame.payload_mut().pixels, world.payload_mut())?;
         let mut flags = Frame::EPISODE_START;
         self.step = 0;
         let mut next_tick = Instant::now();
@@ -285,7 +285,6 @@ impl Loop<'_> {
                 // Before the frame goes out, so a goal producer woken by it finds its oracle.
                 self.publish_oracle(frame.payload_mut(), &state, oracle.horizon, writer.as_mut())?;
             }
-            self.send_frame(frame, world, flags)?;
             if let Some(w) = writer.as_mut()
                 && noted != self.instruction_id
                 && let Some((id, text)) = self.ports.instructions.current()
@@ -293,7 +292,24 @@ impl Loop<'_> {
                 w.note_instruction(id, &text);
                 noted = id;
             }
-            let (answer, missed) = if end {
+            if end {
+                // The recording is finished before its end frame goes out: once the session
+                // has seen the end, a restart goes on with the next episode and never needs
+                // this one again.
+                if let Some(mut w) = writer.take() {
+                    w.push(StepRow {
+                        pixels: &sent.pixels,
+                        state: &state,
+                        action: None,
+                        missed: false,
+                        perturbed: false,
+                        instruction_id: rendered_under,
+                        expert_action,
+                        goal_step: None,
+                    })?;
+                    w.finish(flags & Frame::PLAYER_DIED != 0)?;
+                }
+                self.send_frame(frame, world, flags)?;
                 if self.config.await_supervisor
                     && let Pacing::Lockstep { deadline_ms } = self.config.pacing
                 {
@@ -303,50 +319,45 @@ impl Loop<'_> {
                         return Ok(Wake::Stop);
                     }
                 }
-                (None, false)
-            } else {
-                let answer = match self.config.pacing {
-                    Pacing::Lockstep { deadline_ms } => {
-                        let deadline = Instant::now() + Duration::from_millis(deadline_ms);
-                        self.await_answer(waitset, deadline, true)?
-                    }
-                    Pacing::RealTime { .. } => {
-                        next_tick += self.config.pacing.period().unwrap_or_default();
-                        self.await_tick(waitset, next_tick)?
-                    }
-                };
-                match answer {
-                    Some(Some(a)) => (Some(a), false),
-                    Some(None) => (
-                        Some(Answer {
-                            action: NOOP,
-                            perturbed: false,
-                            goal_step: None,
-                        }),
-                        true,
-                    ),
-                    None => return Ok(Wake::Stop),
+                return Ok(Wake::Continue);
+            }
+            self.send_frame(frame, world, flags)?;
+            let answer = match self.config.pacing {
+                Pacing::Lockstep { deadline_ms } => {
+                    let deadline = Instant::now() + Duration::from_millis(deadline_ms);
+                    self.await_answer(waitset, deadline, true)?
                 }
+                Pacing::RealTime { .. } => {
+                    next_tick += self.config.pacing.period().unwrap_or_default();
+                    self.await_tick(waitset, next_tick)?
+                }
+            };
+            let (answer, missed) = match answer {
+                Some(Some(a)) => (a, false),
+                Some(None) => (
+                    Answer {
+                        action: NOOP,
+                        perturbed: false,
+                        goal_step: None,
+                    },
+                    true,
+                ),
+                None => return Ok(Wake::Stop),
             };
             self.summary.misses += u64::from(missed);
             if let Some(w) = writer.as_mut() {
                 w.push(StepRow {
                     pixels: &sent.pixels,
                     state: &state,
-                    action: answer.map(|a| a.action),
+                    action: Some(answer.action),
                     missed,
-                    perturbed: answer.is_some_and(|a| a.perturbed),
+                    perturbed: answer.perturbed,
                     instruction_id: rendered_under,
                     expert_action,
-                    goal_step: answer.and_then(|a| a.goal_step),
+                    goal_step: answer.goal_step,
                 })?;
             }
-            let Some(Answer { action, .. }) = answer else {
-                if let Some(w) = writer.take() {
-                    w.finish(flags & Frame::PLAYER_DIED != 0)?;
-                }
-                return Ok(Wake::Continue);
-            };
+            let action = answer.action;
             frame = self.ports.frames.loan()?;
             world = self.ports.states.loan()?;
             let outcome =
@@ -550,15 +561,43 @@ impl Loop<'_> {
         Ok(())
     }
 
-    fn heartbeat(&mut self, state: ProcessState, message: &str) -> Result<(), PortError> {
-        let counters = Counters {
+    fn counters(&self) -> Counters {
+        Counters {
             episode: self.episode,
             step: self.step,
             frames: self.summary.frames,
             outputs: self.summary.frames,
             misses: self.summary.misses,
-        };
-        self.ports.heartbeat.send(state, &counters, message)
+        }
+    }
+
+    fn heartbeat(&mut self, state: ProcessState, message: &str) -> Result<(), PortError> {
+        self.ports.heartbeat.send(state, &self.counters(), message)
+    }
+
+    /// Generates the episode's world while the heartbeat goes on: a large world takes seconds,
+    /// more under load, longer than the supervisor waits for a heartbeat.
+    fn generate_world(
+        &mut self,
+        seed: u64,
+        pixels: &mut [u8; FRAME_BYTES],
+        state: &mut WorldState,
+    ) -> Result<(), BridgeError> {
+        let started = Instant::now();
+        let crafter = self.crafter;
+        let what = format!("generating the world of seed {seed}");
+        self.ports.heartbeat.while_busy(
+            ProcessState::Running,
+            &self.counters(),
+            &what,
+            || crafter.reset(seed, pixels, state),
+        )??;
+        eprintln!(
+            "env-bridge: episode {} world generated in {} ms",
+            self.episode,
+            started.elapsed().as_millis()
+        );
+        Ok(())
     }
 }
 

@@ -66,6 +66,20 @@ impl Heartbeat {
         what: &str,
         work: impl FnOnce() -> T + Send,
     ) -> Result<T, PortError> {
+        self.while_busy(ProcessState::Starting, &Counters::default(), what, work)
+    }
+
+    /// Runs `work` on a scoped thread while this thread reports `state` with `counters` and
+    /// the message `what` every [`Self::PERIOD`]: a step that can outlast the heartbeat timeout
+    /// (a large world generated under load) is not mistaken for a hang. The thread's panic, if
+    /// any, resumes here.
+    pub fn while_busy<T: Send>(
+        &self,
+        state: ProcessState,
+        counters: &Counters,
+        what: &str,
+        work: impl FnOnce() -> T + Send,
+    ) -> Result<T, PortError> {
         std::thread::scope(|scope| {
             let (done, finished) = mpsc::sync_channel(1);
             let worker = scope.spawn(move || {
@@ -75,7 +89,7 @@ impl Heartbeat {
                 value
             });
             loop {
-                self.starting(what)?;
+                self.send(state, counters, what)?;
                 if finished.recv_timeout(Self::PERIOD) != Err(mpsc::RecvTimeoutError::Timeout) {
                     break;
                 }

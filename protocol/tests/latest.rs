@@ -42,5 +42,8 @@ fn the_newest_of_several_pending_samples_arrives_while_one_is_held() {
         assert_eq!(held.seq, 1, "the held sample stays valid");
     }
     assert!(deployment.release().expect("release"));
-    assert_eq!(deployment.leftover_files(), Vec::<std::path::PathBuf>::new());
+    assert_eq!(
+        deployment.leftover_files(),
+        Vec::<std::path::PathBuf>::new()
+    );
 }

@@ -157,6 +157,10 @@ struct Session<'a> {
     run_dir: PathBuf,
     next_instruction_id: u32,
     episode: Option<EpisodeState>,
+    /// The episode a restarted env-bridge starts with: the one in progress, or once an
+    /// episode's end frame was seen, the next (env-bridge finishes a recording before it sends
+    /// the end frame, so nothing of a finished episode is run twice).
+    resume_from: u64,
     done: Vec<EpisodeResult>,
     env_misses: u64,
     frames_seen: u64,
@@ -201,6 +205,7 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunReport> {
         run_dir: run_dir.clone(),
         next_instruction_id: 1,
         episode: None,
+        resume_from: task.first_episode,
         done: Vec::new(),
         env_misses: 0,
         frames_seen: 0,
@@ -458,10 +463,9 @@ impl Session<'_> {
                         backoff,
                     } => {
                         if kind == ProcessKind::EnvBridge {
-                            let episode = self.episode.as_ref().map_or(0, |e| e.result.episode);
                             supervisor.set_args(
                                 kind,
-                                proc_args(self.task, kind, episode, &self.run_dir)?,
+                                proc_args(self.task, kind, self.resume_from, &self.run_dir)?,
                             );
                         }
                         self.note_exit(kind, &status);
@@ -532,7 +536,7 @@ impl Session<'_> {
             }
         }
         while let Some(state) = self.ports.states.receive()? {
-            self.on_state(&state, supervisor)?;
+            self.on_state(&state)?;
         }
         while let Some(instruction) = self.ports.all_instructions.receive()? {
             let own = (1..self.next_instruction_id).contains(&instruction.id);
@@ -545,9 +549,11 @@ impl Session<'_> {
             // The env sends a step's state before its frame: handle any state that arrived
             // meanwhile first, so the frame's tick follows its state's instruction switch.
             while let Some(state) = self.ports.states.receive()? {
-                self.on_state(&state, supervisor)?;
+                self.on_state(&state)?;
             }
             self.on_frame(&frame)?;
+            // After the frame: a kill at an episode's last step comes once its end was seen.
+            self.inject_faults(&frame, supervisor);
         }
         while let Some(im) = self.ports.imaginations.receive()? {
             if let Some(ep) = self
@@ -614,7 +620,7 @@ impl Session<'_> {
         }
     }
 
-    fn on_state(&mut self, state: &WorldState, supervisor: &Supervisor) -> anyhow::Result<()> {
+    fn on_state(&mut self, state: &WorldState) -> anyhow::Result<()> {
         // A new episode, or the same one again from its start (env-bridge was restarted).
         if self
             .episode
@@ -624,7 +630,6 @@ impl Session<'_> {
             self.finish_episode()?;
             self.start_episode(state)?;
         }
-        self.inject_faults(state, supervisor);
         let Some(ep) = self.episode.as_mut() else {
             return Ok(());
         };
@@ -668,9 +673,9 @@ impl Session<'_> {
         Ok(())
     }
 
-    fn inject_faults(&mut self, state: &WorldState, supervisor: &Supervisor) {
+    fn inject_faults(&mut self, frame: &Frame, supervisor: &Supervisor) {
         for (fault, fired) in self.task.faults.iter().zip(self.faults_fired.iter_mut()) {
-            if *fired || fault.episode != state.episode || state.step < fault.step {
+            if *fired || fault.episode != frame.episode || frame.step < fault.step {
                 continue;
             }
             if let Some(kind) = kind_by_name(&fault.process) {
@@ -715,6 +720,7 @@ impl Session<'_> {
             ep.result.died = frame.flags & Frame::PLAYER_DIED != 0;
             self.finish_episode()?;
             let next = frame.episode + 1;
+            self.resume_from = next;
             if next < self.task.episodes {
                 // The next episode's first instruction goes out before its first frame.
                 let (_, spec) = self.schedule.first(next)?;
@@ -727,6 +733,7 @@ impl Session<'_> {
 
     fn start_episode(&mut self, state: &WorldState) -> anyhow::Result<()> {
         let (index, spec) = self.schedule.first(state.episode)?;
+        self.resume_from = state.episode;
         self.episode = Some(EpisodeState {
             result: EpisodeResult {
                 episode: state.episode,

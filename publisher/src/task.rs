@@ -248,7 +248,7 @@ pub struct Fault {
     /// Episode in which to inject it.
     #[serde(default)]
     pub episode: u64,
-    /// Step at (or after) which to inject it.
+    /// Step at (or after) which to inject it: once the session has seen that step's frame.
     pub step: u64,
 }
 

@@ -146,6 +146,56 @@ fn killing_the_env_bridge_leaves_a_readable_recording() {
     run.assert_nothing_left(&name);
 }
 
+#[test]
+fn killing_the_env_bridge_after_an_episode_ended_goes_on_with_the_next() {
+    let _lock = pipeline_lock();
+    let dir = tempfile::tempdir().expect("tempdir");
+    let name = deployment("kill-env-between");
+    let length = 100;
+    // Episode 0's last step: the kill comes once the session has seen its end frame.
+    let extra = faults(&[("env-bridge", length)]);
+    let task = expert_task("kill-env-between", 1004, length as u32, &extra)
+        .replace("episodes = 1", "episodes = 2");
+    let run = run_task(dir.path(), &task, &name);
+    assert!(
+        run.output.status.success(),
+        "coi failed:
+{}",
+        run.stderr()
+    );
+    assert!(
+        run.stderr().contains("env-bridge killed by signal 9"),
+        "the fault did not fire:\n{}",
+        run.stderr()
+    );
+    let recordings = run.recordings();
+    let names: Vec<String> = recordings
+        .iter()
+        .filter_map(|p| p.file_name().map(|n| n.to_string_lossy().into_owned()))
+        .collect();
+    let first: Vec<&String> = names
+        .iter()
+        .filter(|n| n.starts_with("ep-00000-"))
+        .collect();
+    assert_eq!(
+        first.len(),
+        1,
+        "episode 0 ran again after its end: {names:?}"
+    );
+    for episode in 0..2u64 {
+        let complete = recordings
+            .iter()
+            .any(|p| Episode::load(p).is_ok_and(|e| e.meta.episode == episode && e.meta.complete));
+        assert!(
+            complete,
+            "episode {episode} has no complete recording: {names:?}"
+        );
+    }
+    let rec = Episode::load(&recordings[0]).expect("episode 0");
+    assert_eq!(rec.len(), length as usize + 1);
+    run.assert_nothing_left(&name);
+}
+
 /// The first recorded chunk under a `coi run --out` folder, once there is one.
 fn first_chunk(out: &Path) -> Option<PathBuf> {
     let run = std::fs::read_dir(out).ok()?.next()?.ok()?.path();

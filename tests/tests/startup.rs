@@ -54,3 +54,40 @@ fn a_process_that_never_finishes_starting_is_killed_on_the_startup_timeout() {
     );
     assert!(stderr.contains("env-bridge failed"), "{stderr}");
 }
+
+/// env-bridge's own account of how long episode `episode`'s world took (its log line).
+fn world_ms(log: &str, episode: u64) -> Option<u64> {
+    let prefix = format!("env-bridge: episode {episode} world generated in ");
+    log.lines()
+        .find_map(|l| l.strip_prefix(prefix.as_str()))
+        .and_then(|rest| rest.strip_suffix(" ms"))
+        .and_then(|ms| ms.parse().ok())
+}
+
+#[test]
+fn a_world_generated_slower_than_the_heartbeat_timeout_is_not_mistaken_for_a_hang() {
+    let _lock = pipeline_lock();
+    let dir = tempfile::tempdir().expect("tempdir");
+    let heartbeat_ms = 300;
+    // The first world counts as the start; the second is generated while running. A world of
+    // this size takes seconds to generate.
+    let extra = format!("[restart]\nheartbeat_timeout_ms = {heartbeat_ms}\n");
+    let task = expert_task("slow-world", 1003, 20, &extra)
+        .replace("episodes = 1", "episodes = 2")
+        .replace("[rules]\n", "[rules]\nworld_size = [4096, 4096]\n");
+    let run = run_task(dir.path(), &task, &deployment("slow-world"));
+    assert!(run.output.status.success(), "coi failed:\n{}", run.stderr());
+    let run_dir = run.run_dir.as_ref().expect("run dir");
+    let log = std::fs::read_to_string(run_dir.join("logs/env-bridge.log")).expect("env-bridge log");
+    let took = world_ms(&log, 1).unwrap_or_else(|| panic!("no world time in the log:\n{log}"));
+    // The case under test: a world that outlasts the heartbeat timeout.
+    assert!(
+        took > heartbeat_ms,
+        "the second world took {took} ms, within the {heartbeat_ms} ms heartbeat timeout"
+    );
+    assert!(!run.stderr().contains("killed"), "{}", run.stderr());
+    for episode in 0..2 {
+        let ep = run.episode(episode);
+        assert_eq!(ep["restarts"].as_array().map(Vec::len), Some(0), "{ep}");
+    }
+}
