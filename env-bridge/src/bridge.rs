@@ -586,12 +586,17 @@ impl Loop<'_> {
         let started = Instant::now();
         let crafter = self.crafter;
         let what = format!("generating the world of seed {seed}");
-        self.ports.heartbeat.while_busy(
-            ProcessState::Running,
-            &self.counters(),
-            &what,
-            || crafter.reset(seed, pixels, state),
-        )??;
+        // The first world is part of the start: "running" follows the first frame.
+        let now = if self.summary.frames == 0 {
+            ProcessState::Starting
+        } else {
+            ProcessState::Running
+        };
+        self.ports
+            .heartbeat
+            .while_busy(now, &self.counters(), &what, || {
+                crafter.reset(seed, pixels, state)
+            })??;
         eprintln!(
             "env-bridge: episode {} world generated in {} ms",
             self.episode,

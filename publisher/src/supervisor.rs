@@ -82,6 +82,9 @@ struct Supervised {
     done: bool,
     /// Last sign of life: the spawn, or a heartbeat from the current pid.
     last_sign: Instant,
+    /// When the current pid was spawned: its start must end within the startup timeout, even
+    /// if it keeps saying "starting" (a hung import beside a live heartbeat thread).
+    spawned: Instant,
     /// Whether the current pid reported anything but "starting" (its start is over).
     ready: bool,
 }
@@ -122,6 +125,7 @@ impl Supervisor {
             log: log_dir.join(format!("{}.log", kind.name())),
             done: false,
             last_sign: Instant::now(),
+            spawned: Instant::now(),
             ready: false,
         };
         p.child = Some(spawn(&self.deployment, &p)?);
@@ -165,23 +169,24 @@ impl Supervisor {
     }
 
     /// SIGKILLs every running process that is silent for longer than the heartbeat timeout,
-    /// or, while it has not finished starting, longer than the startup timeout (its exit is
+    /// or that has not finished starting within the startup timeout of its spawn (its exit is
     /// then handled as any other); returns which, with the timeout that applied.
     pub fn kill_unresponsive(&mut self) -> Vec<Unresponsive> {
         let mut killed = Vec::new();
         for p in &mut self.procs {
-            let (timeout, starting) = if p.ready {
-                (self.policy.heartbeat_timeout_ms, false)
+            let (timeout, starting, since) = if p.ready {
+                (self.policy.heartbeat_timeout_ms, false, p.last_sign)
             } else {
-                (self.policy.startup_timeout_ms, true)
+                (self.policy.startup_timeout_ms, true, p.spawned)
             };
             let timeout = Duration::from_millis(timeout);
             if let Some(child) = &p.child
-                && p.last_sign.elapsed() > timeout
+                && since.elapsed() > timeout
             {
                 // SAFETY: kill(2) on our own unreaped child.
                 unsafe { libc::kill(child.id() as i32, libc::SIGKILL) };
                 p.last_sign = Instant::now();
+                p.spawned = p.last_sign;
                 killed.push(Unresponsive {
                     kind: p.kind,
                     timeout,
@@ -214,6 +219,7 @@ impl Supervisor {
                 p.restarts += 1;
                 p.child = Some(spawn(&self.deployment, p)?);
                 p.last_sign = Instant::now();
+                p.spawned = p.last_sign;
                 p.ready = false;
                 events.push(Event::Restarted(p.kind));
             }

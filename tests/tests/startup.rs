@@ -17,19 +17,22 @@ fn a_start_slower_than_the_heartbeat_timeout_is_not_mistaken_for_a_hang() {
     let dir = tempfile::tempdir().expect("tempdir");
     let heartbeat_ms = 600;
     let extra = format!("[restart]\nheartbeat_timeout_ms = {heartbeat_ms}\n");
-    let run = run_task(
-        dir.path(),
-        &expert_task("slow-start", 1001, 60, &extra),
-        &deployment("slow-start"),
-    );
+    // The first world's generation is part of the start; at this size it takes a second or
+    // more, so the start outlasts the timeout however warm the interpreter's caches are.
+    let task = expert_task("slow-start", 1001, 60, &extra)
+        .replace("[rules]\n", "[rules]\nworld_size = [2048, 2048]\n");
+    let run = run_task(dir.path(), &task, &deployment("slow-start"));
     assert!(run.output.status.success(), "coi failed:\n{}", run.stderr());
     let run_dir = run.run_dir.as_ref().expect("run dir");
     let log = std::fs::read_to_string(run_dir.join("logs/env-bridge.log")).expect("env-bridge log");
-    let took = start_ms(&log).unwrap_or_else(|| panic!("no start time in the log:\n{log}"));
+    let import = start_ms(&log).unwrap_or_else(|| panic!("no start time in the log:\n{log}"));
+    let world = world_ms(&log, 0).unwrap_or_else(|| panic!("no world time in the log:\n{log}"));
+    let took = import + world;
     // The case under test: a start that outlasts the heartbeat timeout.
     assert!(
         took > heartbeat_ms,
-        "Crafter started in {took} ms, within the {heartbeat_ms} ms heartbeat timeout"
+        "the start took {took} ms (Crafter {import}, the first world {world}), within the \
+         {heartbeat_ms} ms heartbeat timeout"
     );
     let ep = run.episode(0);
     assert_eq!(ep["restarts"].as_array().map(Vec::len), Some(0), "{ep}");
@@ -68,13 +71,13 @@ fn world_ms(log: &str, episode: u64) -> Option<u64> {
 fn a_world_generated_slower_than_the_heartbeat_timeout_is_not_mistaken_for_a_hang() {
     let _lock = pipeline_lock();
     let dir = tempfile::tempdir().expect("tempdir");
-    let heartbeat_ms = 300;
+    let heartbeat_ms = 600;
     // The first world counts as the start; the second is generated while running. A world of
     // this size takes seconds to generate.
     let extra = format!("[restart]\nheartbeat_timeout_ms = {heartbeat_ms}\n");
     let task = expert_task("slow-world", 1003, 20, &extra)
         .replace("episodes = 1", "episodes = 2")
-        .replace("[rules]\n", "[rules]\nworld_size = [4096, 4096]\n");
+        .replace("[rules]\n", "[rules]\nworld_size = [2048, 2048]\n");
     let run = run_task(dir.path(), &task, &deployment("slow-world"));
     assert!(run.output.status.success(), "coi failed:\n{}", run.stderr());
     let run_dir = run.run_dir.as_ref().expect("run dir");
