@@ -221,9 +221,10 @@ pub struct RestartPolicy {
     /// A process silent (no status heartbeat) this long is deemed hung, SIGKILLed and
     /// restarted, ms. Processes send one every 250 ms.
     pub heartbeat_timeout_ms: u64,
-    /// The same for a process that has not finished starting (it reported nothing yet, or
-    /// only "starting": importing an interpreter, loading a model, compiling on a cold
-    /// machine), ms.
+    /// How long after its spawn a process may take to finish starting (until it reports
+    /// anything but "starting": importing an interpreter, loading a model, compiling on a
+    /// cold machine) before it is SIGKILLed and restarted, ms; its "starting" heartbeats do
+    /// not extend it.
     pub startup_timeout_ms: u64,
 }
 

@@ -3,12 +3,25 @@
 
 use coi_tests::{deployment, expert_task, pipeline_lock, run_task};
 
-/// env-bridge's own account of how long its start took (its log line).
-fn start_ms(log: &str) -> Option<u64> {
+/// A duration env-bridge logged: the number of milliseconds after `prefix` on a line.
+fn logged_ms(log: &str, prefix: &str) -> Option<u64> {
     log.lines()
-        .find_map(|l| l.strip_prefix("env-bridge: Crafter started in "))
+        .find_map(|l| l.strip_prefix(prefix))
         .and_then(|rest| rest.strip_suffix(" ms"))
         .and_then(|ms| ms.parse().ok())
+}
+
+/// env-bridge's own account of how long its start took.
+fn start_ms(log: &str) -> Option<u64> {
+    logged_ms(log, "env-bridge: Crafter started in ")
+}
+
+/// env-bridge's own account of how long episode `episode`'s world took.
+fn world_ms(log: &str, episode: u64) -> Option<u64> {
+    logged_ms(
+        log,
+        &format!("env-bridge: episode {episode} world generated in "),
+    )
 }
 
 #[test]
@@ -56,15 +69,6 @@ fn a_process_that_never_finishes_starting_is_killed_on_the_startup_timeout() {
         "{stderr}"
     );
     assert!(stderr.contains("env-bridge failed"), "{stderr}");
-}
-
-/// env-bridge's own account of how long episode `episode`'s world took (its log line).
-fn world_ms(log: &str, episode: u64) -> Option<u64> {
-    let prefix = format!("env-bridge: episode {episode} world generated in ");
-    log.lines()
-        .find_map(|l| l.strip_prefix(prefix.as_str()))
-        .and_then(|rest| rest.strip_suffix(" ms"))
-        .and_then(|ms| ms.parse().ok())
 }
 
 #[test]
