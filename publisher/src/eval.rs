@@ -264,6 +264,11 @@ impl Method {
         }
     }
 
+    /// Whether its sessions load the learned weights (every PolicyNet method).
+    fn loads_weights(self) -> bool {
+        !matches!(self, Self::Expert | Self::Random)
+    }
+
     fn producer(self) -> Option<&'static str> {
         match self {
             Self::Oracle => Some("oracle"),
@@ -367,7 +372,7 @@ impl Cell {
 /// (model cards and golden vectors excluded), in name order: any retrained or swapped model
 /// changes it. `None` for the methods that load no weights.
 pub fn weights_fingerprint(method: Method, weights_dir: &Path) -> anyhow::Result<Option<String>> {
-    if matches!(method, Method::Expert | Method::Random) {
+    if !method.loads_weights() {
         return Ok(None);
     }
     let mut files: Vec<PathBuf> = std::fs::read_dir(weights_dir)
@@ -630,13 +635,16 @@ pub fn eval(opts: &EvalOptions) -> anyhow::Result<Vec<Cell>> {
         .iter()
         .flat_map(|t| cfg.methods.iter().map(move |m| (*t, *m)))
         .collect();
+    // Read the weights once: every learned method loads the same folder.
+    let learned = weights_fingerprint(Method::Oracle, &opts.weights_dir)?;
     let mut done: Vec<Cell> = Vec::new();
     for (task, method) in &pairs {
         let Ok(cell) = read_json::<Cell>(&cell_dir(&opts.out, *task, *method).join("cell.json"))
         else {
             continue;
         };
-        if cell.weights == weights_fingerprint(*method, &opts.weights_dir)? {
+        let current = method.loads_weights().then(|| learned.clone()).flatten();
+        if cell.weights == current {
             done.push(cell);
         } else {
             eprintln!(
