@@ -2,7 +2,8 @@
 //! ([`crate::tiles`]). Mirrors `training/coi_training/imaginator.py` name for name:
 //!
 //! - `motion`: instruction tokens (`text.proj` of the MiniLM sentence embedding, `text.null`
-//!   when dropped), the horizon k (`horizon`: how many steps ahead), two query tokens and
+//!   when dropped), the horizon k (`horizon`: how many steps ahead), whether the instruction
+//!   is followed (`instructed`; the runtime always imagines as instructed), two query tokens and
 //!   the current frame's 81 tokens through `blocks`; the queries give the view's displacement (`shift`, one class per (dx, dy)) and the sub-goal's
 //!   inventory (`inventory`, a count 0–9 per item).
 //! - `painter`: the current world view shifted by that displacement is the canvas; starting
@@ -149,24 +150,46 @@ impl Text {
     }
 }
 
-/// The instruction's tokens followed by the horizon's.
-fn with_horizon(
-    text: &Text,
-    horizon: &Embedding,
-    t: &Tensor,
-    keep: &[bool],
-    k: &Tensor,
-) -> Result<Tensor> {
-    Tensor::cat(
-        &[text.forward(t, keep)?, horizon.forward(k)?.unsqueeze(1)?],
-        1,
-    )
+/// The condition tokens each net reads first: the instruction's (`text`), the horizon's
+/// (`horizon`) and whether the instruction is followed (`instructed`, row 0 or 1).
+#[derive(Debug)]
+struct Conditions {
+    text: Text,
+    horizon: Embedding,
+    instructed: Embedding,
+}
+
+impl Conditions {
+    fn load(vb: &VarBuilder, cfg: &ImaginatorConfig) -> Result<Self> {
+        Ok(Self {
+            text: Text::load(vb.pp("text"), cfg)?,
+            horizon: embedding(cfg.max_horizon + 1, cfg.dim, vb.pp("horizon"))?,
+            instructed: embedding(2, cfg.dim, vb.pp("instructed"))?,
+        })
+    }
+
+    /// `[B, text_tokens + 2, dim]`; `instructed` is `[B]` u32 (0 or 1).
+    fn forward(
+        &self,
+        t: &Tensor,
+        keep: &[bool],
+        k: &Tensor,
+        instructed: &Tensor,
+    ) -> Result<Tensor> {
+        Tensor::cat(
+            &[
+                self.text.forward(t, keep)?,
+                self.horizon.forward(k)?.unsqueeze(1)?,
+                self.instructed.forward(instructed)?.unsqueeze(1)?,
+            ],
+            1,
+        )
+    }
 }
 
 #[derive(Debug)]
 struct Motion {
-    text: Text,
-    horizon: Embedding,
+    conditions: Conditions,
     tokens: Embedding,
     pos: Tensor,
     queries: Tensor,
@@ -179,8 +202,7 @@ struct Motion {
 impl Motion {
     fn load(vb: VarBuilder, cfg: &ImaginatorConfig) -> Result<Self> {
         Ok(Self {
-            text: Text::load(vb.pp("text"), cfg)?,
-            horizon: embedding(cfg.max_horizon + 1, cfg.dim, vb.pp("horizon"))?,
+            conditions: Conditions::load(&vb, cfg)?,
             tokens: embedding(cfg.codes + 2, cfg.dim, vb.pp("tokens"))?,
             pos: vb.get((TILES, cfg.dim), "pos")?,
             queries: vb.get((QUERIES, cfg.dim), "queries")?,
@@ -198,9 +220,10 @@ impl Motion {
         text: &Tensor,
         keep: &[bool],
         k: &Tensor,
+        instructed: &Tensor,
     ) -> Result<(Tensor, Tensor)> {
         let b = keep.len();
-        let t = with_horizon(&self.text, &self.horizon, text, keep, k)?;
+        let t = self.conditions.forward(text, keep, k, instructed)?;
         let (_, dim) = self.queries.dims2()?;
         let q = self.queries.unsqueeze(0)?.expand((b, QUERIES, dim))?;
         let tok = self.tokens.forward(cur)?.broadcast_add(&self.pos)?;
@@ -221,8 +244,7 @@ impl Motion {
 
 #[derive(Debug)]
 struct Painter {
-    text: Text,
-    horizon: Embedding,
+    conditions: Conditions,
     tokens: Embedding,
     canvas: Embedding,
     pos: Tensor,
@@ -234,8 +256,7 @@ struct Painter {
 impl Painter {
     fn load(vb: VarBuilder, cfg: &ImaginatorConfig) -> Result<Self> {
         Ok(Self {
-            text: Text::load(vb.pp("text"), cfg)?,
-            horizon: embedding(cfg.max_horizon + 1, cfg.dim, vb.pp("horizon"))?,
+            conditions: Conditions::load(&vb, cfg)?,
             tokens: embedding(cfg.codes + 1, cfg.dim, vb.pp("tokens"))?,
             canvas: embedding(cfg.codes + 2, cfg.dim, vb.pp("canvas"))?,
             pos: vb.get((WORLD_TILES, cfg.dim), "pos")?,
@@ -253,8 +274,9 @@ impl Painter {
         text: &Tensor,
         keep: &[bool],
         k: &Tensor,
+        instructed: &Tensor,
     ) -> Result<Tensor> {
-        let t = with_horizon(&self.text, &self.horizon, text, keep, k)?;
+        let t = self.conditions.forward(text, keep, k, instructed)?;
         let tok =
             (self.tokens.forward(x_t)? + self.canvas.forward(canvas)?)?.broadcast_add(&self.pos)?;
         let mut x = Tensor::cat(&[&t, &tok], 1)?;
@@ -368,15 +390,17 @@ impl Imaginator {
         Tensor::from_slice(v, (rows, v.len() / rows), &Device::Cpu)
     }
 
-    /// Raw motion logits for a batch (`cur` `[B, 81]` u32, `text` `[B, 384]`).
+    /// Raw motion logits for a batch (`cur` `[B, 81]` u32, `text` `[B, 384]`, `instructed`
+    /// `[B]` u32).
     pub fn motion_logits(
         &self,
         cur: &Tensor,
         text: &Tensor,
         keep: &[bool],
         k: &Tensor,
+        instructed: &Tensor,
     ) -> Result<(Tensor, Tensor)> {
-        self.motion.forward(cur, text, keep, k)
+        self.motion.forward(cur, text, keep, k, instructed)
     }
 
     /// Raw painter logits for a batch (`x_t`, `canvas` `[B, 63]` u32).
@@ -387,12 +411,15 @@ impl Imaginator {
         text: &Tensor,
         keep: &[bool],
         k: &Tensor,
+        instructed: &Tensor,
     ) -> Result<Tensor> {
-        self.painter.forward(x_t, canvas, text, keep, k)
+        self.painter.forward(x_t, canvas, text, keep, k, instructed)
     }
 
     /// Imagines the sub-goal `k` steps ahead of `cur` (81 tokens) for the sentence
-    /// embedding `text`; `cur_counts` are the current frame's inventory counts (−1: unknown).
+    /// embedding `text`, as the instruction being followed (`instructed` = 1: the runtime's
+    /// instruction is the one in force); `cur_counts` are the current frame's inventory counts
+    /// (−1: unknown).
     pub fn imagine(
         &self,
         cur: &[usize; TILES],
@@ -411,7 +438,10 @@ impl Imaginator {
         let keep = [true, false];
         let cur_t = Self::ids(&cur_ids.repeat(rows), rows)?;
         let ks = Tensor::from_slice(&vec![k; rows], rows, &Device::Cpu)?;
-        let (shift, inv) = self.motion.forward(&cur_t, &texts, &keep[..rows], &ks)?;
+        let instructed = |n: usize| Tensor::from_slice(&vec![1u32; n], n, &Device::Cpu);
+        let (shift, inv) =
+            self.motion
+                .forward(&cur_t, &texts, &keep[..rows], &ks, &instructed(rows)?)?;
         let (shift, inv) = if guide_text {
             (
                 guided(&shift.i(1)?, &shift.i(0)?, how.text_scale)?,
@@ -464,12 +494,13 @@ impl Imaginator {
         let canvas_t = Self::ids(&canvases, passes)?;
         let texts = Tensor::cat(&vec![&text_t; passes], 0)?;
         let ks_p = Tensor::from_slice(&vec![k; passes], passes, &Device::Cpu)?;
+        let instructed_p = instructed(passes)?;
         let mut x = vec![cfg.mask_id(); WORLD_TILES];
         for left in unmask_schedule(how.steps) {
             let x_t = Self::ids(&x.repeat(passes), passes)?;
             let l = self
                 .painter
-                .forward(&x_t, &canvas_t, &texts, &keeps, &ks_p)?;
+                .forward(&x_t, &canvas_t, &texts, &keeps, &ks_p, &instructed_p)?;
             let logits = if passes == 1 {
                 l.i(0)?
             } else {

@@ -243,18 +243,19 @@ fn the_imaginator_matches_pytorch_golden_vectors() {
     let n = cur.dim(0).expect("rows");
     let keep = vec![true; n];
     let k = g["k"].to_dtype(DType::U32).expect("k");
+    let instructed = g["instructed"].to_dtype(DType::U32).expect("instructed");
     let (shift, inv) = net
-        .motion_logits(&cur, &g["text"], &keep, &k)
+        .motion_logits(&cur, &g["text"], &keep, &k, &instructed)
         .expect("motion");
     let canvas = g["canvas"].to_dtype(DType::U32).expect("canvas");
     let x_t = g["x_t"].to_dtype(DType::U32).expect("x_t");
     let paint = net
-        .painter_logits(&x_t, &canvas, &g["text"], &keep, &k)
+        .painter_logits(&x_t, &canvas, &g["text"], &keep, &k, &instructed)
         .expect("painter");
     let null =
         Tensor::full(net.config().codes as u32 + 1, canvas.dims(), &Device::Cpu).expect("null");
     let paint_null = net
-        .painter_logits(&x_t, &null, &g["text"], &vec![false; n], &k)
+        .painter_logits(&x_t, &null, &g["text"], &vec![false; n], &k, &instructed)
         .expect("painter");
     for (name, got) in [
         ("shift_logits", &shift),

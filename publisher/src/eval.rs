@@ -264,9 +264,16 @@ impl Method {
         }
     }
 
-    /// Whether its sessions load the learned weights (every PolicyNet method).
-    fn loads_weights(self) -> bool {
-        !matches!(self, Self::Expert | Self::Random)
+    /// The models its sessions load from the weights folder, by file stem (each with its
+    /// `.json` card, which also steers them: the noise σ, the Imaginator's decoding).
+    fn weight_files(self) -> &'static [&'static str] {
+        match self {
+            Self::Expert | Self::Random => &[],
+            Self::Oracle | Self::Noise | Self::Unconditional => &["policy_net"],
+            Self::TextPrior => &["policy_net", "text_prior"],
+            Self::Memory => &["policy_net", "memory"],
+            Self::Coi => &["policy_net", "tiles", "imaginator"],
+        }
     }
 
     fn producer(self) -> Option<&'static str> {
@@ -368,11 +375,13 @@ impl Cell {
     }
 }
 
-/// CRC-32 over the name and bytes of every file in the weights folder that a session loads
-/// (model cards and golden vectors excluded), in name order: any retrained or swapped model
-/// changes it. `None` for the methods that load no weights.
+/// CRC-32 over the name and bytes of every weights-folder file the method's sessions load
+/// ([`Method::weight_files`]: weights and their `.json`; model cards and golden vectors
+/// excluded), in name order: retraining or swapping one of its models changes it, retraining
+/// another model does not. `None` for the methods that load no weights.
 pub fn weights_fingerprint(method: Method, weights_dir: &Path) -> anyhow::Result<Option<String>> {
-    if !method.loads_weights() {
+    let stems = method.weight_files();
+    if stems.is_empty() {
         return Ok(None);
     }
     let mut files: Vec<PathBuf> = std::fs::read_dir(weights_dir)
@@ -382,7 +391,8 @@ pub fn weights_fingerprint(method: Method, weights_dir: &Path) -> anyhow::Result
         .with_context(|| format!("listing {}", weights_dir.display()))?;
     files.retain(|p| {
         let name = p.file_name().and_then(|n| n.to_str()).unwrap_or("");
-        p.is_file() && !name.ends_with(".md") && !name.contains(".golden.")
+        let stem = name.split('.').next().unwrap_or("");
+        p.is_file() && stems.contains(&stem) && !name.ends_with(".md") && !name.contains(".golden.")
     });
     files.sort();
     let mut hasher = crc32fast::Hasher::new();
@@ -635,16 +645,22 @@ pub fn eval(opts: &EvalOptions) -> anyhow::Result<Vec<Cell>> {
         .iter()
         .flat_map(|t| cfg.methods.iter().map(move |m| (*t, *m)))
         .collect();
-    // Read the weights once: every learned method loads the same folder.
-    let learned = weights_fingerprint(Method::Oracle, &opts.weights_dir)?;
+    // Read each method's weights once, not once per stored cell.
+    let mut current = Vec::new();
+    for method in &cfg.methods {
+        current.push((*method, weights_fingerprint(*method, &opts.weights_dir)?));
+    }
     let mut done: Vec<Cell> = Vec::new();
     for (task, method) in &pairs {
         let Ok(cell) = read_json::<Cell>(&cell_dir(&opts.out, *task, *method).join("cell.json"))
         else {
             continue;
         };
-        let current = method.loads_weights().then(|| learned.clone()).flatten();
-        if cell.weights == current {
+        let now = current
+            .iter()
+            .find(|(m, _)| m == method)
+            .and_then(|(_, w)| w.as_ref());
+        if cell.weights.as_ref() == now {
             done.push(cell);
         } else {
             eprintln!(
@@ -936,6 +952,17 @@ mod tests {
         assert_ne!(retrained, first);
         write("imaginator.safetensors", b"three").expect("write");
         assert_ne!(print(Method::Coi).expect("fingerprint"), retrained);
+        // Retraining the Imaginator or the tokenizer leaves the oracle's cells standing.
+        write("tiles.json", b"codes").expect("write");
+        assert_eq!(print(Method::Oracle).as_deref(), Some(retrained.as_str()));
+        let coi = print(Method::Coi).expect("fingerprint");
+        write("tiles.safetensors", b"four").expect("write");
+        assert_ne!(print(Method::Coi).expect("fingerprint"), coi);
+        assert_eq!(print(Method::Oracle).as_deref(), Some(retrained.as_str()));
+        // A card that steers a method is part of its fingerprint.
+        let memory = print(Method::Memory).expect("fingerprint");
+        write("memory.json", b"k").expect("write");
+        assert_ne!(print(Method::Memory).expect("fingerprint"), memory);
     }
 
     #[test]

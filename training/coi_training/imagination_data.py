@@ -5,12 +5,13 @@ Reads the token caches that ``coi_training.tokenize_play`` writes beside the fra
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 
 import numpy as np
 from safetensors.numpy import load_file
 
-from .data import PlayData
+from .data import DatasetError, PlayData, load_episode_arrays, phrasings
 from .tiles import ITEMS, MAX_COUNT, PLAYER, WORLD_TILES, Tokenizer
 
 # The inventory item whose count shows an instruction event in a frame (explore has none: its
@@ -34,6 +35,10 @@ class Triplets:
     drift: np.ndarray  # [N] drift index (−1 ends at the event)
     episode: np.ndarray  # [N] episode index (PlayData.episode_list)
     obs_step: np.ndarray  # [N] step of the observation in its episode
+    # [N] the expert was following the triplet's instruction at the observation (the
+    # instruction in force is one of the event's phrasings); otherwise the event came about
+    # while it did something else (wood for a pickaxe, drink when thirsty).
+    instructed: np.ndarray
 
     def __len__(self) -> int:
         return len(self.event)
@@ -52,10 +57,29 @@ def load_triplets(data: PlayData, split: str, variant: str = "goal_drift") -> Tr
     goal = cache.rows(t["episode"], t["goal"])
     tok, pos, inv = tiles["tokens"].astype(np.int64), tiles["player_pos"].astype(np.int64), tiles["inventory"]
     inv = np.minimum(inv, MAX_COUNT).astype(np.int64)
-    return Triplets(cur=tok[obs], goal=tok[goal], shift=pos[goal] - pos[obs], goal_inventory=inv[goal],
+    instructed = instructed_at(data, t["episode"], t["obs"], t["event"])
+    return Triplets(instructed=instructed, cur=tok[obs], goal=tok[goal], shift=pos[goal] - pos[obs], goal_inventory=inv[goal],
                     cur_inventory=inv[obs], event=t["event"].astype(np.int64), k=t["k"].astype(np.int64),
                     drift=t["drift"].astype(np.int64), episode=t["episode"].astype(np.int64),
                     obs_step=t["obs"].astype(np.int64))
+
+
+def instructed_at(data: PlayData, episode: np.ndarray, step: np.ndarray, event: np.ndarray) -> np.ndarray:
+    """Whether the instruction in force at (episode, step) is a phrasing of ``event``."""
+    events_of = {text: name for name, d in phrasings().items() for k in ("train", "held_out") for text in d.get(k, [])}
+    out = np.zeros(len(episode), bool)
+    for ep in np.unique(episode):
+        e = data.episode_list[ep]
+        folder = data.root / e.path
+        try:
+            texts = json.loads((folder / "meta.json").read_text())["instructions"]
+        except (OSError, ValueError, KeyError) as err:
+            raise DatasetError(f"{folder / 'meta.json'}: {err}") from err
+        ids = load_episode_arrays(folder, ("instruction_id",))["instruction_id"]
+        rows = np.flatnonzero(episode == ep)
+        names = [events_of.get(texts.get(str(int(i)), "")) for i in ids[step[rows]]]
+        out[rows] = [n == data.event_names[ev] for n, ev in zip(names, event[rows])]
+    return out
 
 
 class Phrasings:

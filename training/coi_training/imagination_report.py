@@ -56,10 +56,11 @@ def select(args) -> None:
     net, card = load_net(weights)
     phr = Phrasings(data, weights)
     val = load_triplets(data, "validation")
-    val = val.take(np.random.default_rng(2).permutation(len(val))[: args.size])
+    # Chosen where the expert followed the instruction, imagined as instructed (the runtime's case).
+    val = val.take(np.random.default_rng(2).permutation(np.flatnonzero(val.instructed))[: args.size])
     text = phr.emb[phr.draw(val.event, np.random.default_rng(0))]
     grid = [{"steps": 4, "text_scale": ts, "image_scale": 1.0, "change_threshold": t}
-            for ts, t in itertools.product((1.0, 2.0), (None, 0.5, 0.6, 0.7, 0.75, 0.8, 0.85, 0.9))]
+            for ts, t in itertools.product((1.0, 2.0), (None, 0.5, 0.7, 0.8, 0.85, 0.9))]
     rows = []
 
     def measure(how: dict) -> None:
@@ -81,7 +82,7 @@ def select(args) -> None:
     best = max(rows, key=lambda r: r[0])
     card["decoding"] = best[1]
     card["decoding_selection"] = {
-        "split": "validation", "triplets": len(val),
+        "split": "validation", "triplets": len(val), "subset": "instructed",
         "tried": [{**h, "score": round(s, 4), "next_event_changed": round(q["next_event_changed"], 4),
                    "next_event_unchanged": round(q["next_event_unchanged"], 4)} for s, h, q in rows]}
     (weights / "imaginator.json").write_text(json.dumps(card, indent=2) + "\n")
@@ -154,16 +155,22 @@ def report(args) -> None:
     how = card.get("decoding", {"steps": 4, "text_scale": 1.0, "image_scale": 1.0})
     phr = Phrasings(data, weights)
     test = load_triplets(data, args.split)
-    out: dict = {"split": args.split, "triplets": len(test), "decoding": how,
-                 "copy": copy_quality(tok, test, data.event_names)}
+    instructed = np.flatnonzero(test.instructed)
+    out: dict = {"split": args.split, "triplets": len(test), "instructed_triplets": int(len(instructed)),
+                 "decoding": how, "copy": copy_quality(tok, test, data.event_names),
+                 "instructed": {"copy": copy_quality(tok, test.take(instructed), data.event_names)}}
     for name, held in (("coi", False), ("coi_held_out_phrasings", True)):
         text = phr.emb[phr.draw(test.event, np.random.default_rng(0), held_out=held)]
         r = run(net, tok, test, text, how)
         out[name] = quality(tok, test, r["world"], r["shift"], r["inventory"], data.event_names)
+        out["instructed"][name] = quality(tok, test.take(instructed), r["world"][instructed], r["shift"][instructed],
+                                          r["inventory"][instructed], data.event_names)
         if not held:
             imagined = tok.draw_inventory(np.concatenate([r["world"], test.cur[:, WORLD_TILES:]], 1), r["inventory"])
             text_rows = phr.draw(test.event, np.random.default_rng(0))
-    out["goal_reaching"] = goal_reaching(data, tok, test, imagined, weights, args.starts, 0)
+    # The PolicyNet follows imaginations where an instructed agent would be: instructed triplets.
+    out["goal_reaching"] = goal_reaching(data, tok, test.take(instructed), imagined[instructed], weights,
+                                         args.starts, 0)
     dest = Path(args.out)
     dest.mkdir(parents=True, exist_ok=True)
     (dest / "imagination.json").write_text(json.dumps(out, indent=2) + "\n")
@@ -183,15 +190,17 @@ def report(args) -> None:
 
 def write_card(weights: Path, card: dict, out: dict) -> None:
     """``imaginator.md``: what the weights are, how they were trained and chosen, what they score."""
-    c, v, q, cp = card["config"], card["validation"], out["coi"], out["copy"]
+    c, q, cp = card["config"], out["coi"], out["copy"]
+    qi, ci = out["instructed"]["coi"], out["instructed"]["copy"]
     latency = card.get("latency_ms")
     lat = (f"p50 {latency['p50']:.1f} ms, p99 {latency['p99']:.1f} ms per imagination + φ on one core "
            f"(`{latency['command']}`)" if latency else "not measured yet")
     text = f"""# `coi` Imaginator (`imaginator.safetensors`)
 
 Absorbing-state discrete diffusion over Crafter's tile tokens (`tiles.safetensors`, `tiles.md`): given
-the current frame's 81 tokens, the instruction (all-MiniLM-L6-v2 sentence embedding → {c['text_tokens']} tokens)
-and the horizon k, `motion` predicts where the view goes (displacement, |dx|, |dy| ≤ {c['max_shift']}) and the
+the current frame's 81 tokens, the instruction (all-MiniLM-L6-v2 sentence embedding → {c['text_tokens']} tokens),
+the horizon k and whether the instruction is being followed (`instructed`; the runtime always says
+yes), `motion` predicts where the view goes (displacement, |dx|, |dy| ≤ {c['max_shift']}) and the
 sub-goal's inventory; `painter` fills the world tiles of the shifted canvas in {card.get('decoding', {}).get('steps', 4)}
 unmasking rounds. Architecture: `training/coi_training/imaginator.py` = `models/src/imaginator.rs`
 ({card['params']:,} parameters: width {c['dim']}, {c['motion_layers']} + {c['painter_layers']} blocks,
@@ -199,17 +208,22 @@ unmasking rounds. Architecture: `training/coi_training/imaginator.py` = `models/
 imagined frame (`imaginator-proc --producer coi`).
 
 - **Data**: `{card['data']}`, {card['train_triplets']:,} Goal Drift triplets of the train split (k ∈
-  {card['horizons']}), balanced by event; text, image and both dropped 5% each (guidance).
+  {card['horizons']}), balanced by event; text, image and both dropped 5% each (guidance). Only
+  {card.get('train_instructed_share', 0):.0%} of them were cut while the expert followed the
+  triplet's instruction; the others are events it met on the way to something else, and say so
+  through the `instructed` condition instead of teaching the net to imagine them as instructed.
 - **Command**: `python -m coi_training.train_imaginator {card['command']}`
   ({card['train_wall_s'] / 60:.0f} min of step time, {card['threads']} threads, this machine).
 - **Checkpoint**: step {card['selected_step']}: {card.get('checkpoint_selection', {}).get('rule', 'the best on 3,000 validation triplets (mean of the changed / unchanged next-event accuracies)')}.
 - **Decoding**: {card.get('decoding')}, chosen on the validation split
   (`python -m coi_training.imagination_report select`; every setting tried is in `imaginator.json`).
 - **Test split** ({out['triplets']:,} triplets, `python -m coi_training.imagination_report report`,
-  details in `docs/results/imagination.md`): next-event accuracy where the count changes
-  {q['next_event_changed']:.3f} (copy 0), where it does not {q['next_event_unchanged']:.3f} (copy 1),
-  all {q['next_event']:.3f} (copy {cp['next_event']:.3f}); displacement {q['shift_accuracy']:.3f}
-  (copy {cp['shift_accuracy']:.3f}); tiles visible in both frames {q['tile_accuracy']:.3f} (copy {cp['tile_accuracy']:.3f}).
+  details in `docs/results/imagination.md`), imagined as instructed:
+
+  | triplets | next event, changed | unchanged | all | displacement | tiles in both views |
+  |---|---|---|---|---|---|
+  | all {out['triplets']:,} | {q['next_event_changed']:.3f} (copy 0) | {q['next_event_unchanged']:.3f} (copy 1) | {q['next_event']:.3f} (copy {cp['next_event']:.3f}) | {q['shift_accuracy']:.3f} (copy {cp['shift_accuracy']:.3f}) | {q['tile_accuracy']:.3f} (copy {cp['tile_accuracy']:.3f}) |
+  | instructed {out['instructed_triplets']:,} | {qi['next_event_changed']:.3f} | {qi['next_event_unchanged']:.3f} | {qi['next_event']:.3f} (copy {ci['next_event']:.3f}) | {qi['shift_accuracy']:.3f} (copy {ci['shift_accuracy']:.3f}) | {qi['tile_accuracy']:.3f} (copy {ci['tile_accuracy']:.3f}) |
 - **Latency**: {lat}.
 - **Parity**: `imaginator.golden.safetensors` (validation inputs → PyTorch's logits and imagined tokens,
   unguided and guided); `cargo test -p coi-models --test parity` checks candle against it.
@@ -229,12 +243,17 @@ def markdown(out: dict, card: dict, names) -> str:
             "from the current frame's (copying scores 0 there); *unchanged*: where it does not (copying "
             "scores 1). Shift: the imagined displacement of the view equals the true one. Tiles: world tiles "
             "visible in both frames (the player's own tile excluded) that equal the true sub-goal's.", "",
-            "| | next event, changed | unchanged | all | shift | tiles |", "|---|---|---|---|---|---|"]
-    for name in ("coi", "coi_held_out_phrasings", "copy"):
-        q = out[name]
-        rows.append(f"| {name} | {cell(q['next_event_changed'])} | {cell(q['next_event_unchanged'])} | "
-                    f"{cell(q['next_event'])} | {cell(q['shift_accuracy'])} | {cell(q['tile_accuracy'])} |")
-    rows += ["", "Per event (coi with train phrasings | copy):", "",
+            f"*Instructed*: the {out['instructed_triplets']:,} triplets whose observation the expert made while following "
+            "the triplet's instruction. In the others the event came about while it followed another one (wood "
+            "on the way to a pickaxe, water when thirsty), so the frame and the instruction cannot tell when it "
+            "happens. Every imagination is made as instructed, as in the runtime.", "",
+            "| triplets | | next event, changed | unchanged | all | shift | tiles |", "|---|---|---|---|---|---|---|"]
+    for subset, src in (("all", out), ("instructed", out["instructed"])):
+        for name in ("coi", "coi_held_out_phrasings", "copy"):
+            q = src[name]
+            rows.append(f"| {subset} | {name} | {cell(q['next_event_changed'])} | {cell(q['next_event_unchanged'])} | "
+                        f"{cell(q['next_event'])} | {cell(q['shift_accuracy'])} | {cell(q['tile_accuracy'])} |")
+    rows += ["", "Per event, all triplets (coi with train phrasings | copy):", "",
              "| event | triplets | changed share | changed | unchanged | shift | tiles | copy tiles |",
              "|---|---|---|---|---|---|---|---|"]
     for ev, q in out["coi"]["events"].items():
@@ -243,7 +262,7 @@ def markdown(out: dict, card: dict, names) -> str:
                     f"{cell(q.get('next_event_unchanged'))} | {cell(q['shift_accuracy'])} | {cell(q['tile_accuracy'])} | "
                     f"{cell(c['tile_accuracy'])} |")
     g = out["goal_reaching"]
-    rows += ["", f"PolicyNet goal reaching from {g['no goal']['starts']} test triplets' observations (replayed in Crafter): "
+    rows += ["", f"PolicyNet goal reaching from {g['no goal']['starts']} instructed test triplets' observations (replayed in Crafter): "
              "reaching the true sub-goal's state (within 1 tile, same non-vital inventory) within 2k steps, "
              "95% Wilson intervals:", "", "| goal | reached | 95% |", "|---|---|---|"]
     for name in ("true sub-goal", "imagination", "no goal"):

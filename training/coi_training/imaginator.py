@@ -4,8 +4,10 @@ InstructPix2Pix's structure carried into token space (`training/coi_training/til
 tokens). Two transformers, named as the Rust model (`models/src/imaginator.rs`) names them:
 
 - ``motion``: reads the instruction (all-MiniLM-L6-v2's sentence embedding as ``text_tokens``
-  learned tokens), the horizon k (how many steps ahead to imagine: one ``horizon`` token) and
-  the current frame's 81 tokens, and from two query tokens predicts
+  learned tokens), the horizon k (how many steps ahead to imagine: one ``horizon`` token),
+  whether the instruction is being followed (one ``instructed`` token: Goal Drift triplets are
+  cut around events, and most events of play data came about while the expert followed another
+  instruction; the runtime always imagines as instructed) and the current frame's 81 tokens, and from two query tokens predicts
   *where the view goes* (``shift``: the player's displacement, one class per (dx, dy) with
   |dx|, |dy| ≤ ``max_shift``) and the sub-goal's inventory (``inventory``: a count 0–9 per item).
 - ``painter``: the current world view shifted by that displacement is the starting canvas
@@ -103,11 +105,18 @@ class Text(nn.Module):
         return torch.where(keep[:, None, None], t, self.null[None].expand_as(t))
 
 
+def conditions(net: nn.Module, text: torch.Tensor, keep_text: torch.Tensor, k: torch.Tensor,
+               instructed: torch.Tensor) -> torch.Tensor:
+    """The condition tokens of ``motion`` and ``painter``: instruction, horizon, instructed."""
+    return torch.cat([net.text(text, keep_text), net.horizon(k)[:, None], net.instructed(instructed.long())[:, None]], 1)
+
+
 class Motion(nn.Module):
     def __init__(self, cfg: ImaginatorConfig):
         super().__init__()
         self.text = Text(cfg)
         self.horizon = nn.Embedding(cfg.max_horizon + 1, cfg.dim)
+        self.instructed = nn.Embedding(2, cfg.dim)
         self.tokens = nn.Embedding(cfg.codes + 2, cfg.dim)
         self.pos = nn.Parameter(torch.randn(TILES, cfg.dim) * 0.02)
         self.queries = nn.Parameter(torch.randn(QUERIES, cfg.dim) * 0.02)
@@ -116,9 +125,10 @@ class Motion(nn.Module):
         self.shift = nn.Linear(cfg.dim, cfg.shifts)
         self.inventory = nn.Linear(cfg.dim, len(ITEMS) * (MAX_COUNT + 1))
 
-    def forward(self, cur: torch.Tensor, text: torch.Tensor, keep_text: torch.Tensor, k: torch.Tensor):
+    def forward(self, cur: torch.Tensor, text: torch.Tensor, keep_text: torch.Tensor, k: torch.Tensor,
+                instructed: torch.Tensor):
         b = cur.shape[0]
-        t = torch.cat([self.text(text, keep_text), self.horizon(k)[:, None]], 1)
+        t = conditions(self, text, keep_text, k, instructed)
         x = torch.cat([t, self.queries[None].expand(b, -1, -1), self.tokens(cur) + self.pos[None]], 1)
         for blk in self.blocks:
             x = blk(x)
@@ -132,6 +142,7 @@ class Painter(nn.Module):
         super().__init__()
         self.text = Text(cfg)
         self.horizon = nn.Embedding(cfg.max_horizon + 1, cfg.dim)
+        self.instructed = nn.Embedding(2, cfg.dim)
         self.tokens = nn.Embedding(cfg.codes + 1, cfg.dim)  # sub-goal tiles + MASK
         self.canvas = nn.Embedding(cfg.codes + 2, cfg.dim)  # canvas tiles + UNKNOWN + NULL
         self.pos = nn.Parameter(torch.randn(WORLD_TILES, cfg.dim) * 0.02)
@@ -140,8 +151,8 @@ class Painter(nn.Module):
         self.head = nn.Linear(cfg.dim, cfg.codes)
 
     def forward(self, x_t: torch.Tensor, canvas: torch.Tensor, text: torch.Tensor, keep_text: torch.Tensor,
-                k: torch.Tensor):
-        t = torch.cat([self.text(text, keep_text), self.horizon(k)[:, None]], 1)
+                k: torch.Tensor, instructed: torch.Tensor):
+        t = conditions(self, text, keep_text, k, instructed)
         x = torch.cat([t, self.tokens(x_t) + self.canvas(canvas) + self.pos[None]], 1)
         for blk in self.blocks:
             x = blk(x)
@@ -189,7 +200,7 @@ def unmask_schedule(steps: int) -> list[int]:
 @torch.no_grad()
 def imagine(net: Imaginator, cur: np.ndarray, text: np.ndarray, k: np.ndarray, steps: int = 4,
             text_scale: float = 1.0, image_scale: float = 1.0, change_threshold: float | None = None,
-            cur_counts: np.ndarray | None = None) -> dict[str, np.ndarray]:
+            cur_counts: np.ndarray | None = None, instructed: np.ndarray | None = None) -> dict[str, np.ndarray]:
     """Deterministic imagination for a batch: current tokens [N, 81], sentence embeddings
     [N, 384], horizons [N] (steps ahead) → world tokens [N, 63], shift [N, 2], inventory
     counts [N, 16].
@@ -204,9 +215,10 @@ def imagine(net: Imaginator, cur: np.ndarray, text: np.ndarray, k: np.ndarray, s
     text_t = torch.as_tensor(text, dtype=torch.float32)
     k_t = torch.as_tensor(np.clip(k, 0, cfg.max_horizon), dtype=torch.long)
     yes, no = torch.ones(n, dtype=torch.bool), torch.zeros(n, dtype=torch.bool)
-    shift_logits, inv_logits = net.motion(cur_t, text_t, yes, k_t)
+    ins = yes if instructed is None else torch.as_tensor(instructed, dtype=torch.bool)
+    shift_logits, inv_logits = net.motion(cur_t, text_t, yes, k_t, ins)
     if text_scale != 1.0:
-        s_u, i_u = net.motion(cur_t, text_t, no, k_t)
+        s_u, i_u = net.motion(cur_t, text_t, no, k_t, ins)
         shift_logits = s_u + text_scale * (shift_logits - s_u)
         inv_logits = i_u + text_scale * (inv_logits - i_u)
     shift = class_shift(shift_logits.argmax(-1).numpy(), cfg.max_shift)
@@ -222,7 +234,7 @@ def imagine(net: Imaginator, cur: np.ndarray, text: np.ndarray, k: np.ndarray, s
     null = torch.full_like(canvas, cfg.null_id)
     x = torch.full((n, WORLD_TILES), cfg.mask_id, dtype=torch.long)
     for left in unmask_schedule(steps):
-        logits = guided_painter(net, x, canvas, null, text_t, k_t, yes, no, text_scale, image_scale)
+        logits = guided_painter(net, x, canvas, null, text_t, k_t, ins, yes, no, text_scale, image_scale)
         prob = logits.softmax(-1)
         conf, pred = prob.max(-1)
         masked = x == cfg.mask_id
@@ -238,14 +250,14 @@ def imagine(net: Imaginator, cur: np.ndarray, text: np.ndarray, k: np.ndarray, s
     return {"world": x.numpy(), "shift": shift, "inventory": counts}
 
 
-def guided_painter(net, x, canvas, null, text, k, yes, no, text_scale, image_scale):
+def guided_painter(net, x, canvas, null, text, k, instructed, yes, no, text_scale, image_scale):
     """IP2P's dual guidance: ε(∅,∅) + s_I (ε(I,∅) − ε(∅,∅)) + s_T (ε(I,T) − ε(I,∅)) on logits."""
-    full = net.painter(x, canvas, text, yes, k)
+    full = net.painter(x, canvas, text, yes, k, instructed)
     if text_scale == 1.0 and image_scale == 1.0:
         return full
-    no_text = net.painter(x, canvas, text, no, k)
+    no_text = net.painter(x, canvas, text, no, k, instructed)
     out = no_text + text_scale * (full - no_text)
     if image_scale != 1.0:
-        nothing = net.painter(x, null, text, no, k)
+        nothing = net.painter(x, null, text, no, k, instructed)
         out = out + (image_scale - 1.0) * (no_text - nothing)
     return out

@@ -3,8 +3,10 @@
     python -m coi_training.train_imaginator [--steps 6000] [--export models/weights]
 
 Needs ``coi_training.tokenize_play`` first (the token caches and ``tiles.safetensors``).
-Batches are balanced by event. Every ``--validate-every`` steps the strict next-event accuracy on
-a fixed validation sample is measured; the best checkpoint (mean of the changed / unchanged
+Batches are balanced by event; each triplet says whether the expert followed its instruction at
+the observation (the ``instructed`` condition). Every ``--validate-every`` steps the strict
+next-event accuracy is measured on a fixed validation sample of instructed triplets, imagined as
+instructed (the runtime's case), and on one of all triplets; the best checkpoint (mean of the changed / unchanged
 accuracies) is kept as ``best.pt`` and exported. Checkpoints to ``<out>/checkpoint.pt`` and
 resumes from it; ``log.csv`` holds the curve.
 """
@@ -54,14 +56,14 @@ def batch(trip, phr: Phrasings, rows, cfg: ImaginatorConfig, rng: np.random.Gene
     T = lambda a, dt=torch.long: torch.as_tensor(np.ascontiguousarray(a), dtype=dt)  # noqa: E731
     inv_weight = 1 + COUNT_CHANGED_WEIGHT * (trip.goal_inventory[rows] != trip.cur_inventory[rows])
     return dict(motion_in=T(motion_in), text=T(text, torch.float32), keep_text=T(keep_text, torch.bool),
-                k=T(trip.k[rows]), inv_weight=T(inv_weight, torch.float32),
+                k=T(trip.k[rows]), instructed=T(trip.instructed[rows]), inv_weight=T(inv_weight, torch.float32),
                 shift=T(shift_class(shift, cfg.max_shift)), inventory=T(trip.goal_inventory[rows]),
                 x_t=T(x_t), canvas=T(canvas), target=T(target), weight=T(weight, torch.float32))
 
 
 def losses(net: Imaginator, b: dict) -> dict:
-    shift_logits, inv_logits = net.motion(b["motion_in"], b["text"], b["keep_text"], b["k"])
-    logits = net.painter(b["x_t"], b["canvas"], b["text"], b["keep_text"], b["k"])
+    shift_logits, inv_logits = net.motion(b["motion_in"], b["text"], b["keep_text"], b["k"], b["instructed"])
+    logits = net.painter(b["x_t"], b["canvas"], b["text"], b["keep_text"], b["k"], b["instructed"])
     ce = F.cross_entropy(logits.flatten(0, 1), b["target"].flatten(), reduction="none").view_as(b["weight"])
     paint = (ce * b["weight"]).sum() / b["weight"].sum()
     shift = F.cross_entropy(shift_logits, b["shift"])
@@ -119,6 +121,9 @@ def main() -> None:
     train = load_triplets(data, "train")
     val_all = load_triplets(data, "validation")
     val = val_all.take(np.random.default_rng(1).permutation(len(val_all))[: args.val_size])
+    # Chosen on: validation triplets where the expert followed the instruction, imagined as
+    # instructed (the runtime's case); `val` (all triplets) is reported beside it.
+    val_instructed = val_all.take(np.random.default_rng(1).permutation(np.flatnonzero(val_all.instructed))[: args.val_size])
     # Balanced by event: each event is drawn equally often.
     counts = np.bincount(train.event)
     weight = 1.0 / counts[train.event]
@@ -139,7 +144,8 @@ def main() -> None:
     print(f"train_imaginator: {params:,} parameters, {len(train):,} train triplets, {len(val)} validation",
           file=sys.stderr)
     header = ["step", "loss", "paint", "shift", "inventory", "samples_per_s", "val_next_event_changed",
-              "val_next_event_unchanged", "val_shift", "val_tiles", "wall_s"]
+              "val_next_event_unchanged", "val_shift", "val_tiles", "val_all_next_event_changed",
+              "val_all_next_event_unchanged", "wall_s"]
     if not args.export_only:
         log, writer = open_log(out / "log.csv", header, step)
     sched = lambda s: min(1.0, s / 300) * (0.1 + 0.9 * 0.5 * (1 + np.cos(np.pi * min(s, args.steps) / args.steps)))  # noqa: E731
@@ -157,9 +163,10 @@ def main() -> None:
         step += 1
         dt = time.perf_counter() - t0
         wall += dt
-        q = None
+        q = q_all = None
         if step % args.validate_every == 0 or step == args.steps:
-            q = evaluate(net, tok, val, phr, data.event_names, 0)
+            q = evaluate(net, tok, val_instructed, phr, data.event_names, 0)
+            q_all = evaluate(net, tok, val, phr, data.event_names, 0)
             if score(q) > best:
                 best = score(q)
                 torch.save({"model": net.state_dict(), "step": step, "validation": q, "config": cfg.to_dict()},
@@ -168,15 +175,18 @@ def main() -> None:
             writer.writerow([step, *(f"{ls[k].item():.4f}" for k in ("loss", "paint", "shift", "inventory")),
                              f"{args.batch / dt:.0f}",
                              *((f"{q['next_event_changed']:.4f}", f"{q['next_event_unchanged']:.4f}",
-                                f"{q['shift_accuracy']:.4f}", f"{q['tile_accuracy']:.4f}") if q else ("",) * 4),
+                                f"{q['shift_accuracy']:.4f}", f"{q['tile_accuracy']:.4f}",
+                                f"{q_all['next_event_changed']:.4f}", f"{q_all['next_event_unchanged']:.4f}")
+                               if q else ("",) * 6),
                              f"{wall:.1f}"])
             log.flush()
             msg = (f"step {step}/{args.steps} loss {ls['loss'].item():.3f} (paint {ls['paint'].item():.3f} "
                    f"shift {ls['shift'].item():.3f} inv {ls['inventory'].item():.3f}) {args.batch / dt:.0f}/s "
                    f"ETA {(args.steps - step) * wall / step / 60:.1f} min")
             if q:
-                msg += (f" | val next-event changed {q['next_event_changed']:.3f} unchanged "
-                        f"{q['next_event_unchanged']:.3f} shift {q['shift_accuracy']:.3f} tiles {q['tile_accuracy']:.3f}")
+                msg += (f" | val (instructed) next-event changed {q['next_event_changed']:.3f} unchanged "
+                        f"{q['next_event_unchanged']:.3f} shift {q['shift_accuracy']:.3f} tiles {q['tile_accuracy']:.3f}"
+                        f" | all {q_all['next_event_changed']:.3f} / {q_all['next_event_unchanged']:.3f}")
             print(msg, file=sys.stderr, flush=True)
         if step % args.checkpoint_every == 0 or step == args.steps:
             tmp = ckpt.with_suffix(".tmp")
@@ -194,8 +204,16 @@ def main() -> None:
             "selected_step": state["step"], "steps": args.steps, "train_wall_s": round(wall, 1), "params": params,
             "threads": args.threads, "data": display_path(args.data), "train_triplets": len(train),
             "horizons": [int(train.k.min()), int(train.k.max())],
-            "validation": evaluate(net, tok, val, phr, data.event_names, 0),
-            "validation_copy": copy_quality(tok, val, data.event_names)}
+            "train_instructed_share": round(float(train.instructed.mean()), 4),
+            "checkpoint_selection": {
+                "split": "validation",
+                "rule": (f"the best of the checkpoints every {args.validate_every} steps by the mean of the changed / "
+                         f"unchanged next-event accuracies on {len(val_instructed):,} instructed validation "
+                         "triplets (plain argmax decoding)")},
+            "validation": evaluate(net, tok, val_instructed, phr, data.event_names, 0),
+            "validation_copy": copy_quality(tok, val_instructed, data.event_names),
+            "validation_all": evaluate(net, tok, val, phr, data.event_names, 0),
+            "validation_all_copy": copy_quality(tok, val, data.event_names)}
     Path(args.export).mkdir(parents=True, exist_ok=True)
     export(net, Path(args.export), meta, val, phr, tok)
     print(f"train_imaginator: exported step {state['step']} to {args.export}", file=sys.stderr)
@@ -213,16 +231,17 @@ def export(net: Imaginator, out_dir: Path, meta: dict, val, phr: Phrasings, tok:
     with torch.no_grad():
         yes = torch.ones(len(rows), dtype=torch.bool)
         cur_t, text_t, k_t = torch.as_tensor(cur), torch.as_tensor(text), torch.as_tensor(k)
-        shift_logits, inv_logits = net.motion(cur_t, text_t, yes, k_t)
+        ins = torch.as_tensor([True, False, True, True, False, True])  # both rows of `instructed`
+        shift_logits, inv_logits = net.motion(cur_t, text_t, yes, k_t, ins)
         canvas = torch.as_tensor(shifted_canvas(cur, np.clip(val.shift[rows], -8, 8), net.cfg.unknown_id))
         x_t = torch.full_like(canvas, net.cfg.mask_id)
         x_t[:, ::3] = torch.as_tensor(val.goal[rows, :WORLD_TILES:3])
-        paint = net.painter(x_t, canvas, text_t, yes, k_t)
-        paint_null = net.painter(x_t, torch.full_like(canvas, net.cfg.null_id), text_t, ~yes, k_t)
+        paint = net.painter(x_t, canvas, text_t, yes, k_t, ins)
+        paint_null = net.painter(x_t, torch.full_like(canvas, net.cfg.null_id), text_t, ~yes, k_t, ins)
     cur_counts = tok.read_inventory(cur)
     imagined = imagine(net, cur, text, k, 4, 1.0, 1.0)
     guided = imagine(net, cur, text, k, 4, 2.0, 1.5, 0.7, cur_counts)
-    g = {"cur": cur, "text": text, "k": k, "cur_counts": cur_counts.astype(np.int64), "shift_logits": shift_logits, "inventory_logits": inv_logits,
+    g = {"cur": cur, "text": text, "k": k, "instructed": ins.to(torch.uint8), "cur_counts": cur_counts.astype(np.int64), "shift_logits": shift_logits, "inventory_logits": inv_logits,
          "canvas": canvas, "x_t": x_t, "paint_logits": paint, "paint_null_logits": paint_null,
          "world": imagined["world"], "shift": imagined["shift"], "inventory": imagined["inventory"],
          "guided_world": guided["world"], "guided_shift": guided["shift"], "guided_inventory": guided["inventory"]}
