@@ -1,7 +1,7 @@
 //! The startup contract: a process says "starting" at once and "running" when it is; the
 //! supervisor gives a start its own, longer timeout and applies the heartbeat timeout after.
 
-use coi_tests::{deployment, expert_task, pipeline_lock, run_task};
+use coi_tests::{Run, deployment, expert_task, pipeline_lock, run_task};
 
 /// A duration env-bridge logged: the number of milliseconds after `prefix` on a line.
 fn logged_ms(log: &str, prefix: &str) -> Option<u64> {
@@ -24,20 +24,37 @@ fn world_ms(log: &str, episode: u64) -> Option<u64> {
     )
 }
 
+/// The heartbeat timeout of the slow-world runs: shorter than a 2048² world takes to generate.
+const SLOW_HEARTBEAT_MS: u64 = 600;
+
+/// The expert in a 2048² world (seconds to generate) under a [`SLOW_HEARTBEAT_MS`] heartbeat
+/// timeout, `episodes` episodes; the successful run and env-bridge's log.
+fn run_in_a_slow_world(
+    dir: &std::path::Path,
+    name: &str,
+    seed: u64,
+    steps: u32,
+    episodes: u32,
+) -> (Run, String) {
+    let extra = format!("[restart]\nheartbeat_timeout_ms = {SLOW_HEARTBEAT_MS}\n");
+    let task = expert_task(name, seed, steps, &extra)
+        .replace("episodes = 1", &format!("episodes = {episodes}"))
+        .replace("[rules]\n", "[rules]\nworld_size = [2048, 2048]\n");
+    let run = run_task(dir, &task, &deployment(name));
+    assert!(run.output.status.success(), "coi failed:\n{}", run.stderr());
+    let run_dir = run.run_dir.as_ref().expect("run dir");
+    let log = std::fs::read_to_string(run_dir.join("logs/env-bridge.log")).expect("env-bridge log");
+    (run, log)
+}
+
 #[test]
 fn a_start_slower_than_the_heartbeat_timeout_is_not_mistaken_for_a_hang() {
     let _lock = pipeline_lock();
     let dir = tempfile::tempdir().expect("tempdir");
-    let heartbeat_ms = 600;
-    let extra = format!("[restart]\nheartbeat_timeout_ms = {heartbeat_ms}\n");
+    let heartbeat_ms = SLOW_HEARTBEAT_MS;
     // The first world's generation is part of the start; at this size it takes a second or
     // more, so the start outlasts the timeout however warm the interpreter's caches are.
-    let task = expert_task("slow-start", 1001, 60, &extra)
-        .replace("[rules]\n", "[rules]\nworld_size = [2048, 2048]\n");
-    let run = run_task(dir.path(), &task, &deployment("slow-start"));
-    assert!(run.output.status.success(), "coi failed:\n{}", run.stderr());
-    let run_dir = run.run_dir.as_ref().expect("run dir");
-    let log = std::fs::read_to_string(run_dir.join("logs/env-bridge.log")).expect("env-bridge log");
+    let (run, log) = run_in_a_slow_world(dir.path(), "slow-start", 1001, 60, 1);
     let import = start_ms(&log).unwrap_or_else(|| panic!("no start time in the log:\n{log}"));
     let world = world_ms(&log, 0).unwrap_or_else(|| panic!("no world time in the log:\n{log}"));
     let took = import + world;
@@ -75,17 +92,9 @@ fn a_process_that_never_finishes_starting_is_killed_on_the_startup_timeout() {
 fn a_world_generated_slower_than_the_heartbeat_timeout_is_not_mistaken_for_a_hang() {
     let _lock = pipeline_lock();
     let dir = tempfile::tempdir().expect("tempdir");
-    let heartbeat_ms = 600;
-    // The first world counts as the start; the second is generated while running. A world of
-    // this size takes seconds to generate.
-    let extra = format!("[restart]\nheartbeat_timeout_ms = {heartbeat_ms}\n");
-    let task = expert_task("slow-world", 1003, 20, &extra)
-        .replace("episodes = 1", "episodes = 2")
-        .replace("[rules]\n", "[rules]\nworld_size = [2048, 2048]\n");
-    let run = run_task(dir.path(), &task, &deployment("slow-world"));
-    assert!(run.output.status.success(), "coi failed:\n{}", run.stderr());
-    let run_dir = run.run_dir.as_ref().expect("run dir");
-    let log = std::fs::read_to_string(run_dir.join("logs/env-bridge.log")).expect("env-bridge log");
+    let heartbeat_ms = SLOW_HEARTBEAT_MS;
+    // The first world counts as the start; the second is generated while running.
+    let (run, log) = run_in_a_slow_world(dir.path(), "slow-world", 1003, 20, 2);
     let took = world_ms(&log, 1).unwrap_or_else(|| panic!("no world time in the log:\n{log}"));
     // The case under test: a world that outlasts the heartbeat timeout.
     assert!(
