@@ -16,6 +16,7 @@ from crafter import constants, objects, worldgen
 ITEMS = list(constants.items.keys())
 ACHIEVEMENTS = list(constants.achievements)
 WINDOW = 64
+UNIT, ICON, DIGIT = 7, 5, 4  # a tile's, an inventory icon's and a digit's side (env.render)
 HOSTILE = (objects.Zombie, objects.Skeleton, objects.Arrow)
 
 
@@ -28,8 +29,13 @@ class Bridge:
     `crafter.Env(seed=seed)` would; seed + actions reproduce identical frames."""
 
     def __init__(self, area, length, peaceful, survival_loss, constant_daylight,
-                 start_inventory, large_world=None):
+                 start_inventory, rust_render=False, large_world=None):
         self.env = crafter.Env(area=tuple(area), length=length or None, seed=0)
+        # Rust draws the frame from `view()`; Crafter's render only draws the night noise.
+        self.rust_render = bool(rust_render)
+        self._noise = None
+        self._mat_textures = None
+        self._texture_index = {n: i for i, n in enumerate(sorted(self.env._textures._originals))}
         # Large worlds take coi_large_world's equivalent paths (None: by area; tests force it).
         if large_world is None:
             large_world = area[0] * area[1] >= large.LARGE_AREA
@@ -78,6 +84,18 @@ class Bridge:
 
         env._balance_chunk = balance_chunk
         env._update_time = update_time
+        if self.rust_render:
+            local = env._local_view
+
+            def render(size=None):
+                # Crafter's LocalView._noise draws this, and only this, from the world's stream
+                # (at night): drawing it here keeps every world and episode as Crafter's own.
+                world = env._world
+                self._noise = (world.random.uniform(32, 127, tuple(local._grid * UNIT))
+                               if world.daylight < 0.5 else None)
+                return None
+
+            env.render = render
 
     def _large_balancing(self):
         """balance_chunk's creatures (stock, or peaceful: cows only) as arguments of
@@ -136,7 +154,8 @@ class Bridge:
         if self.peaceful:
             self._remove_hostiles(everywhere=True)
         # Re-render: the rules may have changed the inventory or removed creatures in view.
-        return env.render()
+        obs = env.render()
+        return self.view() if self.rust_render else obs
 
     def step(self, action):
         if self.large and (self.env._step + 1) % 10 == 0:
@@ -150,7 +169,50 @@ class Bridge:
             # this is a second guard for worldgen tunnels reached later.
             self._remove_hostiles()
         dead = self.env._player.health <= 0
-        return obs, bool(done), bool(dead)
+        return (self.view() if self.rust_render else obs), bool(done), bool(dead)
+
+    def textures(self):
+        """What Rust's renderer needs once: (tile names and 7-px textures, the 16 items'
+        5-px icons, the 4-px digits 1..9 and 'unknown' (a zero count is not drawn), the local view's night vignette),
+        every texture `[x][y][rgb(a)]` as Crafter's own `Textures` holds it."""
+        env = self.env
+        if tuple(env._view) != (9, 9) or tuple(env._size) != (64, 64):
+            raise ValueError(f"Rust renders 64x64 frames of a 9x9 view, not {env._size} of {env._view}")
+        textures = env._textures
+        names = sorted(self._texture_index, key=self._texture_index.get)
+        tiles = [(n, textures.get(n, (UNIT, UNIT))) for n in names]
+        icons = [(n, textures.get(n, (ICON, ICON))) for n in ITEMS]
+        digits = [(n, textures.get(n, (DIGIT, DIGIT))) for n in [str(i) for i in range(1, 10)] + ['unknown']]
+        local = env._local_view
+        shape = tuple(local._grid * UNIT) + (3,)
+        vignette = np.ascontiguousarray(local._vignette(shape, 0.5), dtype=np.float64)
+        return tiles, icons, digits, vignette
+
+    def view(self):
+        """This frame for Rust's renderer: (tile texture index per grid cell [x][y], -1 outside
+        the world; creatures in view as (grid x, grid y, texture index); daylight; sleeping;
+        the night noise Crafter's render drew, or None)."""
+        env = self.env
+        world = env._world
+        names = world._mat_names
+        if self._mat_textures is None or len(self._mat_textures) != len(names):
+            index = self._texture_index
+            self._mat_textures = np.array([index['unknown' if names[i] is None else names[i]]
+                                           for i in range(len(names))], np.int16)
+        grid = env._local_view._grid
+        px, py = int(env._player.pos[0]), int(env._player.pos[1])
+        x0, y0 = px - int(grid[0]) // 2, py - int(grid[1]) // 2
+        wx0, wy0 = max(x0, 0), max(y0, 0)
+        wx1 = min(x0 + int(grid[0]), world.area[0])
+        wy1 = min(y0 + int(grid[1]), world.area[1])
+        tiles = np.full((int(grid[0]), int(grid[1])), -1, np.int16)
+        tiles[wx0 - x0:wx1 - x0, wy0 - y0:wy1 - y0] = self._mat_textures[world._mat_map[wx0:wx1, wy0:wy1]]
+        found = world._obj_map[wx0:wx1, wy0:wy1]
+        index = self._texture_index
+        creatures = [(int(o.pos[0]) - x0, int(o.pos[1]) - y0, index[o.texture])
+                     for o in (world._objects[i] for i in found[found > 0].tolist())]
+        creatures = np.array(creatures, np.int16).reshape(-1, 3)
+        return tiles, creatures, float(world.daylight), int(bool(env._player.sleeping)), self._noise
 
     def state(self):
         """(pos_x, pos_y, facing_x, facing_y, sleeping, daylight, inventory u8[16],
@@ -191,6 +253,9 @@ class Bridge:
         env = self.env
         hooks = env._balance_chunk, env._update_time
         del env._balance_chunk, env._update_time
+        if self.rust_render:
+            render = env.render
+            del env.render
         try:
             # Textures are read-only and large: share them.
             if self.large:
@@ -199,6 +264,8 @@ class Bridge:
                 copied = copy.deepcopy(env, {id(env._textures): env._textures})
         finally:
             env._balance_chunk, env._update_time = hooks
+            if self.rust_render:
+                env.render = render
         other = copy.copy(self)
         other.env = copied
         other._counts = self._counts.copy()

@@ -9,7 +9,7 @@ use coi_protocol::iceoryx2::sample_mut::SampleMut;
 use coi_protocol::iceoryx2::waitset::WaitSetRunResult;
 use coi_protocol::payload::{
     Action, FRAME_BYTES, Frame, NO_GOAL, NUM_ACTIONS, OracleFrame, ProcessKind, ProcessState, Tick,
-    WorldState,
+    WorldState, semantic,
 };
 use coi_protocol::{
     Counters, Deployment, Heartbeat, InstructionInbox, PortError, Receiver, Role, Sender,
@@ -21,7 +21,7 @@ use crate::crafter::{Crafter, CrafterError};
 use crate::oracle::{OracleConfig, look_ahead, oracle_expert};
 use crate::pacing::Pacing;
 use crate::rules::Rules;
-use coi_policy::policies::Expert;
+use coi_policy::policies::{Expert, MOVES};
 use coi_policy::{Observation, Policy};
 
 const NOOP: u8 = 0;
@@ -56,6 +56,18 @@ pub struct BridgeConfig {
     /// force, a privileged label the policy never sees (always recorded with the oracle on).
     #[serde(default)]
     pub labels: bool,
+    /// DAgger only (with `labels`): where the policy's move would step onto lava, the expert's
+    /// label is executed instead, so a rollout goes on past the policy's fatal mistake and the
+    /// states around lava get labelled (the recording keeps the action executed).
+    #[serde(default)]
+    pub guard_lava: bool,
+}
+
+/// Whether `action` moves the player onto lava (Crafter lets it, and the player dies).
+fn steps_onto_lava(state: &WorldState, action: u8) -> bool {
+    MOVES
+        .iter()
+        .any(|&(a, dx, dy)| a == action && state.around(dx, dy) == semantic::LAVA)
 }
 
 /// Why the loop stopped early.
@@ -89,6 +101,9 @@ pub struct RunSummary {
     pub misses: u64,
     /// Steps that went on without the supervisor's tick (`await_supervisor` only).
     pub missed_ticks: u64,
+    /// Moves onto lava replaced by the expert's label (`guard_lava` only).
+    #[serde(default)]
+    pub guarded: u64,
     /// True if a termination signal stopped the run.
     pub interrupted: bool,
 }
@@ -345,6 +360,14 @@ impl Loop<'_> {
                 None => return Ok(Wake::Stop),
             };
             self.summary.misses += u64::from(missed);
+            let mut answer = answer;
+            if self.config.guard_lava
+                && let Some(label) = expert_action
+                && steps_onto_lava(&state, answer.action)
+            {
+                answer.action = label;
+                self.summary.guarded += 1;
+            }
             if let Some(w) = writer.as_mut() {
                 w.push(StepRow {
                     pixels: &sent.pixels,
@@ -635,4 +658,29 @@ fn boxed_state() -> Box<WorldState> {
 fn boxed_frame() -> Box<Frame> {
     // SAFETY: Frame is plain old data (integers and a byte array): all-zero bytes are valid.
     unsafe { Box::new(std::mem::zeroed()) }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_a_move_into_the_lava_tile_steps_onto_lava() {
+        // SAFETY: WorldState is plain old data: all-zero bytes are valid.
+        let mut state: Box<WorldState> = unsafe { Box::new(std::mem::zeroed()) };
+        state.semantic.fill(semantic::GRASS);
+        let centre = coi_protocol::payload::SEMANTIC_SIZE / 2;
+        // Lava one tile to the right (x + 1) of the player.
+        state.semantic[(centre + 1) * coi_protocol::payload::SEMANTIC_SIZE + centre] =
+            semantic::LAVA;
+        assert_eq!(state.around(1, 0), semantic::LAVA);
+        let stepping: Vec<u8> = (0..NUM_ACTIONS as u8)
+            .filter(|&a| steps_onto_lava(&state, a))
+            .collect();
+        assert_eq!(
+            stepping,
+            vec![2],
+            "move_right, and nothing else, enters the lava"
+        );
+    }
 }

@@ -2,6 +2,9 @@
 //! straight from Crafter's numpy array into the caller's slice (a loaned shared-memory sample).
 
 use std::ffi::CString;
+use std::sync::Arc;
+use std::sync::atomic::{AtomicU64, Ordering};
+use std::time::{Duration, Instant};
 
 use coi_protocol::payload::{FRAME_BYTES, SEMANTIC_SIZE, WorldState};
 use pyo3::buffer::PyBuffer;
@@ -10,6 +13,7 @@ use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyModule};
 
 use crate::python_env::{PythonEnv, SETUP_COMMAND};
+use crate::render::{GRID, ITEMS, RenderError, Renderer, Texture, View};
 use crate::rules::Rules;
 
 const MODULE_SOURCE: &str = include_str!("../python/coi_crafter.py");
@@ -30,6 +34,9 @@ pub enum CrafterError {
     /// Python raised an exception.
     #[error("Crafter raised: {0}")]
     Python(String),
+    /// The Rust renderer refused Crafter's textures or a view.
+    #[error("rendering in Rust: {0}")]
+    Render(#[from] RenderError),
 }
 
 impl CrafterError {
@@ -53,22 +60,66 @@ pub struct StepOutcome {
     pub dead: bool,
 }
 
+/// Who draws the frame.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum Render {
+    /// `render::Renderer`, from the world's state (bit-identical to Crafter's, faster).
+    #[default]
+    Rust,
+    /// Crafter's own `Env.render` (numpy and Pillow), for comparison.
+    Crafter,
+}
+
 /// One Crafter world with coi's rules (see `python/coi_crafter.py`).
 #[derive(Debug)]
 pub struct Crafter {
     bridge: Py<PyAny>,
     world_size: (u32, u32),
+    /// `None`: Crafter renders.
+    renderer: Option<Arc<Renderer>>,
+    /// Time spent in the Rust renderer so far, in nanoseconds.
+    render_ns: AtomicU64,
 }
 
 impl Crafter {
-    /// Starts the interpreter on `python`'s venv and builds a world with `rules`.
+    /// Starts the interpreter on `python`'s venv and builds a world with `rules`, its frames
+    /// drawn in Rust.
     pub fn open(python: &PythonEnv, rules: &Rules) -> Result<Self, CrafterError> {
+        Self::open_with(python, rules, Render::default())
+    }
+
+    /// As [`Crafter::open`], with the frame drawn by `render`.
+    pub fn open_with(
+        python: &PythonEnv,
+        rules: &Rules,
+        render: Render,
+    ) -> Result<Self, CrafterError> {
         Python::attach(|py| {
-            Self::open_in(py, python, rules).map_err(|e| CrafterError::from_py(py, e))
+            let bridge = Self::open_in(py, python, rules, render)
+                .map_err(|e| CrafterError::from_py(py, e))?;
+            let renderer = match render {
+                Render::Rust => Some(Arc::new(load_renderer(bridge.bridge.bind(py))?)),
+                Render::Crafter => None,
+            };
+            Ok(Self { renderer, ..bridge })
         })
     }
 
-    fn open_in(py: Python<'_>, python: &PythonEnv, rules: &Rules) -> PyResult<Self> {
+    /// Who draws this world's frames.
+    pub fn render(&self) -> Render {
+        match self.renderer {
+            Some(_) => Render::Rust,
+            None => Render::Crafter,
+        }
+    }
+
+    fn open_in(
+        py: Python<'_>,
+        python: &PythonEnv,
+        rules: &Rules,
+        render: Render,
+    ) -> PyResult<Self> {
         let activate = CString::new(python.activation_code())?;
         py.run(&activate, None, None)?;
         // Made first, so that coi_crafter's `import coi_large_world` finds it in sys.modules.
@@ -87,12 +138,68 @@ impl Crafter {
             rules.survival_loss,
             rules.constant_daylight,
             start_inventory,
+            render == Render::Rust,
         ))?;
         let (w, h): (u32, u32) = bridge.call_method0("world_size")?.extract()?;
         Ok(Self {
             bridge: bridge.unbind(),
             world_size: (w, h),
+            renderer: None,
+            render_ns: AtomicU64::new(0),
         })
+    }
+
+    /// The frame Python returned (Crafter's array, or the view Rust renders) into `pixels`.
+    fn frame_into(
+        &self,
+        py: Python<'_>,
+        obs: &Bound<'_, PyAny>,
+        inventory: &[u8; ITEMS],
+        pixels: &mut [u8; FRAME_BYTES],
+    ) -> Result<(), CrafterError> {
+        let Some(renderer) = &self.renderer else {
+            return copy_into(py, obs, pixels).map_err(|e| CrafterError::from_py(py, e));
+        };
+        let grab = || -> PyResult<_> {
+            type Raw<'py> = (
+                Bound<'py, PyAny>,
+                Bound<'py, PyAny>,
+                f64,
+                u8,
+                Option<Bound<'py, PyAny>>,
+            );
+            let (tiles_py, creatures_py, daylight, sleeping, noise_py): Raw<'_> = obs.extract()?;
+            let mut tiles = [0i16; GRID.0 * GRID.1];
+            copy_into(py, &tiles_py, &mut tiles)?;
+            let flat: Vec<i16> = PyBuffer::<i16>::get(&creatures_py)?.to_vec(py)?;
+            let creatures: Vec<[i16; 3]> =
+                flat.chunks_exact(3).map(|c| [c[0], c[1], c[2]]).collect();
+            let noise = noise_py
+                .map(|n| PyBuffer::<f64>::get(&n)?.to_vec(py))
+                .transpose()?;
+            Ok((tiles, creatures, daylight, sleeping, noise))
+        };
+        let (tiles, creatures, daylight, sleeping, noise) =
+            grab().map_err(|e| CrafterError::from_py(py, e))?;
+        let view = View {
+            tiles: &tiles,
+            creatures: &creatures,
+            daylight,
+            sleeping: sleeping != 0,
+            noise: noise.as_deref(),
+            inventory,
+        };
+        let start = Instant::now();
+        renderer.render(&view, pixels)?;
+        let ns = u64::try_from(start.elapsed().as_nanos()).unwrap_or(u64::MAX);
+        self.render_ns.fetch_add(ns, Ordering::Relaxed);
+        Ok(())
+    }
+
+    /// Time spent drawing frames in Rust so far (zero where Crafter renders; the part of a
+    /// step that Python spends gathering the view is not in it).
+    pub fn render_time(&self) -> Duration {
+        Duration::from_nanos(self.render_ns.load(Ordering::Relaxed))
     }
 
     /// Generates the world of `seed` (the first world of `crafter.Env(seed=seed)`), writing
@@ -104,12 +211,13 @@ impl Crafter {
         state: &mut WorldState,
     ) -> Result<(), CrafterError> {
         Python::attach(|py| {
-            let mut run = || -> PyResult<()> {
-                let obs = self.bridge.bind(py).call_method1("reset", (seed,))?;
-                copy_into(py, &obs, pixels)?;
-                self.fill_state(py, state)
-            };
-            run().map_err(|e| CrafterError::from_py(py, e))
+            let obs = self
+                .bridge
+                .bind(py)
+                .call_method1("reset", (seed,))
+                .and_then(|obs| self.fill_state(py, state).map(|()| obs))
+                .map_err(|e| CrafterError::from_py(py, e))?;
+            self.frame_into(py, &obs, &state.inventory, pixels)
         })
     }
 
@@ -121,14 +229,15 @@ impl Crafter {
         state: &mut WorldState,
     ) -> Result<StepOutcome, CrafterError> {
         Python::attach(|py| {
-            let mut run = || -> PyResult<StepOutcome> {
+            let mut run = || -> PyResult<_> {
                 let result = self.bridge.bind(py).call_method1("step", (action,))?;
                 let (obs, done, dead): (Bound<'_, PyAny>, bool, bool) = result.extract()?;
-                copy_into(py, &obs, pixels)?;
                 self.fill_state(py, state)?;
-                Ok(StepOutcome { done, dead })
+                Ok((obs, StepOutcome { done, dead }))
             };
-            run().map_err(|e| CrafterError::from_py(py, e))
+            let (obs, outcome) = run().map_err(|e| CrafterError::from_py(py, e))?;
+            self.frame_into(py, &obs, &state.inventory, pixels)?;
+            Ok(outcome)
         })
     }
 
@@ -177,6 +286,8 @@ impl Crafter {
             Ok(Self {
                 bridge: bridge.unbind(),
                 world_size: self.world_size,
+                renderer: self.renderer.clone(),
+                render_ns: AtomicU64::new(0),
             })
         })
     }
@@ -185,6 +296,40 @@ impl Crafter {
     pub fn world_size(&self) -> (u32, u32) {
         self.world_size
     }
+}
+
+/// The renderer from the bridge's `textures()` (Crafter's own, at the sizes it draws them).
+fn load_renderer(bridge: &Bound<'_, PyAny>) -> Result<Renderer, CrafterError> {
+    let py = bridge.py();
+    let python = |e| CrafterError::from_py(py, e);
+    type Named<'py> = Vec<(String, Bound<'py, PyAny>)>;
+    let (tiles, icons, digits, vignette): (Named<'_>, Named<'_>, Named<'_>, Bound<'_, PyAny>) =
+        bridge
+            .call_method0("textures")
+            .and_then(|t| t.extract())
+            .map_err(python)?;
+    let convert = |list: Named<'_>| -> Result<Vec<(String, Texture)>, CrafterError> {
+        let mut out = Vec::with_capacity(list.len());
+        for (name, array) in list {
+            let buffer = PyBuffer::<u8>::get(&array).map_err(python)?;
+            let (side, channels) = match buffer.shape() {
+                [w, _, c] => (*w, *c),
+                _ => (0, 0),
+            };
+            let data = buffer.to_vec(py).map_err(python)?;
+            out.push((name.clone(), Texture::new(&name, side, channels, data)?));
+        }
+        Ok(out)
+    };
+    let vignette = PyBuffer::<f64>::get(&vignette)
+        .and_then(|b| b.to_vec(py))
+        .map_err(python)?;
+    Ok(Renderer::new(
+        convert(tiles)?,
+        convert(icons)?,
+        convert(digits)?,
+        vignette,
+    )?)
 }
 
 /// Copies a numpy array (any strides) in C order into `out`, which must match its size.

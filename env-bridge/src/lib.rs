@@ -1,6 +1,7 @@
 //! env-bridge: real Crafter behind iceoryx2.
 //!
-//! Each step renders Crafter's frame straight into a loaned `Frame` sample, publishes it with
+//! Each step draws the frame in Rust (`render`, pixel-identical to Crafter's own render, which
+//! stays behind `--crafter-render`) straight into a loaned `Frame` sample, publishes it with
 //! the privileged `WorldState`, takes the policy's `Action` (lockstep: wait up to a deadline,
 //! else noop; real-time: never wait) and records the episode to disk.
 
@@ -9,10 +10,11 @@ pub mod crafter;
 pub mod oracle;
 pub mod pacing;
 pub mod python_env;
+pub mod render;
 pub mod rules;
 
 pub use bridge::{BridgeConfig, BridgePorts, RunSummary, run};
-pub use crafter::{Crafter, CrafterError, StepOutcome};
+pub use crafter::{Crafter, CrafterError, Render, StepOutcome};
 pub use oracle::OracleConfig;
 pub use pacing::Pacing;
 pub use python_env::{PythonEnv, SETUP_COMMAND};

@@ -5,7 +5,9 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use clap::Parser;
-use coi_env_bridge::{BridgeConfig, BridgePorts, Crafter, CrafterError, Pacing, PythonEnv, Rules};
+use coi_env_bridge::{
+    BridgeConfig, BridgePorts, Crafter, CrafterError, Pacing, PythonEnv, Render, Rules,
+};
 use coi_protocol::{Deployment, exit};
 
 /// Real Crafter behind iceoryx2 (started by `coi`; `COI_DEPLOYMENT` names the deployment).
@@ -41,6 +43,13 @@ struct Args {
     /// DAgger: record the scripted expert's action at every state (a privileged label).
     #[arg(long)]
     labels: bool,
+    /// DAgger (with --labels): a move onto lava is replaced by the expert's label.
+    #[arg(long)]
+    guard_lava: bool,
+    /// Draw frames with Crafter's own render (numpy, Pillow) instead of Rust's; the frames are
+    /// the same, only slower (for comparison).
+    #[arg(long)]
+    crafter_render: bool,
     /// Benchmark only: step Crafter N times in-process (no IPC, no recording), print steps/s
     /// as JSON and exit.
     #[arg(long)]
@@ -75,10 +84,17 @@ fn run() -> anyhow::Result<()> {
             .transpose()
             .context("parsing --oracle")?,
         labels: args.labels,
+        guard_lava: args.guard_lava,
+    };
+    let render = if args.crafter_render {
+        Render::Crafter
+    } else {
+        Render::Rust
     };
     let python = PythonEnv::locate().map_err(|detail| CrafterError::Missing { detail })?;
     if let Some(steps) = args.bench_steps {
-        let crafter = Crafter::open(&python, &config.rules).context("starting Crafter")?;
+        let crafter =
+            Crafter::open_with(&python, &config.rules, render).context("starting Crafter")?;
         return bench_steps(&crafter, config.seed, steps);
     }
     let deployment = Deployment::from_env().context("opening the deployment")?;
@@ -92,7 +108,7 @@ fn run() -> anyhow::Result<()> {
     let crafter = ports
         .heartbeat()
         .while_starting("importing Crafter", || {
-            Crafter::open(&python, &config.rules)
+            Crafter::open_with(&python, &config.rules, render)
         })
         .context("reporting the start")?
         .context("starting Crafter")?;
@@ -102,11 +118,12 @@ fn run() -> anyhow::Result<()> {
     );
     let summary = coi_env_bridge::run(&ports, &crafter, &config).context("running episodes")?;
     eprintln!(
-        "env-bridge: {} episodes, {} frames, {} missed actions, {} missed ticks{}",
+        "env-bridge: {} episodes, {} frames, {} missed actions, {} missed ticks, {} guarded moves{}",
         summary.episodes,
         summary.frames,
         summary.misses,
         summary.missed_ticks,
+        summary.guarded,
         if summary.interrupted {
             " (stopped by signal)"
         } else {
@@ -126,6 +143,7 @@ fn bench_steps(crafter: &Crafter, seed: u64, steps: u64) -> anyhow::Result<()> {
     let mut state: Box<WorldState> = unsafe { Box::new(std::mem::zeroed()) };
     crafter.reset(seed, &mut pixels, &mut state)?;
     let start = std::time::Instant::now();
+    let rendered_before = crafter.render_time();
     let mut resets = 0;
     for i in 0..steps {
         let action = [1, 3, 2, 4, 5][(i % 5) as usize];
@@ -135,9 +153,11 @@ fn bench_steps(crafter: &Crafter, seed: u64, steps: u64) -> anyhow::Result<()> {
         }
     }
     let secs = start.elapsed().as_secs_f64();
+    let render_s = (crafter.render_time() - rendered_before).as_secs_f64();
     println!(
         "{}",
-        serde_json::json!({"steps": steps, "resets": resets, "seconds": secs, "steps_per_s": steps as f64 / secs})
+        serde_json::json!({"steps": steps, "resets": resets, "seconds": secs,
+            "steps_per_s": steps as f64 / secs, "rust_render_s": render_s})
     );
     Ok(())
 }

@@ -64,6 +64,9 @@ struct Args {
     /// coi: classifier-free guidance on the current frame.
     #[arg(long)]
     image_scale: Option<f32>,
+    /// Threads of candle's CPU kernels (the PolicyNet, the Imaginator).
+    #[arg(long, default_value_t = coi_models::DEFAULT_THREADS)]
+    threads: usize,
     /// coi: least probability of a changed inventory count for the imagination to change it.
     #[arg(long)]
     change_threshold: Option<f32>,
@@ -113,6 +116,8 @@ fn noise_std(card: &Path) -> anyhow::Result<(usize, f32)> {
 
 fn run() -> anyhow::Result<()> {
     let args = Args::parse();
+    // SAFETY: nothing but this thread runs yet.
+    unsafe { coi_models::set_cpu_threads(args.threads) };
     let deployment = Deployment::from_env().context("opening the deployment")?;
     let ports = ImaginatorPorts::open(&deployment).context("opening the imaginator's ports")?;
     ports

@@ -13,8 +13,10 @@ use coi_protocol::iceoryx2::prelude::*;
 use coi_protocol::iceoryx2::waitset::WaitSetRunResult;
 use coi_protocol::{Deployment, Role};
 
+use crate::eval::{EvalConfig, EvalTask, Method};
 use crate::session::{self, RunOptions};
 use crate::task::TaskFile;
+use coi_dataset::EVALUATION_SEEDS;
 
 /// Sizes of the benchmark.
 #[derive(Debug, Clone, Copy)]
@@ -34,19 +36,32 @@ pub fn bench(config: BenchConfig, bin_dir: &Path) -> anyhow::Result<()> {
         std::thread::available_parallelism().map_or(0, |n| n.get())
     );
     raw_crafter(config, bin_dir)?;
+    learned_agent(config, bin_dir)?;
     acting_rate(config, bin_dir)?;
     transport(config, bin_dir)?;
     Ok(())
 }
 
-fn raw_crafter(config: BenchConfig, bin_dir: &Path) -> anyhow::Result<()> {
-    let out = Command::new(bin_dir.join("env-bridge"))
-        .args([
-            "--bench-steps",
-            &config.raw_steps.to_string(),
-            "--seed",
-            "1",
-        ])
+/// One in-process run of env-bridge's `--bench-steps`: its JSON figures.
+fn raw_run(
+    bin_dir: &Path,
+    steps: u64,
+    rules: &str,
+    crafter_render: bool,
+) -> anyhow::Result<serde_json::Value> {
+    let mut command = Command::new(bin_dir.join("env-bridge"));
+    command.args([
+        "--bench-steps",
+        &steps.to_string(),
+        "--seed",
+        "1",
+        "--rules",
+        rules,
+    ]);
+    if crafter_render {
+        command.arg("--crafter-render");
+    }
+    let out = command
         .output()
         .context("starting env-bridge --bench-steps")?;
     anyhow::ensure!(
@@ -54,17 +69,126 @@ fn raw_crafter(config: BenchConfig, bin_dir: &Path) -> anyhow::Result<()> {
         "env-bridge: {}",
         String::from_utf8_lossy(&out.stderr)
     );
-    let v: serde_json::Value =
-        serde_json::from_slice(&out.stdout).context("parsing env-bridge's figures")?;
+    serde_json::from_slice(&out.stdout).context("parsing env-bridge's figures")
+}
+
+/// Steps per second of one in-process run.
+fn raw_steps(bin_dir: &Path, steps: u64, rules: &str, crafter_render: bool) -> anyhow::Result<f64> {
+    raw_run(bin_dir, steps, rules, crafter_render)?["steps_per_s"]
+        .as_f64()
+        .context("env-bridge printed no steps_per_s")
+}
+
+fn raw_crafter(config: BenchConfig, bin_dir: &Path) -> anyhow::Result<()> {
+    println!("\n## Raw Crafter, in-process (step + frame + state, no IPC, no recording)");
     println!(
-        "\n## Raw Crafter, in-process (render + state, no IPC, no recording; evaluation rules, as below)"
+        "| rules | Crafter render, steps/s | Rust render, steps/s | Rust/Crafter | share of a Crafter-rendered step saved |"
+    );
+    println!("|---|---|---|---|---|");
+    let evaluation = serde_json::to_string(&coi_env_bridge::Rules::evaluation())?;
+    let stock = serde_json::to_string(&coi_env_bridge::Rules {
+        episode_length: 0,
+        ..coi_env_bridge::Rules::default()
+    })?;
+    for (name, rules) in [("evaluation", evaluation), ("stock (day and night)", stock)] {
+        let crafter = raw_steps(bin_dir, config.raw_steps, &rules, true)?;
+        let rust = raw_steps(bin_dir, config.raw_steps, &rules, false)?;
+        // Same world work either way: the time a Crafter-rendered step saves is its render's.
+        let share = 1.0 - crafter / rust;
+        println!(
+            "| {name} | {crafter:.0} | {rust:.0} | {:.2}× | {:.0}% |",
+            rust / crafter,
+            100.0 * share
+        );
+    }
+    Ok(())
+}
+
+/// The learned agent through the runtime (lockstep: env-bridge, policy-proc with the
+/// PolicyNet, imaginator-proc with a goal producer) against the in-process limit
+/// 1 / (t_env + t_policy), both parts measured alone in this run.
+fn learned_agent(config: BenchConfig, bin_dir: &Path) -> anyhow::Result<()> {
+    let task = EvalTask::Wood;
+    let rules = serde_json::to_string(&task.rules(config.pipeline_steps))?;
+    let env = raw_run(bin_dir, config.raw_steps, &rules, false)?;
+    let steps = env["steps"].as_f64().unwrap_or(1.0).max(1.0);
+    let t_env = 1e3 * env["seconds"].as_f64().unwrap_or(0.0) / steps;
+    let t_render = 1e3 * env["rust_render_s"].as_f64().unwrap_or(0.0) / steps;
+    let out = Command::new(bin_dir.join("policy-proc"))
+        .args(["--policy", "policy-net", "--bench-frames", "1000"])
+        .output()
+        .context("starting policy-proc --bench-frames")?;
+    anyhow::ensure!(
+        out.status.success(),
+        "policy-proc: {}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let policy: serde_json::Value =
+        serde_json::from_slice(&out.stdout).context("parsing policy-proc's figures")?;
+    let t_policy = policy["mean_ms"].as_f64().unwrap_or(0.0);
+    let limit = 1e3 / (t_env + t_policy);
+    println!(
+        "\n## Learned agent: PolicyNet + goal producer, lockstep, \"{}\" ({} steps, no recording)",
+        task.instruction(),
+        config.pipeline_steps
     );
     println!(
-        "{} steps in {:.2} s: {:.0} steps/s",
-        v["steps"],
-        v["seconds"].as_f64().unwrap_or(0.0),
-        v["steps_per_s"].as_f64().unwrap_or(0.0)
+        "In-process, alone: env step {t_env:.3} ms (of it Rust render {t_render:.3} ms); PolicyNet act p50 {:.3} / p99 {:.3} / mean {t_policy:.3} ms; limit 1/(t_env + t_policy) = {limit:.0} frames/s",
+        policy["p50_ms"].as_f64().unwrap_or(0.0),
+        policy["p99_ms"].as_f64().unwrap_or(0.0),
     );
+    println!(
+        "| goal producer | frames/s | of the limit | per frame: env step | render | policy | IPC and waiting |"
+    );
+    println!("|---|---|---|---|---|---|---|");
+    let out_dir = std::env::temp_dir().join(format!("coi-bench-learned-{}", std::process::id()));
+    for method in [Method::TextPrior, Method::Coi] {
+        let cfg = EvalConfig {
+            tasks: vec![task],
+            methods: vec![method],
+            seeds: 1,
+            first_seed: EVALUATION_SEEDS.start,
+            steps: config.pipeline_steps,
+            every: crate::eval::EVERY,
+            oracle_every: None,
+            guidance: coi_policy::policies::learned::DEFAULT_GUIDANCE,
+            labels: false,
+            guard_lava: false,
+        };
+        let mut task_file =
+            crate::eval::task_file(&cfg, task, method, Path::new("models/weights"))?;
+        task_file.record = false;
+        let report = session::run(&RunOptions {
+            task: task_file,
+            out_dir: out_dir.clone(),
+            deployment: format!("benchl{}-{}", std::process::id(), method.slug()),
+            bin_dir: bin_dir.to_path_buf(),
+            progress: false,
+            run_dir: None,
+            frame_counter: None,
+            log_episodes: true,
+        })?;
+        if let Some(failure) = &report.failure {
+            anyhow::bail!("benchmark run failed: {failure}");
+        }
+        let ep = report
+            .episodes
+            .first()
+            .context("the run produced no episode")?;
+        let period = 1e3 / ep.env_fps.max(1e-9);
+        let share = |ms: f64| format!("{ms:.2} ms ({:.0}%)", 100.0 * ms / period);
+        println!(
+            "| {} | {:.0} | {:.2} | {} | {} | {} | {} |",
+            method.slug(),
+            ep.env_fps,
+            ep.env_fps / limit,
+            share(t_env),
+            share(t_render),
+            share(t_policy),
+            share((period - t_env - t_policy).max(0.0)),
+        );
+    }
+    let _ = std::fs::remove_dir_all(&out_dir);
     Ok(())
 }
 

@@ -95,7 +95,7 @@ impl EvalTask {
     }
 
     /// The evaluation rules (peaceful, no survival loss, constant daylight) for this task.
-    fn rules(self, steps: u32) -> Rules {
+    pub fn rules(self, steps: u32) -> Rules {
         let mut rules = Rules {
             episode_length: steps,
             ..Rules::evaluation()
@@ -200,6 +200,10 @@ impl ExploreEpisode {
 /// the best of {2, 4, 10} on the same seeds).
 pub const ORACLE_EVERY: u64 = 2;
 
+/// Every other goal producer's interval: a new goal every 10 frames (for `coi` the best of
+/// {2, 4, 10} on the training seeds).
+pub const EVERY: u64 = 10;
+
 /// A method: who acts, and who makes its goals.
 #[derive(
     Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize, clap::ValueEnum,
@@ -251,7 +255,7 @@ impl Method {
         }
     }
 
-    fn slug(self) -> &'static str {
+    pub fn slug(self) -> &'static str {
         match self {
             Self::Expert => "expert",
             Self::Oracle => "oracle",
@@ -313,6 +317,9 @@ pub struct EvalConfig {
     /// the DAgger range instead of the evaluation range.
     #[serde(default)]
     pub labels: bool,
+    /// DAgger only: a move onto lava is replaced by the expert's label (the rollout goes on).
+    #[serde(default)]
+    pub guard_lava: bool,
 }
 
 impl EvalConfig {
@@ -336,6 +343,8 @@ pub struct EvalOptions {
     pub jobs: usize,
     /// Folder of the binaries.
     pub bin_dir: PathBuf,
+    /// Who draws the frames (the same frames either way; Crafter's render for timing it).
+    pub render: coi_env_bridge::Render,
     /// Folder of the learned weights.
     pub weights_dir: PathBuf,
 }
@@ -412,7 +421,7 @@ fn cell_dir(out: &Path, task: EvalTask, method: Method) -> PathBuf {
     out.join(format!("{}-{}", task.slug(), method.slug()))
 }
 
-fn task_file(
+pub(crate) fn task_file(
     cfg: &EvalConfig,
     task: EvalTask,
     method: Method,
@@ -445,6 +454,7 @@ fn task_file(
         "imaginator": imaginator,
         "oracle": oracle,
         "labels": cfg.labels,
+        "guard_lava": cfg.guard_lava,
         // Labels need the instruction in force from the first frame on, and repeatable runs.
         "sync_schedule": cfg.labels,
         "weights_dir": weights_dir,
@@ -489,7 +499,10 @@ fn run_cell(
         std::fs::remove_dir_all(&dir).with_context(|| format!("removing {}", dir.display()))?;
     }
     let report = session::run(&RunOptions {
-        task: task_file(&opts.config, task, method, &opts.weights_dir)?,
+        task: TaskFile {
+            render: opts.render,
+            ..task_file(&opts.config, task, method, &opts.weights_dir)?
+        },
         out_dir: opts.out.clone(),
         deployment: format!("eval{}w{worker}", std::process::id()),
         bin_dir: opts.bin_dir.clone(),
@@ -624,6 +637,7 @@ pub fn eval(opts: &EvalOptions) -> anyhow::Result<Vec<Cell>> {
             old.every_of(Method::Oracle),
             old.guidance,
             old.labels,
+            old.guard_lava,
         ) != (
             cfg.seeds,
             cfg.first_seed,
@@ -632,6 +646,7 @@ pub fn eval(opts: &EvalOptions) -> anyhow::Result<Vec<Cell>> {
             cfg.every_of(Method::Oracle),
             cfg.guidance,
             cfg.labels,
+            cfg.guard_lava,
         ) {
             bail!(
                 "{} holds an evaluation with other settings; use another --out",
@@ -900,6 +915,7 @@ mod tests {
             oracle_every: Some(2),
             guidance: 1.0,
             labels: false,
+            guard_lava: false,
         };
         let weights = Path::new("models/weights");
         let oracle = task_file(&cfg, EvalTask::Wood, Method::Oracle, weights).expect("task");
@@ -977,6 +993,7 @@ mod tests {
             oracle_every: None,
             guidance: 2.0,
             labels: false,
+            guard_lava: false,
         };
         let cells = [
             cell(EvalTask::Explore, Method::Expert, 0),

@@ -174,7 +174,7 @@ enum Command {
         #[arg(long, default_value_t = 1000)]
         steps: u32,
         /// A new goal every k frames.
-        #[arg(long, default_value_t = 10)]
+        #[arg(long, default_value_t = eval::EVERY)]
         every: u64,
         /// The oracle's k: a new look-ahead goal every k frames, k steps ahead (chosen on
         /// training seeds, `models/weights/policy_net.md`).
@@ -189,6 +189,9 @@ enum Command {
         /// Folder of the learned weights.
         #[arg(long, default_value = "models/weights")]
         weights_dir: PathBuf,
+        /// Draw frames with Crafter's own render (the same frames, slower; to time it).
+        #[arg(long)]
+        crafter_render: bool,
     },
     /// DAgger rollouts: the PolicyNet (with oracle goals, and with none) on training-only
     /// world seeds through the runtime, the scripted expert's action recorded at every state
@@ -224,6 +227,10 @@ enum Command {
         /// PolicyNet classifier-free guidance scale.
         #[arg(long, default_value_t = coi_policy::policies::learned::DEFAULT_GUIDANCE)]
         guidance: f64,
+        /// Where the policy would step onto lava, execute the expert's label instead (the
+        /// state is labelled either way; the rollout goes on past the mistake).
+        #[arg(long)]
+        guard_lava: bool,
         /// Sessions in parallel (default: one per core).
         #[arg(long)]
         jobs: Option<usize>,
@@ -423,6 +430,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             guidance,
             jobs,
             weights_dir,
+            crafter_render,
         } => {
             let config = eval::EvalConfig {
                 tasks: or_default(tasks, &eval::EvalTask::ALL),
@@ -434,6 +442,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 oracle_every: Some(oracle_every),
                 guidance,
                 labels: false,
+                guard_lava: false,
             };
             eval::eval(&eval::EvalOptions {
                 out: out.clone(),
@@ -441,6 +450,11 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 jobs: jobs.unwrap_or_else(cores),
                 bin_dir: bin_dir()?,
                 weights_dir,
+                render: if crafter_render {
+                    coi_env_bridge::Render::Crafter
+                } else {
+                    coi_env_bridge::Render::Rust
+                },
             })?;
             print!("{}", std::fs::read_to_string(out.join("eval.md"))?);
             eprintln!("eval: results in {}", out.display());
@@ -457,6 +471,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             every,
             oracle_every,
             guidance,
+            guard_lava,
             jobs,
         } => {
             let config = eval::EvalConfig {
@@ -472,6 +487,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 oracle_every,
                 guidance,
                 labels: true,
+                guard_lava,
             };
             eval::eval(&eval::EvalOptions {
                 out: out.clone(),
@@ -479,6 +495,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 jobs: jobs.unwrap_or_else(cores),
                 bin_dir: bin_dir()?,
                 weights_dir,
+                render: coi_env_bridge::Render::Rust,
             })?;
             print!("{}", std::fs::read_to_string(out.join("eval.md"))?);
             eprintln!(

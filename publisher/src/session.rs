@@ -325,6 +325,12 @@ fn proc_args(
             if task.labels {
                 args.push("--labels".into());
             }
+            if task.guard_lava {
+                args.push("--guard-lava".into());
+            }
+            if task.render == coi_env_bridge::Render::Crafter {
+                args.push("--crafter-render".into());
+            }
         }
         ProcessKind::Policy => {
             let kind = match task.policy.kind {
@@ -359,6 +365,9 @@ fn proc_args(
             if task.policy.greedy {
                 args.push("--greedy".into());
             }
+            if let Some(n) = task.policy.threads {
+                push(&mut args, "--threads", n.to_string());
+            }
         }
         ProcessKind::Imaginator => {
             let spec = &task.imaginator;
@@ -373,6 +382,9 @@ fn proc_args(
             push(&mut args, "--seed", task.seed.to_string());
             if spec.continuous {
                 args.push("--continuous".into());
+            }
+            if let Some(n) = spec.threads {
+                push(&mut args, "--threads", n.to_string());
             }
         }
     }

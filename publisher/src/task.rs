@@ -54,6 +54,13 @@ pub struct TaskFile {
     /// label the policy never sees).
     #[serde(default)]
     pub labels: bool,
+    /// DAgger: env-bridge executes the expert's label where the policy would step onto lava.
+    #[serde(default)]
+    pub guard_lava: bool,
+    /// Who draws env-bridge's frames: `"rust"` (default) or `"crafter"` (its own render, the
+    /// same frames, slower; for comparison).
+    #[serde(default)]
+    pub render: coi_env_bridge::Render,
     /// Restart policy of the supervised processes.
     #[serde(default)]
     pub restart: RestartPolicy,
@@ -106,6 +113,9 @@ pub struct PolicySpec {
     /// PolicyNet: most likely action instead of sampling.
     #[serde(default)]
     pub greedy: bool,
+    /// Threads of candle's kernels in policy-proc (default: `coi_models::DEFAULT_THREADS`).
+    #[serde(default)]
+    pub threads: Option<usize>,
 }
 
 /// Policy plugins.
@@ -140,6 +150,9 @@ pub struct ImaginatorSpec {
     /// Imagine back to back.
     #[serde(default)]
     pub continuous: bool,
+    /// Threads of candle's kernels in imaginator-proc (default: `coi_models::DEFAULT_THREADS`).
+    #[serde(default)]
+    pub threads: Option<usize>,
 }
 
 fn delay() -> String {
@@ -160,6 +173,7 @@ impl Default for ImaginatorSpec {
             delay_ms: delay_ms(),
             every: every(),
             continuous: false,
+            threads: None,
         }
     }
 }

@@ -19,6 +19,9 @@ import numpy as np
 
 from .data import DatasetError, _load_npz
 
+LAVA = 7  # semantic id (protocol `semantic::LAVA`)
+LAVA_RADIUS = 2  # "near lava": a move or two from stepping in
+
 
 def episode_folders(root: str | Path) -> list[Path]:
     """Episode folders of one round (``<cell>/episodes/<episode>/meta.json``), sorted."""
@@ -30,21 +33,29 @@ def _episode(folder: Path) -> dict[str, np.ndarray]:
     if not chunks:
         raise DatasetError(f"{folder}: the episode has no chunk")
     parts: dict[str, list[np.ndarray]] = {k: [] for k in ("frame", "expert_action", "goal_step", "oracle_step",
-                                                           "oracle_frame")}
+                                                           "oracle_frame", "near_lava")}
     for chunk in chunks:
         arrays = _load_npz(Path(chunk))
         if "expert_action" not in arrays:
             raise DatasetError(f"{chunk}: no expert_action column: not a `coi dagger` recording")
+        arrays["near_lava"] = near_lava(arrays["semantic"])
         for k in parts:
             parts[k].append(arrays[k])
     return {k: np.concatenate(v) for k, v in parts.items()}
+
+
+def near_lava(semantic: np.ndarray, radius: int = LAVA_RADIUS) -> np.ndarray:
+    """Per state: lava within ``radius`` tiles (Chebyshev) of the player, from the recorded
+    semantic window (``[step, x, y]``, the player at the centre)."""
+    c = semantic.shape[1] // 2
+    return (semantic[:, c - radius : c + radius + 1, c - radius : c + radius + 1] == LAVA).any(axis=(1, 2))
 
 
 class DaggerData:
     """All labelled states of the given rounds, in memory: frames, goal frames, labels."""
 
     def __init__(self, roots: list[str | Path]):
-        frames, state, prev, goal_index, labels, oracle = [], [], [], [], [], []
+        frames, state, prev, goal_index, labels, oracle, lava = [], [], [], [], [], [], []
         self.episodes, self.skipped, n_oracle, n_frames = 0, [], 0, 0
         for root in roots:
             folders = episode_folders(root)
@@ -70,6 +81,7 @@ class DaggerData:
                 prev.append((n_frames + np.maximum(steps - 1, 0))[keep])
                 goal_index.append(np.where(has_goal, at + n_oracle, -1)[keep])
                 labels.append(e["expert_action"][keep].astype(np.int16))
+                lava.append(e["near_lava"][keep])
                 oracle.append(e["oracle_frame"])
                 n_oracle += len(e["oracle_frame"])
                 n_frames += len(keep)
@@ -79,10 +91,18 @@ class DaggerData:
         self.prev = np.concatenate(prev)
         self.goal_index = np.concatenate(goal_index)
         self.labels = np.concatenate(labels)
+        self.near_lava = np.concatenate(lava)
         self.oracle = np.concatenate(oracle) if n_oracle else np.zeros((1, 64, 64, 3), np.uint8)
 
     def __len__(self) -> int:
         return len(self.labels)
+
+    def sampling_weights(self, lava_weight: float) -> np.ndarray | None:
+        """Draw probabilities with states near lava ``lava_weight`` times as likely (None: uniform)."""
+        if lava_weight == 1.0:
+            return None
+        w = np.where(self.near_lava, lava_weight, 1.0)
+        return w / w.sum()
 
     def batch(self, rows: np.ndarray, rng: np.random.Generator, drop_goal: float, history: int = 0):
         """(obs, goal frame, expert action, has goal, is label) as ``PlayData.hindsight_batch``;

@@ -237,6 +237,8 @@ def main() -> None:
     ap.add_argument("--dagger-labels", action="store_true",
                     help="with --distill-guidance: the DAgger states learn the expert's labels, not the teacher's logits")
     ap.add_argument("--dagger-share", type=float, default=0.5, help="share of every batch from the DAgger states")
+    ap.add_argument("--dagger-lava-weight", type=float, default=1.0,
+                    help="DAgger states within 2 tiles of lava are drawn this many times as often")
     ap.add_argument("--checkpoint-every", type=int, default=250)
     ap.add_argument("--validate-every", type=int, default=500)
     ap.add_argument("--export-only", action="store_true", help="export the checkpoint in --out, train nothing")
@@ -260,8 +262,9 @@ def main() -> None:
     dagger = DaggerData(args.dagger) if args.dagger else None
     n_dagger = int(round(args.batch * args.dagger_share)) if dagger is not None else 0
     if dagger is not None:
-        print(f"train_policy: {len(dagger):,} DAgger states from {dagger.episodes} episodes, {n_dagger} per batch",
-              file=sys.stderr)
+        print(f"train_policy: {len(dagger):,} DAgger states from {dagger.episodes} episodes "
+              f"({int(dagger.near_lava.sum()):,} near lava), {n_dagger} per batch", file=sys.stderr)
+    dagger_p = dagger.sampling_weights(args.dagger_lava_weight) if dagger is not None else None
     teacher = None
     if args.distill_guidance is not None:
         if not args.init:
@@ -299,7 +302,8 @@ def main() -> None:
         while pos + n_play <= len(order) and step < args.steps:
             t0 = time.perf_counter()
             drng = np.random.default_rng([args.seed, 99, step])
-            dagger_rows = drng.integers(0, len(dagger), n_dagger) if dagger is not None else np.zeros(0, np.int64)
+            dagger_rows = (np.zeros(0, np.int64) if dagger is None else drng.integers(0, len(dagger), n_dagger)
+                           if dagger_p is None else drng.choice(len(dagger), n_dagger, p=dagger_p))
             batch, rows_play = mixed_batch(data, pairs, order[pos : pos + n_play], dagger, dagger_rows, drng,
                                            cfg.history)
             pos += n_play
@@ -356,7 +360,9 @@ def main() -> None:
         meta["distilled_guidance"] = args.distill_guidance
     if dagger is not None:
         meta["command"] += " --dagger-labels" if args.dagger_labels else ""
-        meta["command"] += f" --dagger-share {args.dagger_share} --dagger " + " ".join(display_path(r) for r in args.dagger)
+        meta["command"] += f" --dagger-share {args.dagger_share}"
+        meta["command"] += f" --dagger-lava-weight {args.dagger_lava_weight}" if args.dagger_lava_weight != 1.0 else ""
+        meta["command"] += " --dagger " + " ".join(display_path(r) for r in args.dagger)
         meta["dagger"] = {"init": display_path(args.init) if args.init else "scratch", "share": args.dagger_share,
                           "samples": len(dagger), "episodes": dagger.episodes,
                           "rounds": [display_path(r) for r in args.dagger],

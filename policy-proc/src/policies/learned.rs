@@ -43,6 +43,11 @@ impl Learned {
         })
     }
 
+    /// Length of the goal embedding this network reads.
+    pub fn goal_dim(&self) -> usize {
+        self.net.config().goal_dim()
+    }
+
     fn logits(&self, obs: &Observation<'_>) -> candle_core::Result<Vec<f32>> {
         let dim = self.net.config().goal_dim();
         let frame = Tensor::from_slice(&obs.frame.pixels[..], (1, 64, 64, 3), &Device::Cpu)?;
