@@ -138,11 +138,11 @@ fn learned_agent(config: BenchConfig, bin_dir: &Path) -> anyhow::Result<()> {
         policy["p99_ms"].as_f64().unwrap_or(0.0),
     );
     println!(
-        "| goal producer | frames/s | of the limit | per frame: env step | render | policy | IPC and waiting |"
+        "| goal producer | frames/s | of the limit | per frame: env step | render | policy (in the pipeline) | IPC and waiting |"
     );
     println!("|---|---|---|---|---|---|---|");
     let out_dir = std::env::temp_dir().join(format!("coi-bench-learned-{}", std::process::id()));
-    for method in [Method::TextPrior, Method::Coi] {
+    for method in [Method::Unconditional, Method::TextPrior, Method::Coi] {
         let cfg = EvalConfig {
             tasks: vec![task],
             methods: vec![method],
@@ -184,8 +184,8 @@ fn learned_agent(config: BenchConfig, bin_dir: &Path) -> anyhow::Result<()> {
             ep.env_fps / limit,
             share(t_env),
             share(t_render),
-            share(t_policy),
-            share((period - t_env - t_policy).max(0.0)),
+            share(ep.decide_ms),
+            share((period - t_env - ep.decide_ms).max(0.0)),
         );
     }
     let _ = std::fs::remove_dir_all(&out_dir);

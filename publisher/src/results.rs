@@ -69,6 +69,10 @@ pub struct EpisodeResult {
     pub env_seconds: f64,
     /// Frames per second of the env loop over the episode (`steps / env_seconds`).
     pub env_fps: f64,
+    /// Mean time policy-proc took from receiving a frame to sending its action, ms (the
+    /// actions' `decide_ns`).
+    #[serde(default)]
+    pub decide_ms: f64,
     /// The instruction schedule as it played out.
     pub segments: Vec<Segment>,
     /// Restarts during the episode.

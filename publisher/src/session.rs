@@ -414,7 +414,8 @@ impl Session<'_> {
         let ports = self.ports;
         let _status = waitset.attach_notification(&ports.status).map_err(ws)?;
         let _frames = waitset.attach_notification(&ports.frames).map_err(ws)?;
-        let _states = waitset.attach_notification(&ports.states).map_err(ws)?;
+        // States are not attached: a state always comes just before its frame, and every wake
+        // handles states first, so waking for them too would only cost a wake-up per frame.
         let _goals = waitset.attach_notification(&ports.goals).map_err(ws)?;
         let _imaginations = waitset
             .attach_notification(&ports.imaginations)
@@ -585,6 +586,9 @@ impl Session<'_> {
         while let Some(action) = self.ports.actions.receive()? {
             if let Some(ep) = self.episode.as_mut() {
                 ep.result.actions += 1;
+                // A running mean, so that the figure needs no list of every action.
+                let n = ep.result.actions as f64;
+                ep.result.decide_ms += (action.decide_ns as f64 / 1e6 - ep.result.decide_ms) / n;
                 if action.goal_seq == NO_GOAL && ep.last_goal_seq.is_none() {
                     ep.result.actions_before_first_goal += 1;
                 } else if action.goal_seq == NO_GOAL {
@@ -764,6 +768,7 @@ impl Session<'_> {
                 died: false,
                 env_seconds: 0.0,
                 env_fps: 0.0,
+                decide_ms: 0.0,
                 segments: Vec::new(),
                 restarts: Vec::new(),
                 refusals: Vec::new(),
