@@ -14,6 +14,7 @@ use coi_protocol::iceoryx2::waitset::WaitSetRunResult;
 use coi_protocol::{Deployment, Role};
 
 use crate::eval::{EvalConfig, EvalTask, Method};
+use crate::results::EpisodeResult;
 use crate::session::{self, RunOptions};
 use crate::task::TaskFile;
 use coi_dataset::EVALUATION_SEEDS;
@@ -158,23 +159,8 @@ fn learned_agent(config: BenchConfig, bin_dir: &Path) -> anyhow::Result<()> {
         let mut task_file =
             crate::eval::task_file(&cfg, task, method, Path::new("models/weights"))?;
         task_file.record = false;
-        let report = session::run(&RunOptions {
-            task: task_file,
-            out_dir: out_dir.clone(),
-            deployment: format!("benchl{}-{}", std::process::id(), method.slug()),
-            bin_dir: bin_dir.to_path_buf(),
-            progress: false,
-            run_dir: None,
-            frame_counter: None,
-            log_episodes: true,
-        })?;
-        if let Some(failure) = &report.failure {
-            anyhow::bail!("benchmark run failed: {failure}");
-        }
-        let ep = report
-            .episodes
-            .first()
-            .context("the run produced no episode")?;
+        let deployment = format!("benchl{}-{}", std::process::id(), method.slug());
+        let ep = one_episode(task_file, &out_dir, deployment, bin_dir)?;
         let period = 1e3 / ep.env_fps.max(1e-9);
         let share = |ms: f64| format!("{ms:.2} ms ({:.0}%)", 100.0 * ms / period);
         println!(
@@ -205,23 +191,8 @@ fn acting_rate(config: BenchConfig, bin_dir: &Path) -> anyhow::Result<()> {
         let mut row = Vec::new();
         for sync in [false, true] {
             let task = pipeline_task(config.pipeline_steps, delay_ms, sync)?;
-            let report = session::run(&RunOptions {
-                task,
-                out_dir: out_dir.clone(),
-                deployment: format!("bench{}-{delay_ms}-{sync}", std::process::id()),
-                bin_dir: bin_dir.to_path_buf(),
-                progress: false,
-                run_dir: None,
-                frame_counter: None,
-                log_episodes: true,
-            })?;
-            if let Some(failure) = &report.failure {
-                anyhow::bail!("benchmark run failed: {failure}");
-            }
-            let ep = report
-                .episodes
-                .first()
-                .context("the run produced no episode")?;
+            let deployment = format!("bench{}-{delay_ms}-{sync}", std::process::id());
+            let ep = one_episode(task, &out_dir, deployment, bin_dir)?;
             // The delay stand-in's goals carry no embedding.
             row.push((ep.env_fps, ep.empty_goals + ep.goals));
         }
@@ -237,6 +208,33 @@ fn acting_rate(config: BenchConfig, bin_dir: &Path) -> anyhow::Result<()> {
     }
     let _ = std::fs::remove_dir_all(&out_dir);
     Ok(())
+}
+
+/// Runs `task` (one episode) through the runtime and returns what that episode did.
+fn one_episode(
+    task: TaskFile,
+    out_dir: &Path,
+    deployment: String,
+    bin_dir: &Path,
+) -> anyhow::Result<EpisodeResult> {
+    let report = session::run(&RunOptions {
+        task,
+        out_dir: out_dir.to_path_buf(),
+        deployment,
+        bin_dir: bin_dir.to_path_buf(),
+        progress: false,
+        run_dir: None,
+        frame_counter: None,
+        log_episodes: true,
+    })?;
+    if let Some(failure) = &report.failure {
+        anyhow::bail!("benchmark run failed: {failure}");
+    }
+    report
+        .episodes
+        .into_iter()
+        .next()
+        .context("the run produced no episode")
 }
 
 fn pipeline_task(steps: u32, delay_ms: u64, sync: bool) -> anyhow::Result<TaskFile> {

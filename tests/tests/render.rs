@@ -7,7 +7,7 @@
 use std::collections::BTreeMap;
 
 use coi_env_bridge::{Crafter, PythonEnv, Render, Rules};
-use coi_protocol::payload::{FRAME_BYTES, SEMANTIC_SIZE, WorldState, semantic};
+use coi_protocol::payload::{FRAME_BYTES, INVENTORY_ITEMS, SEMANTIC_SIZE, WorldState, semantic};
 
 /// A world state on the heap, all zero.
 fn blank_state() -> Box<WorldState> {
@@ -125,20 +125,8 @@ fn stock_rules_day_night_sleep_and_creatures() {
 #[test]
 fn evaluation_rules_with_a_full_inventory() {
     // Constant daylight (Rust skips the light) and every count 1..=9 on the inventory.
-    let items = [
-        "sapling",
-        "wood",
-        "stone",
-        "coal",
-        "iron",
-        "diamond",
-        "wood_pickaxe",
-        "stone_pickaxe",
-        "iron_pickaxe",
-        "wood_sword",
-        "stone_sword",
-        "iron_sword",
-    ];
+    // Every item but the four vitals (which already show).
+    let items = &INVENTORY_ITEMS[4..];
     let start_inventory: BTreeMap<String, u8> = items
         .iter()
         .zip((1..=9).cycle())
