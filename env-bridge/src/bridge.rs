@@ -464,12 +464,18 @@ impl Loop<'_> {
         world: SampleMut<ipc::Service, WorldState, ()>,
         flags: u32,
     ) -> Result<(), BridgeError> {
+        let end = flags & Frame::EPISODE_END != 0;
+        if end {
+            // Before the end frame: a session that closes the episode on that frame has its
+            // missed actions (counted in the status) already.
+            self.heartbeat(ProcessState::Running, "")?;
+        }
         // The state goes first: a policy woken by the frame finds the state already there.
         self.ports.states.send(world)?;
         frame.payload_mut().sent_ns = monotonic_ns();
         self.ports.frames.send(frame)?;
         self.summary.frames += 1;
-        if self.ports.heartbeat.due() || flags & Frame::EPISODE_END != 0 {
+        if !end && self.ports.heartbeat.due() {
             self.heartbeat(ProcessState::Running, "")?;
         }
         Ok(())
