@@ -1,7 +1,7 @@
 //! One `coi run`: open the supervisor's ports, start the processes, publish the instruction
 //! schedule, watch everything, write results.
 
-use std::collections::{BTreeMap, BTreeSet};
+use std::collections::{BTreeMap, BTreeSet, HashMap};
 use std::ffi::OsString;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -165,6 +165,8 @@ struct Session<'a> {
     env_misses: u64,
     frames_seen: u64,
     faults_fired: Vec<bool>,
+    /// The pid each fault injection last killed, per process.
+    killed_pids: HashMap<ProcessKind, u32>,
     /// (kind, restart time ns, index of the Restart record in the current episode)
     awaiting_output: Vec<(ProcessKind, Option<u64>, usize)>,
     refusals: Vec<String>,
@@ -210,6 +212,7 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunReport> {
         env_misses: 0,
         frames_seen: 0,
         faults_fired: vec![false; task.faults.len()],
+        killed_pids: HashMap::new(),
         awaiting_output: Vec::new(),
         refusals: Vec::new(),
         bar: (opts.progress && std::io::stderr().is_terminal()).then(ProgressBar::hidden),
@@ -694,8 +697,21 @@ impl Session<'_> {
             if *fired || fault.episode != frame.episode || frame.step < fault.step {
                 continue;
             }
-            if let Some(kind) = kind_by_name(&fault.process) {
-                *fired = supervisor.signal(kind, libc::SIGKILL);
+            let Some(kind) = kind_by_name(&fault.process) else {
+                continue;
+            };
+            // One kill per process instance: a fault due while its process is still down, or
+            // already killed and not yet reaped, waits for the next one (two kills of one pid
+            // would make one restart).
+            let Some(pid) = supervisor.pid(kind) else {
+                continue;
+            };
+            if self.killed_pids.get(&kind) == Some(&pid) {
+                continue;
+            }
+            *fired = supervisor.signal(kind, libc::SIGKILL);
+            if *fired {
+                self.killed_pids.insert(kind, pid);
             }
         }
     }

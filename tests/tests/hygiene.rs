@@ -82,7 +82,10 @@ fn a_sigkill_storm_of_the_imaginator_and_the_policy_loses_no_frame_and_leaves_no
     // A kill that lands while its process is still restarting finds nothing to kill.
     assert!(restarts.len() >= 50, "only {} kills landed", restarts.len());
     // A restart with no output yet is one the storm struck again (or the episode ended) first:
-    // allowed only when that came within 100 steps (well under 2 s at lockstep speed).
+    // allowed only when that came within the 2 s a restart may take to publish (below), in
+    // steps at the episode's own rate (a faster pipeline fits more steps into 2 s).
+    let fps = ep["env_fps"].as_f64().expect("env_fps");
+    let within = (2.0 * fps) as u64;
     let step_of = |r: &serde_json::Value| r["at_step"].as_u64().expect("step");
     for (i, r) in restarts.iter().enumerate() {
         if r["first_output_ms"].is_null() {
@@ -91,8 +94,8 @@ fn a_sigkill_storm_of_the_imaginator_and_the_policy_loses_no_frame_and_leaves_no
                 .find(|n| n["process"] == r["process"])
                 .map_or(steps, step_of);
             assert!(
-                next - step_of(r) <= 100,
-                "a restart never published: {r} (next kill or end at step {next})"
+                next - step_of(r) <= within,
+                "a restart never published: {r} (next kill or end at step {next}, {fps:.0} steps/s)"
             );
         }
     }
