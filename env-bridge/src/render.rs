@@ -24,6 +24,8 @@ pub const ITEMS: usize = 16;
 pub const ICON: usize = 5;
 /// Side of an inventory digit: `int(0.6 * unit)`.
 pub const DIGIT: usize = 4;
+/// Digit textures: 1..=9, then `unknown` (a zero count is not drawn).
+const DIGITS: usize = 10;
 /// Local view size in pixels, `[x][y]`.
 pub const LOCAL: (usize, usize) = (GRID.0 * UNIT, GRID.1 * UNIT);
 const LOCAL_PIXELS: usize = LOCAL.0 * LOCAL.1;
@@ -66,9 +68,22 @@ pub enum RenderError {
     /// A creature outside the grid.
     #[error("creature at ({0}, {1}) is outside the {GRID:?} grid")]
     OutsideGrid(i32, i32),
-    /// Night noise of the wrong size.
+    /// Night noise of the wrong size, or none at night.
     #[error("night noise of {0} values, {LOCAL_PIXELS} wanted")]
     BadNoise(usize),
+    /// A vignette of the wrong size.
+    #[error("a vignette of {0} values, {LOCAL_PIXELS} wanted")]
+    BadVignette(usize),
+    /// Too few or too many inventory textures.
+    #[error("{got} {what} textures, {expected} wanted")]
+    WrongCount {
+        /// Icons or digits.
+        what: &'static str,
+        /// How many were given.
+        got: usize,
+        /// How many the inventory draws.
+        expected: usize,
+    },
 }
 
 /// One texture as Crafter holds it: `side × side` pixels indexed `[x][y]`, RGB or RGBA.
@@ -167,16 +182,20 @@ impl Renderer {
         };
         let icons = sized(icons, ICON)?;
         let digits = sized(digits, DIGIT)?;
-        if icons.len() != ITEMS || digits.len() != 10 {
-            return Err(RenderError::BadTexture {
-                name: "inventory".into(),
-                len: icons.len() + digits.len(),
-                side: ICON,
-                channels: 4,
-            });
+        for (what, got, expected) in [
+            ("icon", icons.len(), ITEMS),
+            ("digit", digits.len(), DIGITS),
+        ] {
+            if got != expected {
+                return Err(RenderError::WrongCount {
+                    what,
+                    got,
+                    expected,
+                });
+            }
         }
         if vignette.len() != LOCAL_PIXELS {
-            return Err(RenderError::BadNoise(vignette.len()));
+            return Err(RenderError::BadVignette(vignette.len()));
         }
         Ok(Self {
             tiles: sized(tiles, UNIT)?,
@@ -261,7 +280,7 @@ impl Renderer {
             let icon = (col * UNIT, row * UNIT);
             let digit = (col * UNIT + 2, row * UNIT + 2);
             draw_alpha(canvas, ITEM_HEIGHT, icon, &self.icons[slot]);
-            let text = usize::from(amount.min(10)) - 1;
+            let text = usize::from(amount.min(DIGITS as u8)) - 1;
             draw_alpha(canvas, ITEM_HEIGHT, digit, &self.digits[text]);
         }
     }
@@ -362,5 +381,43 @@ mod tests {
     fn refuses_textures_of_the_wrong_size() {
         let err = Texture::new("grass", 7, 4, vec![0; 7 * 7 * 3]).expect_err("RGB bytes as RGBA");
         assert!(matches!(err, RenderError::BadTexture { .. }));
+    }
+
+    #[test]
+    fn refuses_an_inventory_short_of_icons_and_a_vignette_of_the_wrong_size() {
+        let texture =
+            |side: usize| Texture::new("t", side, 4, vec![0; side * side * 4]).expect("texture");
+        let named = |n: usize, side: usize| {
+            (0..n)
+                .map(|i| (format!("t{i}"), texture(side)))
+                .collect::<Vec<_>>()
+        };
+        let vignette = vec![0.0; LOCAL_PIXELS];
+        let short = Renderer::new(
+            named(2, UNIT),
+            named(ITEMS - 1, ICON),
+            named(DIGITS, DIGIT),
+            vignette.clone(),
+        );
+        assert_eq!(
+            short.expect_err("15 icons").to_string(),
+            "15 icon textures, 16 wanted"
+        );
+        let small = Renderer::new(
+            named(2, UNIT),
+            named(ITEMS, ICON),
+            named(DIGITS, DIGIT),
+            vec![0.0; 10],
+        );
+        assert_eq!(small.expect_err("10 values"), RenderError::BadVignette(10));
+        assert!(
+            Renderer::new(
+                named(2, UNIT),
+                named(ITEMS, ICON),
+                named(DIGITS, DIGIT),
+                vignette
+            )
+            .is_ok()
+        );
     }
 }

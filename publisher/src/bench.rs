@@ -62,15 +62,20 @@ fn raw_run(
     if crafter_render {
         command.arg("--crafter-render");
     }
+    figures(command, "env-bridge")
+}
+
+/// Runs a process's in-process benchmark mode and parses the JSON it prints.
+fn figures(mut command: Command, name: &str) -> anyhow::Result<serde_json::Value> {
     let out = command
         .output()
-        .context("starting env-bridge --bench-steps")?;
+        .with_context(|| format!("starting {name}'s benchmark"))?;
     anyhow::ensure!(
         out.status.success(),
-        "env-bridge: {}",
+        "{name}: {}",
         String::from_utf8_lossy(&out.stderr)
     );
-    serde_json::from_slice(&out.stdout).context("parsing env-bridge's figures")
+    serde_json::from_slice(&out.stdout).with_context(|| format!("parsing {name}'s figures"))
 }
 
 /// Steps per second of one in-process run.
@@ -115,17 +120,9 @@ fn learned_agent(config: BenchConfig, bin_dir: &Path) -> anyhow::Result<()> {
     let steps = env["steps"].as_f64().unwrap_or(1.0).max(1.0);
     let t_env = 1e3 * env["seconds"].as_f64().unwrap_or(0.0) / steps;
     let t_render = 1e3 * env["rust_render_s"].as_f64().unwrap_or(0.0) / steps;
-    let out = Command::new(bin_dir.join("policy-proc"))
-        .args(["--policy", "policy-net", "--bench-frames", "1000"])
-        .output()
-        .context("starting policy-proc --bench-frames")?;
-    anyhow::ensure!(
-        out.status.success(),
-        "policy-proc: {}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let policy: serde_json::Value =
-        serde_json::from_slice(&out.stdout).context("parsing policy-proc's figures")?;
+    let mut command = Command::new(bin_dir.join("policy-proc"));
+    command.args(["--policy", "policy-net", "--bench-frames", "1000"]);
+    let policy = figures(command, "policy-proc")?;
     let t_policy = policy["mean_ms"].as_f64().unwrap_or(0.0);
     let limit = 1e3 / (t_env + t_policy);
     println!(
