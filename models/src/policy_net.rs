@@ -5,8 +5,8 @@
 //! `head.{fc1,fc2}`. A frame is a 9×9 grid of 7-px tiles (row and column 63 are black), so the
 //! 7×7 stride-7 `patch` convolution is one matrix product over the tiles. Everything after it
 //! runs channel-last (`[B, 81, C]`), each 3×3 convolution as gathered neighbours times a weight
-//! matrix reordered once at load, which is what keeps a step well under the per-frame budget
-//! at batch 1.
+//! matrix reordered once at load; every gather is one `index_select` over a table built at load,
+//! which is what keeps a step well under the per-frame budget at batch 1.
 //!
 //! The goal is a `goal_channels × 9 × 9` map, flattened channel-major (PyTorch's NCHW order) to
 //! `goal_dim` floats; a zero map means "no goal" (the unconditional policy).
@@ -57,7 +57,7 @@ struct MatConv {
 
 impl MatConv {
     /// Loads a PyTorch `[out, in, k, k]` kernel, reordered to rows `(ky, kx, in)`: the order in
-    /// which [`neighbours`] and [`patches`] lay out their columns.
+    /// which [`Gathers`] lays out its columns.
     fn load(vb: VarBuilder, c_in: usize, c_out: usize, k: usize) -> Result<Self> {
         let w = vb.get((c_out, c_in, k, k), "weight")?;
         let weight = w
@@ -81,32 +81,71 @@ impl MatConv {
     }
 }
 
-/// uint8 `[B, 64, 64, 3]` → f32 `[B, 81, 147]`: each tile's pixels in (y, x, channel) order.
-fn patches(frames: &Tensor) -> Result<Tensor> {
-    let b = frames.dim(0)?;
-    let x = (frames.to_dtype(DType::F32)? / 255.0)?
-        .narrow(1, 0, GRID * TILE)?
-        .narrow(2, 0, GRID * TILE)?
-        .reshape((b, GRID, TILE, GRID, TILE, 3))?
-        .permute((0, 1, 3, 2, 4, 5))?;
-    x.reshape((b, CELLS, TILE * TILE * 3))
+/// Gather tables, built once at load: every reordering of the forward pass is one
+/// `index_select` of contiguous rows (candle's strided copies of permuted views cost as much as
+/// all the matrix products together at these sizes).
+#[derive(Debug)]
+struct Gathers {
+    /// Into a flat `[64·64·3]` frame: each tile's pixels in (y, x, channel) order.
+    patches: Tensor,
+    /// Into `[82, C]` (the 81 cells and a zero row): each cell's 3×3 neighbourhood in (ky, kx)
+    /// order, the zero row outside the grid.
+    neighbours: Tensor,
+    /// The same for the 5×5 cells the stride-2 convolution is centred on.
+    strided: Tensor,
 }
 
-/// `[B, 81, C]` → `[B, 81, 9·C]`: each cell's 3×3 neighbourhood (zero outside the grid), in
-/// (ky, kx, channel) order.
-fn neighbours(x: &Tensor) -> Result<Tensor> {
-    let (b, _, c) = x.dims3()?;
-    let padded = x
-        .reshape((b, GRID, GRID, c))?
-        .pad_with_zeros(1, 1, 1)?
-        .pad_with_zeros(2, 1, 1)?;
-    let mut shifted = Vec::with_capacity(9);
-    for ky in 0..3 {
-        for kx in 0..3 {
-            shifted.push(padded.narrow(1, ky, GRID)?.narrow(2, kx, GRID)?);
-        }
+impl Gathers {
+    fn new() -> Result<Self> {
+        let side = 64;
+        let patches: Vec<u32> = (0..CELLS)
+            .flat_map(|cell| {
+                let (ty, tx) = (cell / GRID, cell % GRID);
+                (0..TILE * TILE * 3).map(move |k| {
+                    let (y, x, c) = (k / (TILE * 3), k / 3 % TILE, k % 3);
+                    (((ty * TILE + y) * side + tx * TILE + x) * 3 + c) as u32
+                })
+            })
+            .collect();
+        let around = |cell: usize| {
+            let (cy, cx) = ((cell / GRID) as isize, (cell % GRID) as isize);
+            (0..9).map(move |k| {
+                let (y, x) = (cy + k / 3 - 1, cx + k % 3 - 1);
+                let inside = (0..GRID as isize).contains(&y) && (0..GRID as isize).contains(&x);
+                if inside { (y * GRID as isize + x) as u32 } else { CELLS as u32 }
+            })
+        };
+        let neighbours: Vec<u32> = (0..CELLS).flat_map(around).collect();
+        let strided: Vec<u32> = (0..GRID_OUT)
+            .flat_map(|y| (0..GRID_OUT).map(move |x| 2 * y * GRID + 2 * x))
+            .flat_map(around)
+            .collect();
+        let cpu = &Device::Cpu;
+        Ok(Self {
+            patches: Tensor::new(patches.as_slice(), cpu)?,
+            neighbours: Tensor::new(neighbours.as_slice(), cpu)?,
+            strided: Tensor::new(strided.as_slice(), cpu)?,
+        })
     }
-    Tensor::cat(&shifted, 3)?.reshape((b, CELLS, 9 * c))
+
+    /// uint8 `[B, 64, 64, 3]` → f32 `[B, 81, 147]` in 0–255 (the `patch` weights carry the
+    /// 1/255).
+    fn patches(&self, frames: &Tensor) -> Result<Tensor> {
+        let b = frames.dim(0)?;
+        frames
+            .flatten_from(1)?
+            .index_select(&self.patches, 1)?
+            .to_dtype(DType::F32)?
+            .reshape((b, CELLS, TILE * TILE * 3))
+    }
+
+    /// `[B, 81, C]` → `[B, N, 9·C]`: the 3×3 neighbourhoods of the cells `index` names.
+    fn around(x: &Tensor, index: &Tensor) -> Result<Tensor> {
+        let (b, _, c) = x.dims3()?;
+        let padded = Tensor::cat(&[x, &Tensor::zeros((b, 1, c), x.dtype(), x.device())?], 1)?;
+        let n = index.dim(0)? / 9;
+        padded.index_select(index, 1)?.reshape((b, n, 9 * c))
+    }
 }
 
 #[derive(Debug)]
@@ -118,18 +157,21 @@ struct TileEncoder {
 
 impl TileEncoder {
     fn load(vb: VarBuilder, width: usize, out: usize, relu_out: bool) -> Result<Self> {
+        let mut patch = MatConv::load(vb.pp("patch"), 3, width, TILE)?;
+        // The frame is read as 0–255: the scaling to 0–1 moves into the weight, once.
+        patch.weight = (patch.weight / 255.0)?;
         Ok(Self {
-            patch: MatConv::load(vb.pp("patch"), 3, width, TILE)?,
+            patch,
             mix: MatConv::load(vb.pp("mix"), width, out, 1)?,
             relu_out,
         })
     }
 
     /// uint8 frames → `[B, 81, out]`.
-    fn forward(&self, frames: &Tensor) -> Result<Tensor> {
+    fn forward(&self, frames: &Tensor, gathers: &Gathers) -> Result<Tensor> {
         let x = self
             .mix
-            .forward(&self.patch.forward(&patches(frames)?)?.relu()?)?;
+            .forward(&self.patch.forward(&gathers.patches(frames)?)?.relu()?)?;
         if self.relu_out { x.relu() } else { Ok(x) }
     }
 }
@@ -140,8 +182,7 @@ pub struct PolicyNet {
     frame_encoder: TileEncoder,
     goal_encoder: TileEncoder,
     trunk: [MatConv; 3],
-    /// Cells of the 9×9 grid the stride-2 convolution is centred on.
-    strided: Tensor,
+    gathers: Gathers,
     fc1: Linear,
     fc2: Linear,
     cfg: PolicyNetConfig,
@@ -169,9 +210,6 @@ impl PolicyNet {
             MatConv::load(trunk_vb.pp(1), cfg.trunk, cfg.trunk, 3)?,
             MatConv::load(trunk_vb.pp(2), cfg.trunk, cfg.trunk, 3)?,
         ];
-        let strided: Vec<u32> = (0..GRID_OUT)
-            .flat_map(|y| (0..GRID_OUT).map(move |x| (2 * y * GRID + 2 * x) as u32))
-            .collect();
         // PyTorch flattens [trunk, 5, 5] channel-major; reorder fc1's columns to cell-major once.
         let flat = cfg.trunk * GRID_OUT * GRID_OUT;
         let head_vb = vb.pp("head").pp("fc1");
@@ -191,7 +229,7 @@ impl PolicyNet {
                 false,
             )?,
             trunk,
-            strided: Tensor::new(strided.as_slice(), &Device::Cpu)?,
+            gathers: Gathers::new()?,
             fc1,
             fc2: linear(cfg.hidden, NUM_ACTIONS, vb.pp("head").pp("fc2"))?,
             cfg: cfg.clone(),
@@ -206,13 +244,13 @@ impl PolicyNet {
     /// φ(goal frame) → `[B, goal_dim]`, the goal map flattened channel-major: made once per
     /// goal, used for every frame until the next, so it does not see the frame being acted on.
     pub fn embed_goal(&self, goal: &Tensor) -> Result<Tensor> {
-        let map = self.goal_encoder.forward(goal)?; // [B, 81, C]
+        let map = self.goal_encoder.forward(goal, &self.gathers)?; // [B, 81, C]
         map.transpose(1, 2)?.flatten_from(1)?.contiguous()
     }
 
     /// Action logits `[B, 17]` for frames and flat goal maps (zeros: no goal).
     pub fn forward(&self, obs: &Tensor, goal: &Tensor) -> Result<Tensor> {
-        self.act(&self.frame_encoder.forward(obs)?, goal)
+        self.act(&self.frame_encoder.forward(obs, &self.gathers)?, goal)
     }
 
     /// Logits from frame features `[B, 81, width]` and flat goal maps `[B, goal_dim]`.
@@ -221,11 +259,11 @@ impl PolicyNet {
         let goal = goal
             .reshape((b, self.cfg.goal_channels, CELLS))?
             .transpose(1, 2)?;
-        let mut x = Tensor::cat(&[features, &goal], D::Minus1)?;
-        x = self.trunk[0].forward(&neighbours(&x)?)?.relu()?;
-        x = self.trunk[1].forward(&neighbours(&x)?)?.relu()?;
-        let centred = neighbours(&x)?.index_select(&self.strided, 1)?;
-        x = self.trunk[2].forward(&centred)?.relu()?;
+        let mut x = Tensor::cat(&[features, &goal.contiguous()?], D::Minus1)?;
+        let (all, strided) = (&self.gathers.neighbours, &self.gathers.strided);
+        x = self.trunk[0].forward(&Gathers::around(&x, all)?)?.relu()?;
+        x = self.trunk[1].forward(&Gathers::around(&x, all)?)?.relu()?;
+        x = self.trunk[2].forward(&Gathers::around(&x, strided)?)?.relu()?;
         let x = self.fc1.forward(&x.flatten_from(1)?)?.relu()?;
         self.fc2.forward(&x)
     }
@@ -233,7 +271,7 @@ impl PolicyNet {
     /// Classifier-free guidance: uncond + scale · (cond − uncond). The frame is encoded once;
     /// the fused trunk runs on the goal and on no goal as one batch.
     pub fn guided(&self, obs: &Tensor, goal: &Tensor, scale: f64) -> Result<Tensor> {
-        let features = self.frame_encoder.forward(obs)?;
+        let features = self.frame_encoder.forward(obs, &self.gathers)?;
         if scale == 1.0 {
             return self.act(&features, goal);
         }

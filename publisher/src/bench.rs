@@ -19,6 +19,9 @@ use crate::session::{self, RunOptions};
 use crate::task::TaskFile;
 use coi_dataset::EVALUATION_SEEDS;
 
+/// Episodes of each learned-agent run: the first is reported apart (fresh processes).
+const LEARNED_EPISODES: u64 = 4;
+
 /// Sizes of the benchmark.
 #[derive(Debug, Clone, Copy)]
 pub struct BenchConfig {
@@ -136,9 +139,12 @@ fn learned_agent(config: BenchConfig, bin_dir: &Path) -> anyhow::Result<()> {
         policy["p99_ms"].as_f64().unwrap_or(0.0),
     );
     println!(
-        "| goal producer | frames/s | of the limit | per frame: env step | render | policy (in the pipeline) | IPC and waiting |"
+        "Each producer runs {LEARNED_EPISODES} episodes in one deployment: the first (fresh processes, cold caches) apart, the rest as the steady rate."
     );
-    println!("|---|---|---|---|---|---|---|");
+    println!(
+        "| goal producer | first episode, frames/s | steady, frames/s | steady, of the limit | per frame: env step | render | policy (in the pipeline) | IPC and waiting |"
+    );
+    println!("|---|---|---|---|---|---|---|---|");
     let out_dir = std::env::temp_dir().join(format!("coi-bench-learned-{}", std::process::id()));
     for method in [Method::Unconditional, Method::TextPrior, Method::Coi] {
         let cfg = EvalConfig {
@@ -156,19 +162,26 @@ fn learned_agent(config: BenchConfig, bin_dir: &Path) -> anyhow::Result<()> {
         let mut task_file =
             crate::eval::task_file(&cfg, task, method, Path::new("models/weights"))?;
         task_file.record = false;
+        task_file.episodes = LEARNED_EPISODES;
         let deployment = format!("benchl{}-{}", std::process::id(), method.slug());
-        let ep = one_episode(task_file, &out_dir, deployment, bin_dir)?;
-        let period = 1e3 / ep.env_fps.max(1e-9);
+        let episodes = run_episodes(task_file, &out_dir, deployment, bin_dir)?;
+        let (first, steady) = episodes.split_first().context("the run produced no episode")?;
+        let steps: f64 = steady.iter().map(|e| e.steps as f64).sum();
+        let seconds: f64 = steady.iter().map(|e| e.env_seconds).sum();
+        let fps = steps / seconds.max(1e-9);
+        let decide_ms =
+            steady.iter().map(|e| e.decide_ms * e.steps as f64).sum::<f64>() / steps.max(1.0);
+        let period = 1e3 / fps.max(1e-9);
         let share = |ms: f64| format!("{ms:.2} ms ({:.0}%)", 100.0 * ms / period);
         println!(
-            "| {} | {:.0} | {:.2} | {} | {} | {} | {} |",
+            "| {} | {:.0} | {fps:.0} | {:.2} | {} | {} | {} | {} |",
             method.slug(),
-            ep.env_fps,
-            ep.env_fps / limit,
+            first.env_fps,
+            fps / limit,
             share(t_env),
             share(t_render),
-            share(ep.decide_ms),
-            share((period - t_env - ep.decide_ms).max(0.0)),
+            share(decide_ms),
+            share((period - t_env - decide_ms).max(0.0)),
         );
     }
     let _ = std::fs::remove_dir_all(&out_dir);
@@ -214,6 +227,19 @@ fn one_episode(
     deployment: String,
     bin_dir: &Path,
 ) -> anyhow::Result<EpisodeResult> {
+    run_episodes(task, out_dir, deployment, bin_dir)?
+        .into_iter()
+        .next()
+        .context("the run produced no episode")
+}
+
+/// Runs `task` through the runtime and returns what each of its episodes did.
+fn run_episodes(
+    task: TaskFile,
+    out_dir: &Path,
+    deployment: String,
+    bin_dir: &Path,
+) -> anyhow::Result<Vec<EpisodeResult>> {
     let report = session::run(&RunOptions {
         task,
         out_dir: out_dir.to_path_buf(),
@@ -227,11 +253,7 @@ fn one_episode(
     if let Some(failure) = &report.failure {
         anyhow::bail!("benchmark run failed: {failure}");
     }
-    report
-        .episodes
-        .into_iter()
-        .next()
-        .context("the run produced no episode")
+    Ok(report.episodes)
 }
 
 fn pipeline_task(steps: u32, delay_ms: u64, sync: bool) -> anyhow::Result<TaskFile> {
