@@ -112,7 +112,11 @@ impl Gathers {
             (0..9).map(move |k| {
                 let (y, x) = (cy + k / 3 - 1, cx + k % 3 - 1);
                 let inside = (0..GRID as isize).contains(&y) && (0..GRID as isize).contains(&x);
-                if inside { (y * GRID as isize + x) as u32 } else { CELLS as u32 }
+                if inside {
+                    (y * GRID as isize + x) as u32
+                } else {
+                    CELLS as u32
+                }
             })
         };
         let neighbours: Vec<u32> = (0..CELLS).flat_map(around).collect();
@@ -263,7 +267,9 @@ impl PolicyNet {
         let (all, strided) = (&self.gathers.neighbours, &self.gathers.strided);
         x = self.trunk[0].forward(&Gathers::around(&x, all)?)?.relu()?;
         x = self.trunk[1].forward(&Gathers::around(&x, all)?)?.relu()?;
-        x = self.trunk[2].forward(&Gathers::around(&x, strided)?)?.relu()?;
+        x = self.trunk[2]
+            .forward(&Gathers::around(&x, strided)?)?
+            .relu()?;
         let x = self.fc1.forward(&x.flatten_from(1)?)?.relu()?;
         self.fc2.forward(&x)
     }

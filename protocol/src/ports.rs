@@ -1,8 +1,8 @@
 //! A publisher paired with a notifier, and a subscriber paired with a listener.
 //!
-//! iceoryx2 subscribers cannot sit in a WaitSet themselves, so every send is followed by a
-//! notification on the event service of the same name, and every receiver is attached to a
-//! WaitSet through its listener.
+//! iceoryx2 subscribers cannot sit in a WaitSet themselves, so a send is followed by a
+//! notification on the event service of the same name (unless its topic does not
+//! [wake](crate::Topic::WAKES)), and a receiver is attached to a WaitSet through its listener.
 
 use std::cell::Cell;
 
@@ -82,15 +82,23 @@ impl<T: Topic> Sender<T> {
         })
     }
 
-    /// Publishes a filled sample and notifies the listeners.
+    /// Publishes a filled sample and, if the topic [wakes](Topic::WAKES), notifies the
+    /// listeners.
     pub fn send(&self, sample: SampleMut<ipc::Service, T, ()>) -> Result<(), PortError> {
         sample
             .send()
             .map_err(|e| PortError::new("send", T::SERVICE, e))?;
+        if T::WAKES {
+            self.notify()?;
+        }
+        Ok(())
+    }
+
+    fn notify(&self) -> Result<(), PortError> {
         self.notifier
             .notify()
-            .map_err(|e| PortError::new("notify", T::SERVICE, e))?;
-        Ok(())
+            .map(|_| ())
+            .map_err(|e| PortError::new("notify", T::SERVICE, e))
     }
 
     /// Loans, fills with `fill`, sends.
@@ -108,10 +116,8 @@ impl<T: Topic> Sender<T> {
             .update_connections()
             .map_err(|e| PortError::new("update connections", T::SERVICE, e))?;
         let now = self.service.dynamic_config().number_of_subscribers();
-        if T::HISTORY > 0 && now > self.subscribers.replace(now) {
-            self.notifier
-                .notify()
-                .map_err(|e| PortError::new("notify", T::SERVICE, e))?;
+        if T::WAKES && T::HISTORY > 0 && now > self.subscribers.replace(now) {
+            self.notify()?;
         }
         Ok(())
     }

@@ -35,6 +35,11 @@ pub trait Topic: Debug + ZeroCopySend + PlacementDefault + 'static {
     /// SIGKILLed predecessor still holds its slot until the dead node is reaped; and two for
     /// outside observers (a foreign client, a probe).
     const MAX_SUBSCRIBERS: usize = 6;
+    /// Whether a send notifies the event service. False for a payload that always goes out
+    /// just before another one that does (a world state, an oracle frame: before their frame),
+    /// so receivers read it when that one wakes them; waking them twice per frame costs a
+    /// syscall per listener and a wake-up per frame on the acting path.
+    const WAKES: bool = true;
 }
 
 impl Topic for Frame {
@@ -45,6 +50,7 @@ impl Topic for Frame {
 impl Topic for WorldState {
     const SERVICE: &'static str = "world_state";
     const MAX_BUFFER: usize = 4;
+    const WAKES: bool = false;
 }
 
 impl Topic for Instruction {
@@ -66,6 +72,7 @@ impl Topic for Goal {
 impl Topic for OracleFrame {
     const SERVICE: &'static str = "oracle";
     const HISTORY: usize = 1;
+    const WAKES: bool = false;
 }
 
 impl Topic for Action {

@@ -43,6 +43,7 @@ struct Live {
     max_buffer: usize,
     max_publishers: usize,
     max_subscribers: usize,
+    wakes: bool,
 }
 
 fn field_size<T, F>(_: impl Fn(&T) -> &F) -> usize {
@@ -70,6 +71,7 @@ macro_rules! live {
             max_buffer: <$ty as Topic>::MAX_BUFFER,
             max_publishers: <$ty as Topic>::MAX_PUBLISHERS,
             max_subscribers: <$ty as Topic>::MAX_SUBSCRIBERS,
+            wakes: <$ty as Topic>::WAKES,
         }
     };
 }
@@ -489,6 +491,12 @@ fn the_documented_services_are_the_topics() {
         ] {
             assert_eq!(entry.number(name, key), value, "{name}: {key}");
         }
+        let wakes = if live.wakes { "yes" } else { "no" };
+        assert_eq!(
+            entry.key(name, "wakes receivers"),
+            wakes,
+            "{name}: wakes receivers"
+        );
         let subscribers = entry.key(name, "subscribers").split(',').count();
         assert!(
             subscribers + 1 + OBSERVERS <= live.max_subscribers,

@@ -113,38 +113,72 @@ fn raw_crafter(config: BenchConfig, bin_dir: &Path) -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The in-process parts of a learned-agent frame, each measured alone: ms per env step (of it
+/// the Rust render) and per PolicyNet act (mean, p50, p99).
+#[derive(Debug, Clone, Copy)]
+struct Alone {
+    env: f64,
+    render: f64,
+    policy: f64,
+    policy_p50: f64,
+    policy_p99: f64,
+}
+
+impl Alone {
+    fn measure(config: BenchConfig, bin_dir: &Path, rules: &str) -> anyhow::Result<Self> {
+        let env = raw_run(bin_dir, config.raw_steps, rules, false)?;
+        let steps = env["steps"].as_f64().unwrap_or(1.0).max(1.0);
+        let mut command = Command::new(bin_dir.join("policy-proc"));
+        command.args(["--policy", "policy-net", "--bench-frames", "1000"]);
+        let policy = figures(command, "policy-proc")?;
+        let ms = |v: &serde_json::Value, key: &str| v[key].as_f64().unwrap_or(0.0);
+        Ok(Self {
+            env: 1e3 * ms(&env, "seconds") / steps,
+            render: 1e3 * ms(&env, "rust_render_s") / steps,
+            policy: ms(&policy, "mean_ms"),
+            policy_p50: ms(&policy, "p50_ms"),
+            policy_p99: ms(&policy, "p99_ms"),
+        })
+    }
+
+    /// The mean of two measurements (before and after a pipeline run).
+    fn mean(&self, other: &Self) -> Self {
+        let m = |a: f64, b: f64| (a + b) / 2.0;
+        Self {
+            env: m(self.env, other.env),
+            render: m(self.render, other.render),
+            policy: m(self.policy, other.policy),
+            policy_p50: m(self.policy_p50, other.policy_p50),
+            policy_p99: m(self.policy_p99, other.policy_p99),
+        }
+    }
+
+    /// The in-process limit 1 / (t_env + t_policy), frames/s.
+    fn limit(&self) -> f64 {
+        1e3 / (self.env + self.policy)
+    }
+}
+
 /// The learned agent through the runtime (lockstep: env-bridge, policy-proc with the
 /// PolicyNet, imaginator-proc with a goal producer) against the in-process limit
-/// 1 / (t_env + t_policy), both parts measured alone in this run.
+/// 1 / (t_env + t_policy). The parts are measured alone just before and just after each
+/// pipeline run, and their mean makes that row's limit: the machine's speed drifts within
+/// minutes, so a limit measured once for all rows would be compared with runs at other speeds.
 fn learned_agent(config: BenchConfig, bin_dir: &Path) -> anyhow::Result<()> {
     let task = EvalTask::Wood;
     let rules = serde_json::to_string(&task.rules(config.pipeline_steps))?;
-    let env = raw_run(bin_dir, config.raw_steps, &rules, false)?;
-    let steps = env["steps"].as_f64().unwrap_or(1.0).max(1.0);
-    let t_env = 1e3 * env["seconds"].as_f64().unwrap_or(0.0) / steps;
-    let t_render = 1e3 * env["rust_render_s"].as_f64().unwrap_or(0.0) / steps;
-    let mut command = Command::new(bin_dir.join("policy-proc"));
-    command.args(["--policy", "policy-net", "--bench-frames", "1000"]);
-    let policy = figures(command, "policy-proc")?;
-    let t_policy = policy["mean_ms"].as_f64().unwrap_or(0.0);
-    let limit = 1e3 / (t_env + t_policy);
     println!(
         "\n## Learned agent: PolicyNet + goal producer, lockstep, \"{}\" ({} steps, no recording)",
         task.instruction(),
         config.pipeline_steps
     );
     println!(
-        "In-process, alone: env step {t_env:.3} ms (of it Rust render {t_render:.3} ms); PolicyNet act p50 {:.3} / p99 {:.3} / mean {t_policy:.3} ms; limit 1/(t_env + t_policy) = {limit:.0} frames/s",
-        policy["p50_ms"].as_f64().unwrap_or(0.0),
-        policy["p99_ms"].as_f64().unwrap_or(0.0),
+        "Each producer runs {LEARNED_EPISODES} episodes in one deployment: the first (fresh processes, cold caches) apart, the rest as the steady rate. Alone: env step and PolicyNet act each in one process, measured just before and after the row's run (mean of the two)."
     );
     println!(
-        "Each producer runs {LEARNED_EPISODES} episodes in one deployment: the first (fresh processes, cold caches) apart, the rest as the steady rate."
+        "| goal producer | alone: env step | alone: PolicyNet act p50 / p99 / mean | limit 1/(t_env + t_policy), frames/s | first episode, frames/s | steady, frames/s | steady, of the limit | per frame: env step | render | policy (in the pipeline) | IPC and waiting |"
     );
-    println!(
-        "| goal producer | first episode, frames/s | steady, frames/s | steady, of the limit | per frame: env step | render | policy (in the pipeline) | IPC and waiting |"
-    );
-    println!("|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|");
     let out_dir = std::env::temp_dir().join(format!("coi-bench-learned-{}", std::process::id()));
     for method in [Method::Unconditional, Method::TextPrior, Method::Coi] {
         let cfg = EvalConfig {
@@ -164,24 +198,36 @@ fn learned_agent(config: BenchConfig, bin_dir: &Path) -> anyhow::Result<()> {
         task_file.record = false;
         task_file.episodes = LEARNED_EPISODES;
         let deployment = format!("benchl{}-{}", std::process::id(), method.slug());
+        let before = Alone::measure(config, bin_dir, &rules)?;
         let episodes = run_episodes(task_file, &out_dir, deployment, bin_dir)?;
-        let (first, steady) = episodes.split_first().context("the run produced no episode")?;
+        let alone = before.mean(&Alone::measure(config, bin_dir, &rules)?);
+        let (first, steady) = episodes
+            .split_first()
+            .context("the run produced no episode")?;
         let steps: f64 = steady.iter().map(|e| e.steps as f64).sum();
         let seconds: f64 = steady.iter().map(|e| e.env_seconds).sum();
         let fps = steps / seconds.max(1e-9);
-        let decide_ms =
-            steady.iter().map(|e| e.decide_ms * e.steps as f64).sum::<f64>() / steps.max(1.0);
+        let decide_ms = steady
+            .iter()
+            .map(|e| e.decide_ms * e.steps as f64)
+            .sum::<f64>()
+            / steps.max(1.0);
         let period = 1e3 / fps.max(1e-9);
         let share = |ms: f64| format!("{ms:.2} ms ({:.0}%)", 100.0 * ms / period);
         println!(
-            "| {} | {:.0} | {fps:.0} | {:.2} | {} | {} | {} | {} |",
+            "| {} | {:.3} ms | {:.3} / {:.3} / {:.3} ms | {:.0} | {:.0} | {fps:.0} | {:.2} | {} | {} | {} | {} |",
             method.slug(),
+            alone.env,
+            alone.policy_p50,
+            alone.policy_p99,
+            alone.policy,
+            alone.limit(),
             first.env_fps,
-            fps / limit,
-            share(t_env),
-            share(t_render),
+            fps / alone.limit(),
+            share(alone.env),
+            share(alone.render),
             share(decide_ms),
-            share((period - t_env - decide_ms).max(0.0)),
+            share((period - alone.env - decide_ms).max(0.0)),
         );
     }
     let _ = std::fs::remove_dir_all(&out_dir);

@@ -126,7 +126,9 @@ fn the_imaginator_imagines_through_the_runtime() {
         "imagined",
         &weights_dir(),
         "coi",
-        "strip_every = 10\ngif_every = 3\n",
+        // Paced in real time: in lockstep a 1-ms PolicyNet finishes 80 frames before the
+        // imaginator (tens of ms per imagination) can keep up with one every 10 frames.
+        "strip_every = 10\ngif_every = 3\n[pacing]\nmode = \"real-time\"\nfps = 40\n",
     )
     .replace("episode_length = 150", "episode_length = 80");
     let run = run_task(dir.path(), &toml, &deployment("imagined"));
