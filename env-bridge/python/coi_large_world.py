@@ -9,7 +9,8 @@ Here each of those does the same work on what can matter:
 * objects: only those near the player are visited (Crafter updates no other and draws none);
 * balancing: every chunk in stock order, but a chunk's material count is remembered and
   re-counted only where the player can have changed a tile since;
-* the fork (oracle): objects are cloned attribute by attribute instead of by deepcopy.
+* the fork (oracle): objects are shared with the origin until the fork touches them, then
+  cloned attribute by attribute instead of by deepcopy.
 
 Embedded into env-bridge next to coi_crafter.py, which uses it for worlds of LARGE_AREA tiles
 or more; tests check it tile for tile and step for step against the stock code.
@@ -318,27 +319,92 @@ def _clone(obj, world, player, memo):
     return other
 
 
+class ForkWorld(LocalWorld):
+    """A fork's world. It shares its objects and chunk sets with the world it was forked from
+    until it touches them: every way Crafter reaches an object (`objects`, `world[pos]`,
+    `nearby`, `remove`, `move`) hands out the fork's own clone, made on first touch, and a
+    chunk's set is copied before it changes. A short rollout touches a few dozen of the world's
+    objects, so a fork costs the arrays, not the 25,000 objects of a large world.
+
+    Clones are made from the origin's objects as they are now, so the origin must not step
+    while the fork lives (the oracle rolls a fork out and drops it before the next real step);
+    a fork that finds its origin stepped refuses to go on."""
+
+    def _fork_from(self, origin_env, player, memo):
+        self._origin = origin_env, origin_env._step
+        self._player, self._memo = player, memo
+        self._owned_chunks = set()
+
+    def _check_origin(self):
+        env, step = self._origin
+        if env._step != step:
+            raise RuntimeError('the world this fork was made from has stepped since')
+
+    def _own(self, obj):
+        if obj is None or obj.world is self:
+            return obj
+        self._check_origin()
+        clone = _clone(obj, self, self._player, self._memo)
+        self._objects[self._obj_map[tuple(obj.pos)]] = clone
+        objs = self._own_chunk(self.chunk_key(obj.pos))
+        objs.discard(obj)
+        objs.add(clone)
+        return clone
+
+    def _own_chunk(self, key):
+        if key not in self._owned_chunks:
+            self._owned_chunks.add(key)
+            self._chunks[key] = set(self._chunks[key])
+        return self._chunks[key]
+
+    @property
+    def objects(self):
+        # Crafter's step starts here: a fork of an origin that stepped since stops at once.
+        self._check_origin()
+        return [self._own(obj) for obj in super().objects]
+
+    def __getitem__(self, pos):
+        material, obj = super().__getitem__(pos)
+        return material, self._own(obj)
+
+    def nearby(self, pos, distance):
+        materials, objs = super().nearby(pos, distance)
+        return materials, {self._own(obj) for obj in objs}
+
+    def add(self, obj):
+        self._own_chunk(self.chunk_key(obj.pos))
+        super().add(obj)
+
+    def remove(self, obj):
+        obj = self._own(obj)
+        self._own_chunk(self.chunk_key(obj.pos))
+        super().remove(obj)
+
+    def move(self, obj, pos):
+        obj = self._own(obj)
+        self._own_chunk(self.chunk_key(obj.pos))
+        self._own_chunk(self.chunk_key(pos))
+        super().move(obj, pos)
+
+
 def fork_env(env, shared):
-    """A copy of `env` (its rule hooks removed by the caller): the world's objects and chunk
-    sets are rebuilt from clones, the rest deep-copied; `shared` objects are not copied."""
+    """A copy of `env` (its rule hooks removed by the caller) whose world is a ForkWorld: the
+    object list and the chunk map are copied shallowly, the rest deep-copied; `shared` objects
+    are not copied."""
     world = env._world
-    objects_copy, chunks_copy = [], type(world._chunks)(set)
     memo = {id(v): v for v in shared}
-    memo[id(world._objects)] = objects_copy
-    memo[id(world._chunks)] = chunks_copy
-    # After this, memo maps the world, its generator and the player to their copies, as
+    memo[id(world._objects)] = list(world._objects)
+    memo[id(world._chunks)] = world._chunks.copy()
+    # The world, its generator and the player map to their copies in memo after this, as
     # _clone's general way needs.
     copied = copy.deepcopy(env, memo)
     new_world, new_player = copied._world, copied._player
-    clones = {id(env._player): new_player}
-    for obj in world._objects:
-        if obj is None:
-            objects_copy.append(None)
-            continue
-        clone = clones.get(id(obj))
-        if clone is None:
-            clone = clones[id(obj)] = _clone(obj, new_world, new_player, memo)
-        objects_copy.append(clone)
-    for key, objs in world._chunks.items():
-        chunks_copy[key] = {clones[id(obj)] for obj in objs}
+    new_world.__class__ = ForkWorld
+    new_world._fork_from(env, new_player, memo)
+    # The player is the one object deep-copied with the env: put it in the fork's list and set.
+    index = new_world._obj_map[tuple(new_player.pos)]
+    new_world._objects[index] = new_player
+    objs = new_world._own_chunk(new_world.chunk_key(new_player.pos))
+    objs.discard(env._player)
+    objs.add(new_player)
     return copied

@@ -16,7 +16,8 @@ import coi_crafter
 
 def world(b):
     w = b.env._world
-    objs = [(type(o).__name__, int(o.pos[0]), int(o.pos[1]), o.health) for o in w._objects if o]
+    objs = [(type(o).__name__, int(o.pos[0]), int(o.pos[1]), o.health, o.removed)
+            for o in w._objects if o]
     state = w.random.get_state()
     return objs, w._mat_map.tobytes(), state[1].tobytes(), state[2], list(w._chunks)
 
@@ -39,6 +40,7 @@ def compare(side, seed, peaceful, steps):
             out["diverged_at"] = i
             break
         if i % 60 == 59:
+            before = world(fast)
             fa, fb = stock.fork(), fast.fork()
             for _ in range(12):
                 fa.step(3)
@@ -46,7 +48,20 @@ def compare(side, seed, peaceful, steps):
             if not (same_state(fa, fb) and world(fa) == world(fb)):
                 out["diverged_at"] = f"fork at {i}"
                 break
+            # The large-world fork shares untouched objects with its origin: the origin's
+            # objects, chunks and random state are as they were before the rollout.
+            if world(fast) != before:
+                out["diverged_at"] = f"the fork at {i} changed its origin"
+                break
     out["end"] = world(stock) == world(fast)
+    # A fork whose origin stepped since refuses to go on (its clones would be of another step).
+    late = fast.fork()
+    fast.step(0)
+    try:
+        late.step(3)
+        out["late_fork_refused"] = False
+    except RuntimeError:
+        out["late_fork_refused"] = True
     out["objects"] = len(world(stock)[0])
     return out
 
@@ -69,6 +84,7 @@ fn large_world_paths_play_exactly_as_stock_crafter() {
         );
         assert!(r["diverged_at"].is_null(), "{rules}: {r}");
         assert_eq!(r["end"], true, "{rules}: {r}");
+        assert_eq!(r["late_fork_refused"], true, "{rules}: {r}");
         assert!(r["objects"].as_u64().expect("count") > 100, "{rules}: {r}");
     }
 }
