@@ -125,9 +125,16 @@ mod tests {
             .count();
         let share = train as f64 / n as f64;
         assert!((share - 0.9).abs() < 0.01, "train share {share}");
-        assert_eq!(
-            split_of(3, 1_000_123, shares),
-            split_of(3, 1_000_123, shares)
-        );
+    }
+
+    /// Every cached dataset and every model choice was made with these splits: a change of
+    /// the hash would move episodes between training and the held-out splits.
+    #[test]
+    fn the_split_of_a_seed_never_changes() {
+        use Split::{Test as Te, Train as Tr, Validation as Va};
+        let found: Vec<Split> = (0..12)
+            .map(|e| split_of(0, collection_seed(0, e), SplitShares::default()))
+            .collect();
+        assert_eq!(found, [Tr, Tr, Va, Tr, Tr, Tr, Te, Te, Tr, Tr, Te, Tr]);
     }
 }

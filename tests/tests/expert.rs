@@ -5,6 +5,10 @@ use coi_policy::Task;
 use coi_policy::policies::{Expert, ExpertConfig};
 use coi_protocol::payload::{FRAME_BYTES, WorldState};
 
+/// World seeds whose explore walks pass lava (found by search: the earlier 6000 and 6001 never
+/// came next to any; the lava test checks that these still do).
+const LAVA_SEEDS: [u64; 2] = [6029, 6039];
+
 fn first_success(crafter: &Crafter, task: Task, seed: u64, budget: u64) -> Option<u64> {
     let mut pixels = Box::new([0u8; FRAME_BYTES]);
     // SAFETY: plain old data.
@@ -41,30 +45,27 @@ fn the_expert_succeeds_at_every_task_on_evaluation_rules() {
 
 #[test]
 fn the_expert_never_walks_into_lava_on_stock_rules() {
-    // Stock rules: zombies, night, hunger. Dying is possible; dying in lava is not.
+    // Stock rules: zombies, night, hunger. Dying is possible; dying in lava is not. The test
+    // counts the steps with lava next to the player, so that it cannot pass without the
+    // expert ever having had the chance to step in.
     let crafter =
         Crafter::open(&PythonEnv::locate().expect("venv"), &Rules::default()).expect("crafter");
     let mut pixels = Box::new([0u8; FRAME_BYTES]);
     // SAFETY: plain old data.
     let mut state: Box<WorldState> = unsafe { Box::new(std::mem::zeroed()) };
-    for seed in [6000, 6001] {
+    let moves = [(1u8, (-1, 0)), (2, (1, 0)), (3, (0, -1)), (4, (0, 1))];
+    let mut beside_lava = 0;
+    for seed in LAVA_SEEDS {
         crafter.reset(seed, &mut pixels, &mut state).expect("reset");
         let mut expert = Expert::new(ExpertConfig { survival: true });
         expert.set_task(Some(Task::Explore), &state);
         for _ in 0..400 {
+            let lava = |(dx, dy)| state.around(dx, dy) == coi_protocol::payload::semantic::LAVA;
+            beside_lava += u32::from(moves.iter().any(|&(_, d)| lava(d)));
             let action = expert.decide(&state);
-            let (dx, dy) = match action {
-                1 => (-1, 0),
-                2 => (1, 0),
-                3 => (0, -1),
-                4 => (0, 1),
-                _ => (0, 0),
-            };
-            assert_ne!(
-                state.around(dx, dy),
-                coi_protocol::payload::semantic::LAVA,
-                "the expert stepped toward lava (seed {seed})"
-            );
+            if let Some(&(_, d)) = moves.iter().find(|&&(a, _)| a == action) {
+                assert!(!lava(d), "the expert stepped toward lava (seed {seed})");
+            }
             if crafter
                 .step(action, &mut pixels, &mut state)
                 .expect("step")
@@ -74,4 +75,8 @@ fn the_expert_never_walks_into_lava_on_stock_rules() {
             }
         }
     }
+    assert!(
+        beside_lava >= 10,
+        "lava was next to the player on {beside_lava} steps: the seeds no longer test it"
+    );
 }

@@ -65,4 +65,17 @@ fn coi_run_without_crafter_fails_once_with_the_setup_command() {
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("not retried"), "{stderr}");
     assert!(stderr.contains(coi_env_bridge::SETUP_COMMAND), "{stderr}");
+    // Once: the supervisor appends every start's output to the process log, so a retried
+    // start would leave the error there twice.
+    let runs: Vec<_> = std::fs::read_dir(dir.path().join("runs"))
+        .expect("runs")
+        .map(|e| e.expect("entry").path())
+        .collect();
+    assert_eq!(runs.len(), 1, "{runs:?}");
+    let log = std::fs::read_to_string(runs[0].join("logs/env-bridge.log")).expect("log");
+    assert_eq!(
+        log.matches("Crafter is not installed").count(),
+        1,
+        "env-bridge started more than once:\n{log}"
+    );
 }
