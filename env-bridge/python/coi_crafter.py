@@ -153,6 +153,9 @@ class Bridge:
         self._apply_player_rules()
         if self.peaceful:
             self._remove_hostiles(everywhere=True)
+        if self.large:
+            # Within the heartbeated world generation, not on the first balancing step.
+            self._counts.fill(env._world, {creature[1] for creature in self._large_balancing()})
         # Re-render: the rules may have changed the inventory or removed creatures in view.
         obs = env.render()
         return self.view() if self.rust_render else obs

@@ -233,6 +233,20 @@ class Counts:
     def clear(self):
         self._counts.clear()
 
+    def fill(self, world, materials):
+        """Counts `materials` in every chunk of a freshly generated `world` at once (numpy over
+        the whole map), so that the first balancing step does not count 20,000 chunks one by
+        one in Python (0.7 s at 2048², longer than a heartbeat timeout allows)."""
+        csx, csy = world._chunk_size
+        width, height = world.area
+        padded = (-(-width // csx) * csx, -(-height // csy) * csy)
+        for material in materials:
+            hits = np.zeros(padded, np.int32)
+            hits[:width, :height] = world._mat_map == world._mat_ids[material]
+            per_chunk = hits.reshape(padded[0] // csx, csx, padded[1] // csy, csy).sum(axis=(1, 3))
+            for key in world._chunks:
+                self._counts[(key, material)] = int(per_chunk[key[0] // csx, key[2] // csy])
+
     def forget_near(self, world, player):
         """Before a step that balances: the tiles the player can have changed since the last
         one are all within RECOUNT of it now."""

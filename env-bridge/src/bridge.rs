@@ -7,6 +7,7 @@ use coi_protocol::clock::monotonic_ns;
 use coi_protocol::iceoryx2::prelude::*;
 use coi_protocol::iceoryx2::sample_mut::SampleMut;
 use coi_protocol::iceoryx2::waitset::WaitSetRunResult;
+use coi_protocol::payload::actions::{MOVES, NOOP};
 use coi_protocol::payload::{
     Action, FRAME_BYTES, Frame, NO_GOAL, NUM_ACTIONS, OracleFrame, ProcessKind, ProcessState, Tick,
     WorldState, semantic,
@@ -21,10 +22,9 @@ use crate::crafter::{Crafter, CrafterError};
 use crate::oracle::{OracleConfig, look_ahead, oracle_expert};
 use crate::pacing::Pacing;
 use crate::rules::Rules;
-use coi_policy::policies::{Expert, MOVES};
+use coi_policy::policies::Expert;
 use coi_policy::{Observation, Policy};
 
-const NOOP: u8 = 0;
 /// How long a supervised env waits for the first instruction (the supervisor publishes it
 /// before it starts any process, so this only guards against a missing supervisor).
 const FIRST_INSTRUCTION_TIMEOUT: Duration = Duration::from_secs(30);

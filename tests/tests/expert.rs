@@ -3,6 +3,7 @@
 use coi_env_bridge::{Crafter, PythonEnv, Rules};
 use coi_policy::Task;
 use coi_policy::policies::{Expert, ExpertConfig};
+use coi_protocol::payload::actions::MOVES;
 use coi_protocol::payload::{FRAME_BYTES, WorldState};
 
 /// World seeds whose explore walks pass lava (found by search: the earlier 6000 and 6001 never
@@ -53,7 +54,6 @@ fn the_expert_never_walks_into_lava_on_stock_rules() {
     let mut pixels = Box::new([0u8; FRAME_BYTES]);
     // SAFETY: plain old data.
     let mut state: Box<WorldState> = unsafe { Box::new(std::mem::zeroed()) };
-    let moves = [(1u8, (-1, 0)), (2, (1, 0)), (3, (0, -1)), (4, (0, 1))];
     let mut beside_lava = 0;
     for seed in LAVA_SEEDS {
         crafter.reset(seed, &mut pixels, &mut state).expect("reset");
@@ -61,10 +61,13 @@ fn the_expert_never_walks_into_lava_on_stock_rules() {
         expert.set_task(Some(Task::Explore), &state);
         for _ in 0..400 {
             let lava = |(dx, dy)| state.around(dx, dy) == coi_protocol::payload::semantic::LAVA;
-            beside_lava += u32::from(moves.iter().any(|&(_, d)| lava(d)));
+            beside_lava += u32::from(MOVES.iter().any(|&(_, dx, dy)| lava((dx, dy))));
             let action = expert.decide(&state);
-            if let Some(&(_, d)) = moves.iter().find(|&&(a, _)| a == action) {
-                assert!(!lava(d), "the expert stepped toward lava (seed {seed})");
+            if let Some(&(_, dx, dy)) = MOVES.iter().find(|&&(a, _, _)| a == action) {
+                assert!(
+                    !lava((dx, dy)),
+                    "the expert stepped toward lava (seed {seed})"
+                );
             }
             if crafter
                 .step(action, &mut pixels, &mut state)

@@ -5,19 +5,15 @@
 //! take the first move of that path, and interact once the target is in front. Targets out of
 //! view are searched for by exploring. Lava is never entered.
 
+use coi_protocol::payload::actions::{
+    DO, MAKE_WOOD_PICKAXE, MOVES, NOOP, PLACE_STONE, PLACE_TABLE, SLEEP,
+};
 use coi_protocol::payload::{ActionSource, WorldState, semantic};
 use serde::{Deserialize, Serialize};
 
-use super::grid::{CENTER, Grid, MOVES, Tile};
+use super::grid::{CENTER, Grid, Tile};
 use crate::policy::{Decision, Observation, Policy, PolicyError};
 use crate::task::Task;
-
-const NOOP: u8 = 0;
-const DO: u8 = 5;
-const SLEEP: u8 = 6;
-const PLACE_STONE: u8 = 7;
-const PLACE_TABLE: u8 = 8;
-const MAKE_WOOD_PICKAXE: u8 = 11;
 
 /// Walk to a known table instead of building a new one when it is at most this far.
 const TABLE_WALK_LIMIT: usize = 20;

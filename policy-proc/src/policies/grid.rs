@@ -6,14 +6,12 @@
 
 use std::collections::VecDeque;
 
+use coi_protocol::payload::actions::MOVES;
 use coi_protocol::payload::{SEMANTIC_SIZE, WorldState, semantic};
 
 const N: i32 = SEMANTIC_SIZE as i32;
 /// The player's tile in window coordinates.
 pub const CENTER: (i32, i32) = (N / 2, N / 2);
-
-/// The four move directions as (action, dx, dy), in Crafter's action order.
-pub const MOVES: [(u8, i32, i32); 4] = [(1, -1, 0), (2, 1, 0), (3, 0, -1), (4, 0, 1)];
 
 /// A tile in window coordinates.
 pub type Tile = (i32, i32);

@@ -7,7 +7,6 @@ pub mod perturbed;
 pub mod random;
 
 pub use expert::{Expert, ExpertConfig};
-pub use grid::MOVES;
 pub use learned::{Learned, LearnedConfig};
 pub use perturbed::Perturbed;
 pub use random::RandomPolicy;

@@ -3,6 +3,60 @@ use iceoryx2::prelude::*;
 /// Number of Crafter actions; valid action indices are `0..NUM_ACTIONS`.
 pub const NUM_ACTIONS: usize = 17;
 
+/// Crafter's action names by index (`crafter.constants.actions`, checked against it by
+/// `tests/tests/actions.rs`): the one definition of the action indices.
+pub const ACTION_NAMES: [&str; NUM_ACTIONS] = [
+    "noop",
+    "move_left",
+    "move_right",
+    "move_up",
+    "move_down",
+    "do",
+    "sleep",
+    "place_stone",
+    "place_table",
+    "place_furnace",
+    "place_plant",
+    "make_wood_pickaxe",
+    "make_stone_pickaxe",
+    "make_iron_pickaxe",
+    "make_wood_sword",
+    "make_stone_sword",
+    "make_iron_sword",
+];
+
+/// Crafter's action indices by name (see [`ACTION_NAMES`]).
+pub mod actions {
+    /// Does nothing.
+    pub const NOOP: u8 = 0;
+    /// West (x − 1).
+    pub const MOVE_LEFT: u8 = 1;
+    /// East (x + 1).
+    pub const MOVE_RIGHT: u8 = 2;
+    /// North (y − 1, the frame's up).
+    pub const MOVE_UP: u8 = 3;
+    /// South (y + 1).
+    pub const MOVE_DOWN: u8 = 4;
+    /// Acts on the facing tile (collect, attack, drink, mine).
+    pub const DO: u8 = 5;
+    /// Sleeps.
+    pub const SLEEP: u8 = 6;
+    /// Places stone on the facing tile.
+    pub const PLACE_STONE: u8 = 7;
+    /// Places a table on the facing tile.
+    pub const PLACE_TABLE: u8 = 8;
+    /// Crafts a wood pickaxe (at a table).
+    pub const MAKE_WOOD_PICKAXE: u8 = 11;
+
+    /// The four moves as (action, dx, dy) in world tiles: x grows east, y south.
+    pub const MOVES: [(u8, i32, i32); 4] = [
+        (MOVE_LEFT, -1, 0),
+        (MOVE_RIGHT, 1, 0),
+        (MOVE_UP, 0, -1),
+        (MOVE_DOWN, 0, 1),
+    ];
+}
+
 /// [`Action::goal_seq`] and [`Action::goal_step`] when the policy acted without any goal.
 pub const NO_GOAL: u64 = u64::MAX;
 

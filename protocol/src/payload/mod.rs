@@ -43,7 +43,7 @@ mod status;
 mod tick;
 mod world_state;
 
-pub use action::{Action, ActionSource, NO_GOAL, NUM_ACTIONS};
+pub use action::{ACTION_NAMES, Action, ActionSource, NO_GOAL, NUM_ACTIONS, actions};
 pub use frame::{FRAME_BYTES, FRAME_CHANNELS, FRAME_HEIGHT, FRAME_WIDTH, Frame};
 pub use goal::{GOAL_MAX_DIM, Goal, GoalProducer};
 pub use imagination::Imagination;
