@@ -423,8 +423,7 @@ impl Session<'_> {
         let _imaginations = waitset
             .attach_notification(&ports.imaginations)
             .map_err(ws)?;
-        // Nor are actions: each is read on the next wake (in lockstep its frame's successor
-        // follows it), so the session wakes once per frame, not twice.
+        let _actions = waitset.attach_notification(&ports.actions).map_err(ws)?;
         let _tick = waitset.attach_interval(TICK).map_err(ws)?;
         // The env starts once the workers said they run, so its first frames find a policy.
         let ready_by = Instant::now() + Duration::from_millis(self.task.restart.startup_timeout_ms);
@@ -562,25 +561,6 @@ impl Session<'_> {
                     .insert(instruction.id, text.to_string());
             }
         }
-        // Actions before frames: the action answering a frame comes before the next frame, so an
-        // episode's last action is counted before its end frame closes the episode.
-        while let Some(action) = self.ports.actions.receive()? {
-            if let Some(ep) = self.episode.as_mut() {
-                ep.result.actions += 1;
-                // A running mean, so that the figure needs no list of every action.
-                let n = ep.result.actions as f64;
-                ep.result.decide_ms += (action.decide_ns as f64 / 1e6 - ep.result.decide_ms) / n;
-                if action.goal_seq == NO_GOAL && ep.last_goal_seq.is_none() {
-                    ep.result.actions_before_first_goal += 1;
-                } else if action.goal_seq == NO_GOAL {
-                    ep.result.actions_that_lost_their_goal += 1;
-                } else if ep.last_goal_seq != Some(action.goal_seq) {
-                    ep.result.goals_acted_on += 1;
-                    ep.last_goal_seq = Some(action.goal_seq);
-                }
-            }
-            self.first_output(ProcessKind::Policy, monotonic_ns());
-        }
         while let Some(frame) = self.ports.frames.receive()? {
             // The env sends a step's state before its frame: handle any state that arrived
             // meanwhile first, so the frame's tick follows its state's instruction switch.
@@ -605,6 +585,23 @@ impl Session<'_> {
                 count_goal(&mut ep.result, &goal);
             }
             self.first_output(ProcessKind::Imaginator, goal.published_ns);
+        }
+        while let Some(action) = self.ports.actions.receive()? {
+            if let Some(ep) = self.episode.as_mut() {
+                ep.result.actions += 1;
+                // A running mean, so that the figure needs no list of every action.
+                let n = ep.result.actions as f64;
+                ep.result.decide_ms += (action.decide_ns as f64 / 1e6 - ep.result.decide_ms) / n;
+                if action.goal_seq == NO_GOAL && ep.last_goal_seq.is_none() {
+                    ep.result.actions_before_first_goal += 1;
+                } else if action.goal_seq == NO_GOAL {
+                    ep.result.actions_that_lost_their_goal += 1;
+                } else if ep.last_goal_seq != Some(action.goal_seq) {
+                    ep.result.goals_acted_on += 1;
+                    ep.last_goal_seq = Some(action.goal_seq);
+                }
+            }
+            self.first_output(ProcessKind::Policy, monotonic_ns());
         }
         Ok(())
     }
