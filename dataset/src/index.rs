@@ -4,8 +4,8 @@ use std::collections::BTreeMap;
 use std::fs::File;
 use std::path::{Path, PathBuf};
 
-use coi_policy::Phrasings;
 use coi_recording::{EVENT_NAMES, Episode, explore_milestones, list_episodes};
+use coi_world::Phrasings;
 use ndarray::Array1;
 use ndarray_npy::{NpzReader, NpzWriter};
 use serde::{Deserialize, Serialize};

@@ -1,7 +1,7 @@
 //! Reading a dataset back: episodes, events, triplets, hindsight pairs and their frames.
 
-use coi_policy::Phrasings;
 use coi_recording::{EVENT_NAMES, Episode, ReadError};
+use coi_world::Phrasings;
 use ndarray::{Array1, Array4, Axis, s};
 
 use crate::drift::{Triplet, Variant};

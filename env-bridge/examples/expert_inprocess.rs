@@ -3,10 +3,11 @@
 //! first success, units gained within the step budget.
 //! `cargo run --release -p coi-env-bridge --example expert_inprocess -- [seeds] [steps] [rules-json]`
 
-use coi_env_bridge::{Crafter, PythonEnv, Rules};
-use coi_policy::Task;
-use coi_policy::policies::{Expert, ExpertConfig};
+use coi_env_bridge::{Crafter, PythonEnv};
+use coi_expert::{Expert, ExpertConfig};
 use coi_protocol::payload::{FRAME_BYTES, WorldState};
+use coi_world::Rules;
+use coi_world::Task;
 
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().collect();

@@ -2,10 +2,11 @@
 //! without its survival behaviour, following "collect wood" then "collect stone" alternately.
 //! `cargo run --release -p coi-env-bridge --example expert_survival -- [seeds] [max_steps]`
 
-use coi_env_bridge::{Crafter, PythonEnv, Rules};
-use coi_policy::Task;
-use coi_policy::policies::{Expert, ExpertConfig};
+use coi_env_bridge::{Crafter, PythonEnv};
+use coi_expert::{Expert, ExpertConfig};
 use coi_protocol::payload::{FRAME_BYTES, WorldState};
+use coi_world::Rules;
+use coi_world::Task;
 
 fn main() -> anyhow::Result<()> {
     let args: Vec<String> = std::env::args().collect();

@@ -20,10 +20,8 @@ use serde::{Deserialize, Serialize};
 
 use crate::crafter::{Crafter, CrafterError};
 use crate::oracle::{OracleConfig, look_ahead, oracle_expert};
-use crate::pacing::Pacing;
-use crate::rules::Rules;
-use coi_policy::policies::Expert;
-use coi_policy::{Observation, Policy};
+use coi_expert::Expert;
+use coi_world::{Pacing, Rules};
 
 /// How long a supervised env waits for the first instruction (the supervisor publishes it
 /// before it starts any process, so this only guards against a missing supervisor).
@@ -250,7 +248,7 @@ impl Loop<'_> {
 
     fn run_episode(&mut self, waitset: &WaitSet<ipc::Service>) -> Result<Wake, BridgeError> {
         let seed = self.config.seed + self.episode;
-        self.oracle_expert.begin_episode(self.episode);
+        self.oracle_expert.begin_episode();
         let mut writer = match &self.config.record_dir {
             Some(dir) => Some(EpisodeWriter::create(
                 &fresh_dir(dir, &format!("ep-{:05}-seed-{seed}", self.episode)),
@@ -289,7 +287,7 @@ impl Loop<'_> {
             // the oracle on, its expert always follows the real trajectory this way, so the
             // goals of an evaluation are made as those of DAgger (and labelled for free).
             let expert_action = if (self.config.labels || self.config.oracle.is_some()) && !end {
-                self.label(&sent, &state, rendered_under)
+                self.label(&state, rendered_under)
             } else {
                 None
             };
@@ -411,18 +409,13 @@ impl Loop<'_> {
 
     /// The label expert's action for this state under instruction `instruction_id`; `None`
     /// where no instruction is in force yet or the expert cannot act (no label to give).
-    fn label(&mut self, frame: &Frame, state: &WorldState, instruction_id: u32) -> Option<u8> {
+    fn label(&mut self, state: &WorldState, instruction_id: u32) -> Option<u8> {
         if instruction_id == 0 {
             return None;
         }
         let (id, text) = self.ports.instructions.for_frame(instruction_id)?;
-        let obs = Observation {
-            frame,
-            world: Some(state),
-            goal: None,
-            instruction: Some((id, text.as_str())),
-        };
-        self.oracle_expert.act(&obs).ok().map(|d| d.action)
+        self.oracle_expert.follow(Some((id, text.as_str())), state);
+        Some(self.oracle_expert.decide(state))
     }
 
     fn publish_oracle(

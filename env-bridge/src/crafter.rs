@@ -14,7 +14,7 @@ use pyo3::types::{PyDict, PyModule};
 
 use crate::python_env::{PythonEnv, SETUP_COMMAND};
 use crate::render::{GRID, ITEMS, RenderError, Renderer, Texture, View};
-use crate::rules::Rules;
+use coi_world::Rules;
 
 const MODULE_SOURCE: &str = include_str!("../python/coi_crafter.py");
 /// What coi_crafter.py imports for large worlds (see the file).

@@ -8,14 +8,10 @@
 pub mod bridge;
 pub mod crafter;
 pub mod oracle;
-pub mod pacing;
 pub mod python_env;
 pub mod render;
-pub mod rules;
 
 pub use bridge::{BridgeConfig, BridgePorts, RunSummary, run};
 pub use crafter::{Crafter, CrafterError, Render, StepOutcome};
 pub use oracle::OracleConfig;
-pub use pacing::Pacing;
 pub use python_env::{PythonEnv, SETUP_COMMAND};
-pub use rules::Rules;

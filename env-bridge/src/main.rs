@@ -5,10 +5,9 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use clap::Parser;
-use coi_env_bridge::{
-    BridgeConfig, BridgePorts, Crafter, CrafterError, Pacing, PythonEnv, Render, Rules,
-};
+use coi_env_bridge::{BridgeConfig, BridgePorts, Crafter, CrafterError, PythonEnv, Render};
 use coi_protocol::{Deployment, exit};
+use coi_world::{Pacing, Rules};
 
 /// Real Crafter behind iceoryx2 (started by `coi`; `COI_DEPLOYMENT` names the deployment).
 #[derive(Debug, Parser)]

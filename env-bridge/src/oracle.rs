@@ -2,8 +2,7 @@
 //! expert reaches `horizon` steps later, made by stepping a copy of the world (the upper
 //! bound of what a perfect Imaginator could give a PolicyNet).
 
-use coi_policy::policies::{Expert, ExpertConfig};
-use coi_policy::{Observation, Policy};
+use coi_expert::{Expert, ExpertConfig};
 use coi_protocol::payload::{FRAME_BYTES, Frame, WorldState};
 
 use crate::crafter::{Crafter, CrafterError};
@@ -42,16 +41,8 @@ pub fn look_ahead(
     let mut state = Box::new(*state);
     out.copy_from_slice(&frame.pixels);
     for taken in 0..horizon {
-        let obs = Observation {
-            frame: &frame,
-            world: Some(&state),
-            goal: None,
-            instruction,
-        };
-        let Ok(decision) = expert.act(&obs) else {
-            return Ok(taken);
-        };
-        let outcome = fork.step(decision.action, &mut frame.pixels, &mut state)?;
+        expert.follow(instruction, &state);
+        let outcome = fork.step(expert.decide(&state), &mut frame.pixels, &mut state)?;
         frame.step += 1;
         out.copy_from_slice(&frame.pixels);
         if outcome.done {

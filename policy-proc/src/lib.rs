@@ -1,12 +1,8 @@
 //! policy-proc: acts on every frame with the newest goal it holds; never waits for the
 //! imaginator (unless the synchronous baseline asks it to).
 
-pub mod phrasings;
 pub mod policies;
 pub mod policy;
 pub mod proc;
-pub mod task;
 
-pub use phrasings::Phrasings;
 pub use policy::{Decision, Observation, Policy, PolicyError};
-pub use task::Task;

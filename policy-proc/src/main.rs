@@ -6,8 +6,9 @@ use std::time::Duration;
 
 use anyhow::Context;
 use clap::{Parser, ValueEnum};
+use coi_expert::{Expert, ExpertConfig};
 use coi_models::WeightsError;
-use coi_policy::policies::{Expert, ExpertConfig, Learned, LearnedConfig, Perturbed, RandomPolicy};
+use coi_policy::policies::{Learned, LearnedConfig, Perturbed, RandomPolicy};
 use coi_policy::proc::{PolicyConfig, PolicyPorts};
 use coi_policy::{Observation, Policy};
 use coi_protocol::{Deployment, exit};

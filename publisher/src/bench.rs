@@ -94,10 +94,10 @@ fn raw_crafter(config: BenchConfig, bin_dir: &Path) -> anyhow::Result<()> {
         "| rules | Crafter render, steps/s | Rust render, steps/s | Rust/Crafter | share of a Crafter-rendered step saved |"
     );
     println!("|---|---|---|---|---|");
-    let evaluation = serde_json::to_string(&coi_env_bridge::Rules::evaluation())?;
-    let stock = serde_json::to_string(&coi_env_bridge::Rules {
+    let evaluation = serde_json::to_string(&coi_world::Rules::evaluation())?;
+    let stock = serde_json::to_string(&coi_world::Rules {
         episode_length: 0,
-        ..coi_env_bridge::Rules::default()
+        ..coi_world::Rules::default()
     })?;
     for (name, rules) in [("evaluation", evaluation), ("stock (day and night)", stock)] {
         let crafter = raw_steps(bin_dir, config.raw_steps, &rules, true)?;

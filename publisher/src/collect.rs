@@ -16,8 +16,8 @@ use anyhow::{Context, bail};
 use coi_dataset::index::{SplitsFile, read_json, write_json};
 use coi_dataset::seeds::{collection_seed, mix, split_of};
 use coi_dataset::{DataDir, EVALUATION_SEEDS, SplitShares};
-use coi_env_bridge::Rules;
 use coi_recording::{Episode, list_episodes};
+use coi_world::Rules;
 use rand::{Rng, SeedableRng, rngs::SmallRng};
 use serde::{Deserialize, Serialize};
 

@@ -14,8 +14,9 @@ use std::time::Instant;
 use anyhow::{Context, bail};
 use coi_dataset::index::{read_json, write_json};
 use coi_dataset::{DAGGER_SEEDS, EVALUATION_SEEDS};
-use coi_env_bridge::{OracleConfig, Rules};
+use coi_env_bridge::OracleConfig;
 use coi_recording::{Episode, list_episodes};
+use coi_world::Rules;
 use ndarray::ArrayView2;
 use serde::{Deserialize, Serialize};
 

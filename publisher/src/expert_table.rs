@@ -3,7 +3,7 @@
 
 use std::path::Path;
 
-use coi_policy::Task;
+use coi_world::Task;
 
 use crate::session::{self, RunOptions};
 use crate::task::TaskFile;

@@ -8,7 +8,7 @@ pub struct Segment {
     /// The instruction text.
     pub instruction: String,
     /// The task it maps to (`null` if none).
-    pub task: Option<coi_policy::Task>,
+    pub task: Option<coi_world::Task>,
     /// First step under this instruction.
     pub start_step: u64,
     /// Last step seen under it.

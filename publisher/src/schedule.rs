@@ -1,7 +1,7 @@
 //! Which instruction is in force: a fixed list from the task file, or a random sequence of
 //! train phrasings (data collection), each episode starting afresh.
 
-use coi_policy::{Phrasings, Task};
+use coi_world::{Phrasings, Task};
 use rand::rngs::SmallRng;
 use rand::seq::IndexedRandom;
 use rand::{Rng, SeedableRng};

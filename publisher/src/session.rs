@@ -10,7 +10,6 @@ use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
 use anyhow::Context;
-use coi_policy::Task;
 use coi_protocol::clock::monotonic_ns;
 use coi_protocol::iceoryx2::prelude::*;
 use coi_protocol::iceoryx2::waitset::{WaitSetAttachmentError, WaitSetRunResult};
@@ -19,6 +18,7 @@ use coi_protocol::payload::{
     Tick, WorldState,
 };
 use coi_protocol::{Deployment, Receiver, Role, Sender};
+use coi_world::Task;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 

@@ -3,8 +3,8 @@
 use std::path::Path;
 
 use anyhow::Context;
-use coi_env_bridge::{Pacing, Rules};
-use coi_policy::policies::ExpertConfig;
+use coi_expert::ExpertConfig;
+use coi_world::{Pacing, Rules};
 use serde::{Deserialize, Serialize};
 
 /// A task file.
@@ -193,7 +193,7 @@ pub struct InstructionSpec {
     /// With `achievement`: how many (default 1).
     #[serde(default)]
     pub count: Option<u32>,
-    /// Switch once the instruction's task succeeded (see `coi_policy::Task`).
+    /// Switch once the instruction's task succeeded (see `coi_world::Task`).
     #[serde(default)]
     pub until_success: bool,
 }
@@ -286,7 +286,7 @@ impl TaskFile {
             "the task has no instructions (and no random_schedule)"
         );
         if let Some(random) = &self.random_schedule {
-            let phrasings = coi_policy::Phrasings::builtin()?;
+            let phrasings = coi_world::Phrasings::builtin()?;
             for event in &random.events {
                 anyhow::ensure!(
                     phrasings.of(event).is_some(),

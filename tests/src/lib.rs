@@ -28,6 +28,10 @@ pub fn bin_dir() -> PathBuf {
     target.join(if release { "release" } else { "debug" })
 }
 
+/// World seeds whose explore walks pass lava under stock and evaluation rules (found by search:
+/// 6000 and 6001 never came next to any; the tests that use them count the steps beside lava).
+pub const LAVA_SEEDS: [u64; 2] = [6029, 6039];
+
 /// Serialises the tests that start a pipeline: on 2 cores, two at once would measure each
 /// other (the isolation test starts its two on purpose).
 pub fn pipeline_lock() -> MutexGuard<'static, ()> {

@@ -9,9 +9,9 @@ use std::time::{Duration, Instant};
 use coi_dataset::drift::Triplet;
 use coi_dataset::index::{SplitsFile, episode_events, read_json};
 use coi_dataset::{Dataset, EVALUATION_SEEDS, FrameStore, HindsightConfig, Split, Variant};
-use coi_policy::Phrasings;
 use coi_recording::{EVENT_NAMES, Episode, list_episodes};
 use coi_tests::{bin_dir, pipeline_lock, python_json};
+use coi_world::Phrasings;
 
 const COLLECT: [&str; 10] = [
     "--frames",

@@ -1,14 +1,12 @@
 //! The scripted expert reaches every instruction it knows, in real Crafter.
 
-use coi_env_bridge::{Crafter, PythonEnv, Rules};
-use coi_policy::Task;
-use coi_policy::policies::{Expert, ExpertConfig};
+use coi_env_bridge::{Crafter, PythonEnv};
+use coi_expert::{Expert, ExpertConfig};
 use coi_protocol::payload::actions::MOVES;
 use coi_protocol::payload::{FRAME_BYTES, WorldState};
-
-/// World seeds whose explore walks pass lava (found by search: the earlier 6000 and 6001 never
-/// came next to any; the lava test checks that these still do).
-const LAVA_SEEDS: [u64; 2] = [6029, 6039];
+use coi_tests::LAVA_SEEDS;
+use coi_world::Rules;
+use coi_world::Task;
 
 fn first_success(crafter: &Crafter, task: Task, seed: u64, budget: u64) -> Option<u64> {
     let mut pixels = Box::new([0u8; FRAME_BYTES]);

@@ -3,10 +3,11 @@
 //! the world it was forked from is left as it was.
 
 use coi_env_bridge::oracle::{look_ahead, oracle_expert};
-use coi_env_bridge::{Crafter, PythonEnv, Rules};
-use coi_policy::policies::Expert;
+use coi_env_bridge::{Crafter, PythonEnv};
+use coi_expert::Expert;
 use coi_policy::{Observation, Policy};
 use coi_protocol::payload::{FRAME_BYTES, Frame, WorldState};
+use coi_world::Rules;
 
 const SEED: u64 = 4321;
 const PREFIX: u64 = 37;

@@ -6,8 +6,9 @@
 
 use std::collections::BTreeMap;
 
-use coi_env_bridge::{Crafter, PythonEnv, Render, Rules};
+use coi_env_bridge::{Crafter, PythonEnv, Render};
 use coi_protocol::payload::{FRAME_BYTES, INVENTORY_ITEMS, SEMANTIC_SIZE, WorldState, semantic};
+use coi_world::Rules;
 
 /// A world state on the heap, all zero.
 fn blank_state() -> Box<WorldState> {

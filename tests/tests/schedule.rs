@@ -1,9 +1,9 @@
 //! A random instruction schedule: train phrasings only, switching on success or timeout;
 //! with `sync_schedule` the same seed repeats the whole run exactly.
 
-use coi_policy::Phrasings;
 use coi_recording::Episode;
 use coi_tests::{Run, deployment, pipeline_lock, run_task};
+use coi_world::Phrasings;
 
 const TASK: &str = r#"name = "random-schedule"
 seed = 1020

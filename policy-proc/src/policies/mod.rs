@@ -1,12 +1,10 @@
 //! The policy plugins.
 
-pub mod expert;
-mod grid;
+mod expert;
 pub mod learned;
 pub mod perturbed;
 pub mod random;
 
-pub use expert::{Expert, ExpertConfig};
 pub use learned::{Learned, LearnedConfig};
 pub use perturbed::Perturbed;
 pub use random::RandomPolicy;

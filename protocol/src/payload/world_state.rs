@@ -178,3 +178,13 @@ impl WorldState {
             .map_or(0, |i| self.achievements[i])
     }
 }
+
+impl coi_world::WorldView for WorldState {
+    fn achievement(&self, name: &str) -> u32 {
+        WorldState::achievement(self, name)
+    }
+
+    fn player(&self) -> (i32, i32) {
+        (self.player_x, self.player_y)
+    }
+}

@@ -1,10 +1,29 @@
 //! The instructions coi's evaluations use, how an instruction text maps to one, and when it
 //! counts as done.
 
-use coi_protocol::payload::WorldState;
+use serde::{Deserialize, Serialize};
 
 use crate::phrasings::Phrasings;
-use serde::{Deserialize, Serialize};
+
+/// What a task's metric reads of a world: its achievement counters and the player's tile
+/// (`coi_protocol::payload::WorldState` is one).
+pub trait WorldView {
+    /// Crafter's counter of achievement `name`; 0 for an unknown name.
+    fn achievement(&self, name: &str) -> u32;
+    /// The player's tile `(x, y)`.
+    fn player(&self) -> (i32, i32);
+}
+
+/// World states are large and often boxed.
+impl<T: WorldView + ?Sized> WorldView for Box<T> {
+    fn achievement(&self, name: &str) -> u32 {
+        (**self).achievement(name)
+    }
+
+    fn player(&self) -> (i32, i32) {
+        (**self).player()
+    }
+}
 
 /// Tiles from the segment's start position that count as "explored".
 pub const EXPLORE_DISTANCE: f64 = 20.0;
@@ -125,7 +144,7 @@ impl Task {
     }
 
     /// Units gained since `start`: achievement counts, or whole tiles of distance for explore.
-    pub fn progress(self, start: &WorldState, now: &WorldState) -> f64 {
+    pub fn progress(self, start: &impl WorldView, now: &impl WorldView) -> f64 {
         match self.achievement() {
             Some(name) => f64::from(
                 now.achievement(name)
@@ -136,7 +155,7 @@ impl Task {
     }
 
     /// Whether the task is done since `start` (one unit, or [`EXPLORE_DISTANCE`] tiles).
-    pub fn succeeded(self, start: &WorldState, now: &WorldState) -> bool {
+    pub fn succeeded(self, start: &impl WorldView, now: &impl WorldView) -> bool {
         match self {
             Task::Explore => distance(start, now) >= EXPLORE_DISTANCE,
             _ => self.progress(start, now) >= 1.0,
@@ -145,9 +164,10 @@ impl Task {
 }
 
 /// Euclidean distance in tiles between two player positions.
-pub fn distance(a: &WorldState, b: &WorldState) -> f64 {
-    let dx = f64::from(a.player_x - b.player_x);
-    let dy = f64::from(a.player_y - b.player_y);
+pub fn distance(a: &impl WorldView, b: &impl WorldView) -> f64 {
+    let ((ax, ay), (bx, by)) = (a.player(), b.player());
+    let dx = f64::from(ax - bx);
+    let dy = f64::from(ay - by);
     (dx * dx + dy * dy).sqrt()
 }
 
