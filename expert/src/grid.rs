@@ -2,7 +2,9 @@
 //!
 //! States are (tile, facing). A move action always turns the player; it also steps when the
 //! tile ahead is walkable. So "face a tree" and "stand on grass facing grass" are both just
-//! states to search for. Lava and creatures are never entered.
+//! states to search for. Creatures are never entered, and lava is never moved toward: a move
+//! toward lava does not turn the player, it walks in (Crafter's `Player._move`), so the
+//! player faces lava only by walking up to it.
 
 use std::collections::VecDeque;
 
@@ -72,6 +74,9 @@ impl<'a> Grid<'a> {
             let (first_action, depth) = first[index(tile, facing)].unwrap_or((0, 0));
             for (d, &(action, dx, dy)) in MOVES.iter().enumerate() {
                 let target = (tile.0 + dx, tile.1 + dy);
+                if self.at(target) == semantic::LAVA {
+                    continue;
+                }
                 let next = if self.walkable(target) { target } else { tile };
                 if !(0..N).contains(&next.0) || !(0..N).contains(&next.1) {
                     continue;
@@ -113,5 +118,66 @@ impl<'a> Grid<'a> {
     /// Whether any tile within Chebyshev distance `r` of the player has id `id`.
     pub fn near(&self, id: u8, r: i32) -> bool {
         (-r..=r).any(|dx| (-r..=r).any(|dy| self.at((CENTER.0 + dx, CENTER.1 + dy)) == id))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use coi_protocol::payload::actions::{MOVE_LEFT, MOVE_RIGHT};
+
+    use super::*;
+
+    /// A world of grass with `tiles` placed at offsets from the player, who faces up.
+    fn world(tiles: &[((i32, i32), u8)]) -> Box<WorldState> {
+        // SAFETY: WorldState is plain old data: all-zero bytes are valid.
+        let mut w: Box<WorldState> = unsafe { Box::new(std::mem::zeroed()) };
+        w.semantic.fill(semantic::GRASS);
+        for &((dx, dy), id) in tiles {
+            w.semantic[((CENTER.0 + dx) * N + CENTER.1 + dy) as usize] = id;
+        }
+        (w.facing_x, w.facing_y) = (0, -1);
+        w
+    }
+
+    #[test]
+    fn the_search_walks_up_to_a_target_and_faces_it() {
+        let w = world(&[((2, 0), semantic::TREE)]);
+        let grid = Grid::new(&w);
+        let tree = |_, ahead| grid.at(ahead) == semantic::TREE;
+        assert_eq!(grid.search(tree), Some((Some(MOVE_RIGHT), 1)));
+        // Beside it already, facing away: one move turns toward it without stepping.
+        let w = world(&[((1, 0), semantic::TREE)]);
+        let grid = Grid::new(&w);
+        let tree = |_, ahead| grid.at(ahead) == semantic::TREE;
+        assert_eq!(grid.search(tree), Some((Some(MOVE_RIGHT), 1)));
+    }
+
+    #[test]
+    fn the_search_never_moves_toward_lava() {
+        // Facing lava one tile to the right: turning right would walk in. The way to face it
+        // is to step left and walk back.
+        let w = world(&[((1, 0), semantic::LAVA)]);
+        let grid = Grid::new(&w);
+        let lava = |_, ahead| grid.at(ahead) == semantic::LAVA;
+        assert_eq!(grid.search(lava), Some((Some(MOVE_LEFT), 2)));
+        // A tree behind lava is reached around it, never through it.
+        let w = world(&[((1, 0), semantic::LAVA), ((2, 0), semantic::TREE)]);
+        let grid = Grid::new(&w);
+        let tree = |_, ahead| grid.at(ahead) == semantic::TREE;
+        let (first, depth) = grid.search(tree).expect("a path around");
+        assert_ne!(first, Some(MOVE_RIGHT));
+        assert!(depth > 1, "{depth}");
+    }
+
+    #[test]
+    fn distances_cover_walkable_tiles_only() {
+        let w = world(&[((1, 0), semantic::LAVA), ((0, 1), semantic::WATER)]);
+        let dist = Grid::new(&w).distances();
+        let at = |dx: i32, dy: i32| dist[((CENTER.0 + dx) * N + CENTER.1 + dy) as usize];
+        assert_eq!(at(0, 0), Some(0));
+        assert_eq!(at(1, 0), None);
+        assert_eq!(at(0, 1), None);
+        assert_eq!(at(-1, 0), Some(1));
+        assert_eq!(at(2, 0), Some(4), "around the lava");
     }
 }
