@@ -19,12 +19,7 @@ from pathlib import Path
 import numpy as np
 
 from .data import _load_npz
-
-# Crafter's SemanticView ids (`coi_protocol::payload::semantic`).
-MATERIALS = {0: "none", 1: "water", 2: "grass", 3: "stone", 4: "path", 5: "sand", 6: "tree", 7: "lava",
-             8: "coal", 9: "iron", 10: "diamond", 11: "table", 12: "furnace"}
-DO, MOVES = 5, (1, 2, 3, 4)
-CENTRE = 32  # the player's cell in the 64×64 semantic window
+from .semantic import CENTRE, DO, MATERIALS, MOVES
 
 
 def episode(folder: Path) -> dict[str, np.ndarray]:
@@ -64,11 +59,11 @@ def report(cell: Path) -> dict:
     labelled = x >= 0
     if labelled.any():
         a, x = a[labelled], x[labelled]
-        do, move = x == DO, np.isin(x, MOVES)
+        do, move = x == DO, np.isin(x, list(MOVES))
         out["labelled_states"] = int(labelled.sum())
         out["expert_do_share"] = float(do.mean())
         out["policy_do_where_expert_do"] = float((a[do] == DO).mean()) if do.any() else None
-        out["policy_move_where_expert_do"] = float(np.isin(a[do], MOVES).mean()) if do.any() else None
+        out["policy_move_where_expert_do"] = float(np.isin(a[do], list(MOVES)).mean()) if do.any() else None
         out["policy_same_move_where_expert_moves"] = float((a[move] == x[move]).mean()) if move.any() else None
     return out
 

@@ -18,8 +18,8 @@ from pathlib import Path
 import numpy as np
 
 from .data import DatasetError, _load_npz
+from .semantic import LAVA, lava_moves
 
-LAVA = 7  # semantic id (protocol `semantic::LAVA`)
 LAVA_RADIUS = 2  # "near lava": a move or two from stepping in
 
 
@@ -33,12 +33,13 @@ def _episode(folder: Path) -> dict[str, np.ndarray]:
     if not chunks:
         raise DatasetError(f"{folder}: the episode has no chunk")
     parts: dict[str, list[np.ndarray]] = {k: [] for k in ("frame", "expert_action", "goal_step", "oracle_step",
-                                                           "oracle_frame", "near_lava")}
+                                                           "oracle_frame", "near_lava", "lava_moves")}
     for chunk in chunks:
         arrays = _load_npz(Path(chunk))
         if "expert_action" not in arrays:
             raise DatasetError(f"{chunk}: no expert_action column: not a `coi dagger` recording")
         arrays["near_lava"] = near_lava(arrays["semantic"])
+        arrays["lava_moves"] = lava_moves(arrays["semantic"])
         for k in parts:
             parts[k].append(arrays[k])
     return {k: np.concatenate(v) for k, v in parts.items()}
@@ -55,7 +56,7 @@ class DaggerData:
     """All labelled states of the given rounds, in memory: frames, goal frames, labels."""
 
     def __init__(self, roots: list[str | Path]):
-        frames, state, prev, goal_index, labels, oracle, lava = [], [], [], [], [], [], []
+        frames, state, prev, goal_index, labels, oracle, lava, moves = [], [], [], [], [], [], [], []
         self.episodes, self.skipped, n_oracle, n_frames = 0, [], 0, 0
         for root in roots:
             folders = episode_folders(root)
@@ -82,6 +83,7 @@ class DaggerData:
                 goal_index.append(np.where(has_goal, at + n_oracle, -1)[keep])
                 labels.append(e["expert_action"][keep].astype(np.int16))
                 lava.append(e["near_lava"][keep])
+                moves.append(e["lava_moves"][keep])
                 oracle.append(e["oracle_frame"])
                 n_oracle += len(e["oracle_frame"])
                 n_frames += len(keep)
@@ -92,6 +94,7 @@ class DaggerData:
         self.goal_index = np.concatenate(goal_index)
         self.labels = np.concatenate(labels)
         self.near_lava = np.concatenate(lava)
+        self.lava_moves = np.concatenate(moves)  # [states, actions]: which actions step onto lava
         self.oracle = np.concatenate(oracle) if n_oracle else np.zeros((1, 64, 64, 3), np.uint8)
 
     def __len__(self) -> int:

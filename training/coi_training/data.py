@@ -20,6 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .semantic import lava_moves, pack, unpack
+
 VARIANTS = {"goal_drift": 1, "backward_only": 2, "forward_only": 4, "backward_once_fixed": 8}
 SPLITS = ("train", "validation", "test")
 FRAME_SHAPE = (64, 64, 3)
@@ -130,7 +132,7 @@ class FrameCache:
         frames_path = cache / f"{split}-frames.u8"
         manifest_path = cache / f"{split}-manifest.json"
         manifest = None
-        extras = [cache / f"{split}-{name}.npy" for name in ("actions", "perturbed")]
+        extras = [cache / f"{split}-{name}.npy" for name in ("actions", "perturbed", "lava")]
         if manifest_path.exists() and frames_path.exists() and all(p.exists() for p in extras):
             manifest = json.loads(manifest_path.read_text())
             if manifest.get("key") != [list(k) for k in key]:
@@ -142,6 +144,9 @@ class FrameCache:
         self.actions = np.load(cache / f"{split}-actions.npy", mmap_mode="r")
         # 1 where the recorded action was a perturbation: a state to learn from, not a label.
         self.perturbed = np.load(cache / f"{split}-perturbed.npy", mmap_mode="r")
+        # Which actions would step onto lava (bits, ``semantic.pack``), from the recorded
+        # semantic map: privileged, for a training loss, never a policy input.
+        self.lava = np.load(cache / f"{split}-lava.npy", mmap_mode="r")
         # Row of each episode's first frame; -1 where the episode could not be read.
         self.offset = np.full(len(data.episode_list), -1, dtype=np.int64)
         for k, v in manifest["offset"].items():
@@ -158,10 +163,11 @@ class FrameCache:
         out = np.memmap(tmp, dtype=np.uint8, mode="w+", shape=(max(total, 1), *FRAME_SHAPE))
         actions = np.full(max(total, 1), -1, dtype=np.int16)
         perturbed = np.zeros(max(total, 1), dtype=np.uint8)
+        lava = np.zeros(max(total, 1), dtype=np.uint32)
         offset, skipped, at = {}, [], 0
         for e in episodes:
             try:
-                arrays = load_episode_arrays(data.root / e.path, ("frame", "action", "perturbed"))
+                arrays = load_episode_arrays(data.root / e.path, ("frame", "action", "perturbed", "semantic"))
             except DatasetError as err:
                 print(f"coi_training: skipping episode {e.path}: {err}", file=sys.stderr)
                 skipped.append({"path": e.path, "reason": str(err)})
@@ -174,6 +180,7 @@ class FrameCache:
             out[at : at + e.steps] = arrays["frame"]
             actions[at : at + e.steps] = arrays["action"]
             perturbed[at : at + e.steps] = arrays["perturbed"]
+            lava[at : at + e.steps] = pack(lava_moves(arrays["semantic"]))
             offset[e.index] = at
             at += e.steps
         out.flush()
@@ -181,6 +188,7 @@ class FrameCache:
         os.replace(tmp, frames_path)
         np.save(cache / f"{split}-actions.npy", actions)
         np.save(cache / f"{split}-perturbed.npy", perturbed)
+        np.save(cache / f"{split}-lava.npy", lava)
         manifest = {"key": [list(k) for k in key], "frames": max(total, 1), "offset": offset, "skipped": skipped}
         manifest_path.write_text(json.dumps(manifest))
         return json.loads(manifest_path.read_text())
@@ -283,6 +291,14 @@ class PlayData:
             earlier = [cache.frames[cache.rows(ep, np.maximum(step - j, 0))] for j in range(1, history + 1)]
             obs = np.concatenate([obs, *earlier], axis=-1)
         return obs, goal_frames, action, has_goal, expert
+
+    def lava_batch(self, split: str, pairs: dict[str, np.ndarray], rows: np.ndarray) -> np.ndarray:
+        """For the rows ``hindsight_batch`` returns (the same filter): which actions step onto
+        lava there, bool [B, actions]."""
+        cache = self.frames(split)
+        ep, step = pairs["episode"][rows], pairs["step"][rows]
+        keep = cache.has(ep)
+        return unpack(cache.lava[cache.rows(ep[keep], step[keep])])
 
     def triplet_batch(self, split: str, triplets: dict[str, np.ndarray], rows: np.ndarray, rng: np.random.Generator):
         """(obs, sub-goal, instruction texts, k) for the given triplet rows; a random train phrasing each."""

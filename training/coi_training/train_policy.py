@@ -42,19 +42,26 @@ def batch_tensors(data: PlayData, split: str, pairs, rows, history: int):
 
 
 def mixed_batch(data, pairs, rows, dagger, dagger_rows, rng, history: int):
-    """Play-data hindsight rows, then DAgger rows, in one batch; and how many rows are play's."""
+    """Play-data hindsight rows, then DAgger rows, in one batch; how many rows are play's; and
+    which actions step onto lava at each row (bool [B, actions], privileged: for the loss only)."""
     play = data.hindsight_batch("train", pairs, rows, history)
+    lava = data.lava_batch("train", pairs, rows)
     if dagger is None or len(dagger_rows) == 0:
-        return to_tensors(*play), len(play[0])
+        return to_tensors(*play), len(play[0]), torch.from_numpy(lava)
     # DAgger states keep their oracle goal: their labels follow five tasks' instructions, which
     # a policy without a goal cannot tell apart, so the unconditional policy learns from play.
     labelled = dagger.batch(dagger_rows, rng, drop_goal=0.0, history=history)
-    return to_tensors(*(np.concatenate([a, b]) for a, b in zip(play, labelled))), len(play[0])
+    lava = np.concatenate([lava, dagger.lava_moves[dagger_rows]])
+    return (to_tensors(*(np.concatenate([a, b]) for a, b in zip(play, labelled))), len(play[0]),
+            torch.from_numpy(lava))
 
 
-def loss_on(net: PolicyNet, obs, goal, action, has_goal, expert):
-    emb = net.embed_goal(goal) * has_goal[:, None].float()
-    logits = net(obs, emb)
+def student_logits(net: PolicyNet, obs, goal, has_goal):
+    return net(obs, net.embed_goal(goal) * has_goal[:, None].float())
+
+
+def label_loss(logits, action, expert):
+    """Cross-entropy on the expert's labels (rows where ``expert``) and the accuracy there."""
     mask = expert.float()
     ce = F.cross_entropy(logits, action.clamp(min=0), reduction="none")
     loss = (ce * mask).sum() / mask.sum().clamp(min=1.0)
@@ -62,7 +69,11 @@ def loss_on(net: PolicyNet, obs, goal, action, has_goal, expert):
     return loss, correct
 
 
-def distill_loss(net: PolicyNet, teacher: PolicyNet, scale: float, obs, goal, action, has_goal, expert):
+def loss_on(net: PolicyNet, obs, goal, action, has_goal, expert):
+    return label_loss(student_logits(net, obs, goal, has_goal), action, expert)
+
+
+def distill_loss(logits, teacher: PolicyNet, scale: float, obs, goal, has_goal):
     """Guidance distillation: the student's plain conditional policy learns the teacher's
     guided one (scale ``scale``) where a goal is given and the teacher's unconditional one
     where none is, so it acts in one pass what the teacher needs two for."""
@@ -70,30 +81,55 @@ def distill_loss(net: PolicyNet, teacher: PolicyNet, scale: float, obs, goal, ac
         emb = teacher.embed_goal(goal) * has_goal[:, None].float()
         seen = obs[..., : teacher.cfg.frame_channels]  # a teacher without history sees the current frame
         target = torch.where(has_goal[:, None], guided_logits(teacher, seen, emb, scale), teacher(seen, emb))
-    logits = net(obs, net.embed_goal(goal) * has_goal[:, None].float())
     loss = F.kl_div(F.log_softmax(logits, 1), F.log_softmax(target, 1), log_target=True, reduction="batchmean")
     correct = (logits.argmax(1) == target.argmax(1)).float().mean()
     return loss, correct
 
 
-def batch_loss(net: PolicyNet, teacher: PolicyNet | None, scale: float, dagger_labels: bool, batch, n_play: int):
+def lava_mass(logits, lava):
+    """Per row: the probability the policy gives to the actions that step onto lava."""
+    return (F.softmax(logits, 1) * lava.float()).sum(1)
+
+
+def lava_loss(logits, lava):
+    """−log(1 − p(step onto lava)), averaged over the rows where some action would: the one
+    mistake play never labels (the expert avoids lava, perturbed steps are no labels) and the
+    one that ends an episode."""
+    near = lava.any(1)
+    if not near.any():
+        return logits.new_zeros(())
+    return -torch.log1p(-lava_mass(logits[near], lava[near]).clamp(max=1 - 1e-6)).mean()
+
+
+def batch_loss(net: PolicyNet, teacher: PolicyNet | None, scale: float, dagger_labels: bool, batch, n_play: int,
+               lava, lava_weight: float):
     """The loss of one batch: cross-entropy on the labels; with a teacher, distillation — on
     every row, or, with ``dagger_labels``, on the play rows while the DAgger rows learn the
-    expert's labels (weighted by their share of the batch)."""
+    expert's labels (weighted by their share of the batch); plus ``lava_weight`` × the lava
+    loss over every row."""
+    obs, goal, action, has_goal, expert = batch
+    logits = student_logits(net, obs, goal, has_goal)
     if teacher is None:
-        return loss_on(net, *batch)
-    if not dagger_labels or n_play == len(batch[0]):
-        return distill_loss(net, teacher, scale, *batch)
-    play, labelled = (tuple(t[:n_play] for t in batch), tuple(t[n_play:] for t in batch))
-    share = len(labelled[0]) / len(batch[0])
-    (l_play, a_play), (l_dagger, a_dagger) = distill_loss(net, teacher, scale, *play), loss_on(net, *labelled)
-    return (1 - share) * l_play + share * l_dagger, (1 - share) * a_play + share * a_dagger
+        loss, acc = label_loss(logits, action, expert)
+    elif not dagger_labels or n_play == len(obs):
+        loss, acc = distill_loss(logits, teacher, scale, obs, goal, has_goal)
+    else:
+        share = (len(obs) - n_play) / len(obs)
+        l_play, a_play = distill_loss(logits[:n_play], teacher, scale, obs[:n_play], goal[:n_play], has_goal[:n_play])
+        l_dagger, a_dagger = label_loss(logits[n_play:], action[n_play:], expert[n_play:])
+        loss, acc = (1 - share) * l_play + share * l_dagger, (1 - share) * a_play + share * a_dagger
+    if lava_weight:
+        loss = loss + lava_weight * lava_loss(logits, lava)
+    return loss, acc
 
 
 @torch.no_grad()
-def validate(net: PolicyNet, data: PlayData, batches: list) -> dict:
+def validate(net: PolicyNet, data: PlayData, batches: list, lava_batch: tuple | None = None) -> dict:
     net.eval()
     out = {}
+    if lava_batch is not None:  # validation states where some move steps onto lava, with their goals
+        obs, goal, _, has_goal, _, lava = lava_batch
+        out["val_lava_mass"] = float(lava_mass(student_logits(net, obs, goal, has_goal), lava).mean())
     for name, drop in (("goal", False), ("nogoal", True)):
         losses, accs = [], []
         for obs, goal, action, has_goal, expert in batches:
@@ -197,7 +233,10 @@ def provenance_lines(meta: dict) -> str:
     lines = ""
     if "distilled_guidance" in meta:
         lines += (f"- **Guidance distilled**: the plain policy (guidance 1, one pass) learned the guided policy at scale "
-                  f"{meta['distilled_guidance']} of `{meta['init']}` (KL to its logits; labels unused).\n")
+                  f"{meta['distilled_guidance']} of `{meta.get('teacher', meta['init'])}` (KL to its logits; labels unused).\n")
+    if "lava_loss" in meta:
+        lines += (f"- **Lava loss**: {meta['lava_loss']} × −log(1 − p(a move onto lava)) on every state beside lava "
+                  f"(from the recorded semantic map, which the policy never sees).\n")
     d = meta.get("dagger")
     if not d:
         return lines
@@ -239,6 +278,10 @@ def main() -> None:
     ap.add_argument("--dagger-share", type=float, default=0.5, help="share of every batch from the DAgger states")
     ap.add_argument("--dagger-lava-weight", type=float, default=1.0,
                     help="DAgger states within 2 tiles of lava are drawn this many times as often")
+    ap.add_argument("--teacher", help="with --distill-guidance: the teacher's weights (default: --init)")
+    ap.add_argument("--lava-loss", type=float, default=0.0, metavar="WEIGHT",
+                    help="add WEIGHT × −log(1 − p(step onto lava)) over the states where a move would "
+                         "(from the recorded semantic map; the policy never sees it)")
     ap.add_argument("--checkpoint-every", type=int, default=250)
     ap.add_argument("--validate-every", type=int, default=500)
     ap.add_argument("--export-only", action="store_true", help="export the checkpoint in --out, train nothing")
@@ -254,10 +297,8 @@ def main() -> None:
     if cfg.goal_dim > 1024:
         ap.error(f"a goal map of {cfg.goal_dim} floats does not fit the Goal payload (1024)")
     net = PolicyNet(cfg)
-    init_cfg = cfg
     if args.init:
         init = {k: v.float() for k, v in load_file(args.init).items()}
-        init_cfg = replace(cfg, history=init["frame_encoder.patch.weight"].shape[1] // 3 - 1)
         net.load_state_dict(with_history(init, cfg.history))
     dagger = DaggerData(args.dagger) if args.dagger else None
     n_dagger = int(round(args.batch * args.dagger_share)) if dagger is not None else 0
@@ -269,8 +310,9 @@ def main() -> None:
     if args.distill_guidance is not None:
         if not args.init:
             ap.error("--distill-guidance needs --init (the teacher)")
-        teacher = PolicyNet(init_cfg)
-        teacher.load_state_dict(init)
+        teacher_state = {k: v.float() for k, v in load_file(args.teacher).items()} if args.teacher else init
+        teacher = PolicyNet(replace(cfg, history=teacher_state["frame_encoder.patch.weight"].shape[1] // 3 - 1))
+        teacher.load_state_dict(teacher_state)
         teacher.eval().requires_grad_(False)
     if args.freeze_goal_encoder:
         net.goal_encoder.requires_grad_(False)
@@ -291,9 +333,16 @@ def main() -> None:
     val_batches = [batch_tensors(data, "validation", val_pairs, vrng.integers(0, len(val_pairs["step"]), 256),
                                  cfg.history)
                    for _ in range(8)]
+    # Every validation state where a move would step onto lava (up to 1024), with its goal.
+    near = np.flatnonzero(data.lava_batch("validation", val_pairs, np.arange(len(val_pairs["step"]))).any(1))
+    near = np.sort(vrng.permutation(near)[:1024])
+    val_lava = ((*batch_tensors(data, "validation", val_pairs, near, cfg.history),
+                 torch.from_numpy(data.lava_batch("validation", val_pairs, near))) if len(near) else None)
+    print(f"train_policy: {len(near)} validation states beside lava", file=sys.stderr)
+    val_keys = ["val_loss_goal", "val_acc_goal", "val_loss_nogoal", "val_acc_nogoal", "val_lava_mass"]
     if not args.export_only:  # an export leaves the training curve alone
-        log, writer = open_log(out / "log.csv", ["step", "epoch", "loss", "acc", "samples_per_s", "val_loss_goal",
-                                                 "val_acc_goal", "val_loss_nogoal", "val_acc_nogoal", "wall_s"], step)
+        log, writer = open_log(out / "log.csv", ["step", "epoch", "loss", "acc", "samples_per_s", *val_keys,
+                                                 "wall_s"], step)
     tty = sys.stderr.isatty()
     while step < args.steps and not args.export_only:
         pairs = data.hindsight("train", **hs, epoch=epoch)
@@ -304,10 +353,11 @@ def main() -> None:
             drng = np.random.default_rng([args.seed, 99, step])
             dagger_rows = (np.zeros(0, np.int64) if dagger is None else drng.integers(0, len(dagger), n_dagger)
                            if dagger_p is None else drng.choice(len(dagger), n_dagger, p=dagger_p))
-            batch, rows_play = mixed_batch(data, pairs, order[pos : pos + n_play], dagger, dagger_rows, drng,
-                                           cfg.history)
+            batch, rows_play, lava = mixed_batch(data, pairs, order[pos : pos + n_play], dagger, dagger_rows,
+                                                 drng, cfg.history)
             pos += n_play
-            loss, acc = batch_loss(net, teacher, args.distill_guidance, args.dagger_labels, batch, rows_play)
+            loss, acc = batch_loss(net, teacher, args.distill_guidance, args.dagger_labels, batch, rows_play, lava,
+                                   args.lava_loss)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -317,11 +367,10 @@ def main() -> None:
             row = {"loss": loss.item(), "acc": acc.item(), "sps": args.batch / dt}
             val = {}
             if step % args.validate_every == 0 or step == args.steps:
-                val = validate(net, data, val_batches)
+                val = validate(net, data, val_batches, val_lava)
             if step % 10 == 0 or val:
                 writer.writerow([step, epoch, f"{row['loss']:.4f}", f"{row['acc']:.4f}", f"{row['sps']:.0f}",
-                                 *(f"{val[k]:.4f}" if val else "" for k in
-                                   ("val_loss_goal", "val_acc_goal", "val_loss_nogoal", "val_acc_nogoal")),
+                                 *(f"{val[k]:.4f}" if k in val else "" for k in val_keys),
                                  f"{wall:.1f}"])
                 log.flush()
                 eta = (args.steps - step) * wall / step
@@ -339,7 +388,7 @@ def main() -> None:
         if pos + n_play > len(order):
             epoch, pos = epoch + 1, 0
     round_to_half(net)
-    final = validate(net, data, val_batches)
+    final = validate(net, data, val_batches, val_lava)
     with torch.no_grad():
         net.eval()
         goals = torch.cat([net.embed_goal(b[1][b[3]]) for b in val_batches])
@@ -358,6 +407,12 @@ def main() -> None:
     if teacher is not None:
         meta["command"] += f" --distill-guidance {args.distill_guidance}"
         meta["distilled_guidance"] = args.distill_guidance
+        if args.teacher:
+            meta["command"] += f" --teacher {display_path(args.teacher)}"
+            meta["teacher"] = display_path(args.teacher)
+    if args.lava_loss:
+        meta["command"] += f" --lava-loss {args.lava_loss}"
+        meta["lava_loss"] = args.lava_loss
     if dagger is not None:
         meta["command"] += " --dagger-labels" if args.dagger_labels else ""
         meta["command"] += f" --dagger-share {args.dagger_share}"
