@@ -343,3 +343,161 @@ pub fn log_tail(path: &Path) -> String {
     let lines: Vec<&str> = text.lines().collect();
     lines[lines.len().saturating_sub(8)..].join("\n")
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn policy(max_restarts: u32) -> RestartPolicy {
+        RestartPolicy {
+            max_restarts,
+            backoff_ms: 10,
+            backoff_max_ms: 25,
+            heartbeat_timeout_ms: 5_000,
+            startup_timeout_ms: 120_000,
+        }
+    }
+
+    /// A supervisor running `script` under `sh` as `kind`, and its log folder.
+    fn supervise(
+        kind: ProcessKind,
+        script: &str,
+        policy: RestartPolicy,
+    ) -> (Supervisor, tempfile::TempDir) {
+        let logs = tempfile::tempdir().expect("tempdir");
+        let mut sup = Supervisor::new("supervisor-test", policy);
+        let args = vec!["-c".into(), script.into()];
+        sup.start(kind, "/bin/sh".into(), args, logs.path())
+            .expect("spawn");
+        (sup, logs)
+    }
+
+    /// Polls until an event ends the process for good, returning every event on the way.
+    fn events_until_done(sup: &mut Supervisor) -> Vec<Event> {
+        let deadline = Instant::now() + Duration::from_secs(20);
+        let mut events = Vec::new();
+        while Instant::now() < deadline {
+            for e in sup.poll().expect("poll") {
+                let done = matches!(e, Event::GaveUp { .. } | Event::Finished);
+                events.push(e);
+                if done {
+                    return events;
+                }
+            }
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        panic!("the process never ended for good: {events:?}");
+    }
+
+    #[test]
+    fn restarts_back_off_doubling_to_the_limit_then_give_up() {
+        let (mut sup, _logs) = supervise(ProcessKind::Policy, "exit 3", policy(3));
+        let events = events_until_done(&mut sup);
+        let backoffs: Vec<u128> = events
+            .iter()
+            .filter_map(|e| match e {
+                Event::Exited { backoff, .. } => Some(backoff.as_millis()),
+                _ => None,
+            })
+            .collect();
+        assert_eq!(backoffs, [10, 20, 25], "{events:?}");
+        let restarted = events
+            .iter()
+            .filter(|e| matches!(e, Event::Restarted(_)))
+            .count();
+        assert_eq!(restarted, 3);
+        match events.last() {
+            Some(Event::GaveUp { reason, .. }) => {
+                assert!(reason.contains("exit code 3 after 3 restarts"), "{reason}")
+            }
+            other => panic!("ended with {other:?}"),
+        }
+        assert_eq!(sup.restarts(), [(ProcessKind::Policy, 3)]);
+    }
+
+    #[test]
+    fn a_setup_failure_is_never_retried() {
+        let script = format!("echo no venv >&2; exit {EXIT_SETUP}");
+        let (mut sup, _logs) = supervise(ProcessKind::Imaginator, &script, policy(5));
+        let events = events_until_done(&mut sup);
+        assert_eq!(events.len(), 1, "{events:?}");
+        match &events[0] {
+            Event::GaveUp { reason, .. } => {
+                assert!(reason.contains("not retried"), "{reason}");
+                assert!(
+                    reason.contains("no venv"),
+                    "the log's tail is missing: {reason}"
+                );
+            }
+            other => panic!("{other:?}"),
+        }
+        assert_eq!(sup.restarts(), [(ProcessKind::Imaginator, 0)]);
+    }
+
+    #[test]
+    fn only_env_bridge_ends_a_run_by_exiting_cleanly() {
+        let (mut sup, _logs) = supervise(ProcessKind::EnvBridge, "exit 0", policy(2));
+        let events = events_until_done(&mut sup);
+        assert!(matches!(events[..], [Event::Finished]), "{events:?}");
+        // A policy that exits 0 mid-run has stopped acting: it is restarted like any exit.
+        let (mut sup, _logs) = supervise(ProcessKind::Policy, "exit 0", policy(1));
+        let events = events_until_done(&mut sup);
+        assert!(
+            matches!(
+                events[..],
+                [
+                    Event::Exited { .. },
+                    Event::Restarted(ProcessKind::Policy),
+                    Event::GaveUp { .. }
+                ]
+            ),
+            "{events:?}"
+        );
+    }
+
+    #[test]
+    fn the_startup_timeout_applies_until_ready_then_the_heartbeat_timeout() {
+        let slow = RestartPolicy {
+            startup_timeout_ms: 500,
+            heartbeat_timeout_ms: 60_000,
+            ..policy(0)
+        };
+        let (mut sup, _logs) = supervise(ProcessKind::Policy, "sleep 30", slow);
+        let pid = sup.pid(ProcessKind::Policy).expect("running");
+        // "starting" heartbeats do not extend the start.
+        sup.heartbeat(ProcessKind::Policy, pid, ProcessState::Starting);
+        assert!(sup.kill_unresponsive().is_empty(), "killed at once");
+        std::thread::sleep(Duration::from_millis(600));
+        sup.heartbeat(ProcessKind::Policy, pid, ProcessState::Starting);
+        let killed = sup.kill_unresponsive();
+        assert_eq!(
+            killed,
+            [Unresponsive {
+                kind: ProcessKind::Policy,
+                timeout: Duration::from_millis(500),
+                starting: true
+            }]
+        );
+        events_until_done(&mut sup);
+
+        // Once it reported running, only silence longer than the heartbeat timeout kills.
+        let ready = RestartPolicy {
+            startup_timeout_ms: 100,
+            heartbeat_timeout_ms: 2_000,
+            ..policy(0)
+        };
+        let (mut sup, _logs) = supervise(ProcessKind::Policy, "sleep 30", ready);
+        let pid = sup.pid(ProcessKind::Policy).expect("running");
+        sup.heartbeat(ProcessKind::Policy, pid, ProcessState::Running);
+        std::thread::sleep(Duration::from_millis(300));
+        assert!(
+            sup.kill_unresponsive().is_empty(),
+            "the startup timeout still applied"
+        );
+        std::thread::sleep(Duration::from_millis(2_000));
+        let killed = sup.kill_unresponsive();
+        assert_eq!(killed.len(), 1);
+        assert!(!killed[0].starting);
+        sup.shutdown(Duration::from_secs(1));
+    }
+}
