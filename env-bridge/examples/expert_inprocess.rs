@@ -3,8 +3,9 @@
 //! first success, units gained within the step budget.
 //! `cargo run --release -p coi-env-bridge --example expert_inprocess -- [seeds] [steps] [rules-json]`
 
-use coi_env_bridge::{Crafter, PythonEnv};
+use coi_env_bridge::Crafter;
 use coi_expert::{Expert, ExpertConfig};
+use coi_protocol::PythonEnv;
 use coi_protocol::payload::{FRAME_BYTES, WorldState};
 use coi_world::Rules;
 use coi_world::Task;

@@ -2,8 +2,9 @@
 //! without its survival behaviour, following "collect wood" then "collect stone" alternately.
 //! `cargo run --release -p coi-env-bridge --example expert_survival -- [seeds] [max_steps]`
 
-use coi_env_bridge::{Crafter, PythonEnv};
+use coi_env_bridge::Crafter;
 use coi_expert::{Expert, ExpertConfig};
+use coi_protocol::PythonEnv;
 use coi_protocol::payload::{FRAME_BYTES, WorldState};
 use coi_world::Rules;
 use coi_world::Task;

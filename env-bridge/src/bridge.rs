@@ -19,8 +19,9 @@ use coi_recording::{EpisodeMeta, EpisodeWriter, StepRow, WriteError};
 use serde::{Deserialize, Serialize};
 
 use crate::crafter::{Crafter, CrafterError};
-use crate::oracle::{OracleConfig, look_ahead, oracle_expert};
+use crate::oracle::{look_ahead, oracle_expert};
 use coi_expert::Expert;
+use coi_protocol::config::OracleConfig;
 use coi_world::{Pacing, Rules};
 
 /// How long a supervised env waits for the first instruction (the supervisor publishes it

@@ -12,8 +12,9 @@ use pyo3::exceptions::PyModuleNotFoundError;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyModule};
 
-use crate::python_env::{PythonEnv, SETUP_COMMAND};
 use crate::render::{GRID, ITEMS, RenderError, Renderer, Texture, View};
+use coi_protocol::config::Render;
+use coi_protocol::{PythonEnv, SETUP_COMMAND};
 use coi_world::Rules;
 
 const MODULE_SOURCE: &str = include_str!("../python/coi_crafter.py");
@@ -58,17 +59,6 @@ pub struct StepOutcome {
     pub done: bool,
     /// The player died.
     pub dead: bool,
-}
-
-/// Who draws the frame.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum Render {
-    /// `render::Renderer`, from the world's state (bit-identical to Crafter's, faster).
-    #[default]
-    Rust,
-    /// Crafter's own `Env.render` (numpy and Pillow), for comparison.
-    Crafter,
 }
 
 /// One Crafter world with coi's rules (see `python/coi_crafter.py`).

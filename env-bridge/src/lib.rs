@@ -8,10 +8,7 @@
 pub mod bridge;
 pub mod crafter;
 pub mod oracle;
-pub mod python_env;
 pub mod render;
 
 pub use bridge::{BridgeConfig, BridgePorts, RunSummary, run};
-pub use crafter::{Crafter, CrafterError, Render, StepOutcome};
-pub use oracle::OracleConfig;
-pub use python_env::{PythonEnv, SETUP_COMMAND};
+pub use crafter::{Crafter, CrafterError, StepOutcome};

@@ -5,7 +5,9 @@ use std::process::ExitCode;
 
 use anyhow::Context;
 use clap::Parser;
-use coi_env_bridge::{BridgeConfig, BridgePorts, Crafter, CrafterError, PythonEnv, Render};
+use coi_env_bridge::{BridgeConfig, BridgePorts, Crafter, CrafterError};
+use coi_protocol::PythonEnv;
+use coi_protocol::config::Render;
 use coi_protocol::{Deployment, exit};
 use coi_world::{Pacing, Rules};
 

@@ -7,15 +7,6 @@ use coi_protocol::payload::{FRAME_BYTES, Frame, WorldState};
 
 use crate::crafter::{Crafter, CrafterError};
 
-/// When and how far the oracle looks ahead.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
-pub struct OracleConfig {
-    /// Make an oracle frame on every step that is a multiple of this.
-    pub every: u64,
-    /// Expert steps on the copy.
-    pub horizon: u64,
-}
-
 /// The expert that looks ahead, one per episode: it keeps what it chose across look-aheads
 /// (the instruction's origin, its explore target), as the expert acting would. A fresh one per
 /// look-ahead would measure "far" from wherever the player stands and send every goal in a

@@ -49,7 +49,7 @@ struct Args {
     #[arg(long, default_value = "models/weights/policy_net.safetensors")]
     weights: PathBuf,
     /// PolicyNet: classifier-free guidance scale (1: the plain conditional policy).
-    #[arg(long, default_value_t = coi_policy::policies::learned::DEFAULT_GUIDANCE)]
+    #[arg(long, default_value_t = coi_protocol::config::DEFAULT_GUIDANCE)]
     guidance: f64,
     /// PolicyNet: take the most likely action instead of sampling.
     #[arg(long)]

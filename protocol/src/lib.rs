@@ -7,12 +7,14 @@
 //! opens its node and ports, so that all services of one run live under one iceoryx2 prefix.
 
 pub mod clock;
+pub mod config;
 mod deployment;
 pub mod exit;
 mod heartbeat;
 mod inbox;
 pub mod payload;
 mod ports;
+pub mod python_env;
 mod registry;
 mod topic;
 
@@ -20,6 +22,7 @@ pub use deployment::{DEPLOYMENT_ENV, Deployment, DeploymentError, Role};
 pub use heartbeat::{Counters, Heartbeat};
 pub use inbox::InstructionInbox;
 pub use ports::{PortError, Receiver, Sender};
+pub use python_env::{PythonEnv, SETUP_COMMAND, VENV_ENV};
 pub use registry::{Registration, StillAlive, Swept, sweep_stale_deployments};
 pub use topic::Topic;
 

@@ -189,7 +189,7 @@ fn learned_agent(config: BenchConfig, bin_dir: &Path) -> anyhow::Result<()> {
             steps: config.pipeline_steps,
             every: crate::eval::EVERY,
             oracle_every: None,
-            guidance: coi_policy::policies::learned::DEFAULT_GUIDANCE,
+            guidance: coi_protocol::config::DEFAULT_GUIDANCE,
             labels: false,
             guard_lava: false,
         };

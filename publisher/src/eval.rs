@@ -14,7 +14,7 @@ use std::time::Instant;
 use anyhow::{Context, bail};
 use coi_dataset::index::{read_json, write_json};
 use coi_dataset::{DAGGER_SEEDS, EVALUATION_SEEDS};
-use coi_env_bridge::OracleConfig;
+use coi_protocol::config::OracleConfig;
 use coi_recording::{Episode, list_episodes};
 use coi_world::Rules;
 use ndarray::ArrayView2;
@@ -345,7 +345,7 @@ pub struct EvalOptions {
     /// Folder of the binaries.
     pub bin_dir: PathBuf,
     /// Who draws the frames (the same frames either way; Crafter's render for timing it).
-    pub render: coi_env_bridge::Render,
+    pub render: coi_protocol::config::Render,
     /// Folder of the learned weights.
     pub weights_dir: PathBuf,
 }

@@ -181,7 +181,7 @@ enum Command {
         #[arg(long, default_value_t = eval::ORACLE_EVERY)]
         oracle_every: u64,
         /// PolicyNet classifier-free guidance scale.
-        #[arg(long, default_value_t = coi_policy::policies::learned::DEFAULT_GUIDANCE)]
+        #[arg(long, default_value_t = coi_protocol::config::DEFAULT_GUIDANCE)]
         guidance: f64,
         /// Sessions in parallel (default: one per core).
         #[arg(long)]
@@ -225,7 +225,7 @@ enum Command {
         #[arg(long)]
         oracle_every: Option<u64>,
         /// PolicyNet classifier-free guidance scale.
-        #[arg(long, default_value_t = coi_policy::policies::learned::DEFAULT_GUIDANCE)]
+        #[arg(long, default_value_t = coi_protocol::config::DEFAULT_GUIDANCE)]
         guidance: f64,
         /// Where the policy would step onto lava, execute the expert's label instead (the
         /// state is labelled either way; the rollout goes on past the mistake).
@@ -451,9 +451,9 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 bin_dir: bin_dir()?,
                 weights_dir,
                 render: if crafter_render {
-                    coi_env_bridge::Render::Crafter
+                    coi_protocol::config::Render::Crafter
                 } else {
-                    coi_env_bridge::Render::Rust
+                    coi_protocol::config::Render::Rust
                 },
             })?;
             print!("{}", std::fs::read_to_string(out.join("eval.md"))?);
@@ -495,7 +495,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 jobs: jobs.unwrap_or_else(cores),
                 bin_dir: bin_dir()?,
                 weights_dir,
-                render: coi_env_bridge::Render::Rust,
+                render: coi_protocol::config::Render::Rust,
             })?;
             print!("{}", std::fs::read_to_string(out.join("eval.md"))?);
             eprintln!(

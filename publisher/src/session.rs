@@ -331,7 +331,7 @@ fn proc_args(
             if task.guard_lava {
                 args.push("--guard-lava".into());
             }
-            if task.render == coi_env_bridge::Render::Crafter {
+            if task.render == coi_protocol::config::Render::Crafter {
                 args.push("--crafter-render".into());
             }
         }

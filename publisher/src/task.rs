@@ -49,7 +49,7 @@ pub struct TaskFile {
     pub weights_dir: std::path::PathBuf,
     /// Evaluation only: env-bridge publishes the oracle's look-ahead frames.
     #[serde(default)]
-    pub oracle: Option<coi_env_bridge::OracleConfig>,
+    pub oracle: Option<coi_protocol::config::OracleConfig>,
     /// DAgger: env-bridge records the scripted expert's action at every state (a privileged
     /// label the policy never sees).
     #[serde(default)]
@@ -60,7 +60,7 @@ pub struct TaskFile {
     /// Who draws env-bridge's frames: `"rust"` (default) or `"crafter"` (its own render, the
     /// same frames, slower; for comparison).
     #[serde(default)]
-    pub render: coi_env_bridge::Render,
+    pub render: coi_protocol::config::Render,
     /// Restart policy of the supervised processes.
     #[serde(default)]
     pub restart: RestartPolicy,

@@ -4,7 +4,7 @@
 use std::process::{Command, ExitCode};
 
 use anyhow::{Context, bail};
-use coi_env_bridge::PythonEnv;
+use coi_protocol::PythonEnv;
 
 /// What can be trained, and the module that trains it.
 #[derive(Debug, Clone, Copy, clap::ValueEnum)]

@@ -158,7 +158,7 @@ pub fn faults(kills: &[(&str, u64)]) -> String {
 /// Runs `script` with the project venv's Python (`training/` on its path) and `args`, and
 /// parses the JSON it prints.
 pub fn python_json(script: &str, args: &[&Path]) -> serde_json::Value {
-    let venv = coi_env_bridge::PythonEnv::locate().expect("the project venv (./setup.sh)");
+    let venv = coi_protocol::PythonEnv::locate().expect("the project venv (./setup.sh)");
     let training = Path::new(env!("CARGO_MANIFEST_DIR")).join("../training");
     let out = Command::new(venv.root.join("bin/python"))
         .args(["-c", script])

@@ -1,7 +1,8 @@
 //! The scripted expert reaches every instruction it knows, in real Crafter.
 
-use coi_env_bridge::{Crafter, PythonEnv};
+use coi_env_bridge::Crafter;
 use coi_expert::{Expert, ExpertConfig};
+use coi_protocol::PythonEnv;
 use coi_protocol::payload::actions::MOVES;
 use coi_protocol::payload::{FRAME_BYTES, WorldState};
 use coi_tests::LAVA_SEEDS;

@@ -2,8 +2,9 @@
 //! window) names exactly the moves that kill, checked against Crafter itself: at every step
 //! of the expert's walk that passes lava, each move is stepped on a fork of the world.
 
-use coi_env_bridge::{Crafter, PythonEnv};
+use coi_env_bridge::Crafter;
 use coi_expert::{Expert, ExpertConfig};
+use coi_protocol::PythonEnv;
 use coi_protocol::payload::actions::MOVES;
 use coi_protocol::payload::{FRAME_BYTES, WorldState, semantic};
 use coi_tests::{LAVA_SEEDS, python_json};

@@ -2,10 +2,11 @@
 //! copy): its frame is what an independent expert rollout from the same state reaches, and
 //! the world it was forked from is left as it was.
 
+use coi_env_bridge::Crafter;
 use coi_env_bridge::oracle::{look_ahead, oracle_expert};
-use coi_env_bridge::{Crafter, PythonEnv};
 use coi_expert::Expert;
 use coi_policy::{Observation, Policy};
+use coi_protocol::PythonEnv;
 use coi_protocol::payload::{FRAME_BYTES, Frame, WorldState};
 use coi_world::Rules;
 

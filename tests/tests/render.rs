@@ -6,7 +6,9 @@
 
 use std::collections::BTreeMap;
 
-use coi_env_bridge::{Crafter, PythonEnv, Render};
+use coi_env_bridge::Crafter;
+use coi_protocol::PythonEnv;
+use coi_protocol::config::Render;
 use coi_protocol::payload::{FRAME_BYTES, INVENTORY_ITEMS, SEMANTIC_SIZE, WorldState, semantic};
 use coi_world::Rules;
 

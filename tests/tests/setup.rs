@@ -39,7 +39,7 @@ fn env_bridge_without_crafter_names_the_setup_command() {
     );
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("Crafter is not installed"), "{stderr}");
-    assert!(stderr.contains(coi_env_bridge::SETUP_COMMAND), "{stderr}");
+    assert!(stderr.contains(coi_protocol::SETUP_COMMAND), "{stderr}");
 }
 
 #[test]
@@ -64,7 +64,7 @@ fn coi_run_without_crafter_fails_once_with_the_setup_command() {
     assert!(!out.status.success());
     let stderr = String::from_utf8_lossy(&out.stderr);
     assert!(stderr.contains("not retried"), "{stderr}");
-    assert!(stderr.contains(coi_env_bridge::SETUP_COMMAND), "{stderr}");
+    assert!(stderr.contains(coi_protocol::SETUP_COMMAND), "{stderr}");
     // Once: the supervisor appends every start's output to the process log, so a retried
     // start would leave the error there twice.
     let runs: Vec<_> = std::fs::read_dir(dir.path().join("runs"))

@@ -9,11 +9,6 @@ use rand::{Rng, SeedableRng, rngs::SmallRng};
 
 use crate::policy::{Decision, Observation, Policy, PolicyError};
 
-/// The guidance scale of the committed PolicyNet: 1, one pass per frame. Its weights are the
-/// guided policy (scale 2) distilled into the plain one, chosen on the validation split and
-/// on training seeds (see `models/weights/policy_net.md`); a larger scale still works.
-pub const DEFAULT_GUIDANCE: f64 = 1.0;
-
 /// Settings of the learned policy.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct LearnedConfig {
