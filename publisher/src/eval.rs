@@ -3,6 +3,7 @@
 //! evaluation seeds; sessions run in parallel (one per core) and a finished pair is kept, so
 //! an interrupted evaluation resumes.
 
+mod chart;
 mod student_t;
 
 use std::collections::BTreeMap;
@@ -725,7 +726,7 @@ pub fn eval(opts: &EvalOptions) -> anyhow::Result<Vec<Cell>> {
     write_json(&opts.out.join("eval.json"), &cells)?;
     let table = markdown(cfg, &cells);
     std::fs::write(opts.out.join("eval.md"), &table).context("writing eval.md")?;
-    crate::eval_chart::chart(&cells, &cfg.tasks, &cfg.methods, &opts.out.join("eval.png"))?;
+    chart::chart(&cells, &cfg.tasks, &cfg.methods, &opts.out.join("eval.png"))?;
     Ok(cells)
 }
 

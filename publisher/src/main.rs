@@ -6,7 +6,6 @@ mod collect;
 mod data;
 mod draw;
 mod eval;
-mod eval_chart;
 mod expert_table;
 mod results;
 mod schedule;

@@ -1,7 +1,7 @@
 //! Which instruction is in force: a fixed list from the task file, or a random sequence of
 //! train phrasings (data collection), each episode starting afresh.
 
-use coi_world::{Phrasings, Task};
+use coi_world::Phrasings;
 use rand::rngs::SmallRng;
 use rand::seq::IndexedRandom;
 use rand::{Rng, SeedableRng};
@@ -89,9 +89,4 @@ fn pick(
         count: None,
         until_success: true,
     })
-}
-
-/// Every event the expert can pursue.
-pub fn expert_events() -> Vec<String> {
-    Task::ALL.iter().map(|t| t.event().to_string()).collect()
 }

@@ -25,7 +25,7 @@ use serde::Serialize;
 use crate::chain_view::ChainView;
 use crate::results::{EpisodeResult, Restart, Segment};
 use crate::schedule::Schedule;
-use crate::supervisor::{Event, Supervisor, kind_by_name};
+use crate::supervisor::{Event, Supervisor};
 use crate::task::{InstructionSpec, PolicyKind, TaskFile};
 
 const TICK: Duration = Duration::from_millis(50);
@@ -697,7 +697,7 @@ impl Session<'_> {
             if *fired || fault.episode != frame.episode || frame.step < fault.step {
                 continue;
             }
-            let Some(kind) = kind_by_name(&fault.process) else {
+            let Some(kind) = ProcessKind::from_name(&fault.process) else {
                 continue;
             };
             // One kill per process instance: a fault due while its process is still down, or

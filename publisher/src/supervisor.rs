@@ -16,11 +16,38 @@ use anyhow::Context;
 use coi_protocol::exit::EXIT_SETUP;
 use coi_protocol::payload::{ProcessKind, ProcessState};
 
-use crate::task::RestartPolicy;
+use serde::{Deserialize, Serialize};
 
-/// The process kind named `name` (`env-bridge`, `policy-proc`, `imaginator-proc`).
-pub fn kind_by_name(name: &str) -> Option<ProcessKind> {
-    ProcessKind::ALL.into_iter().find(|k| k.name() == name)
+/// Restart policy of a supervised process (as dora's `restart_policy`).
+#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct RestartPolicy {
+    /// Restarts allowed per process before the run fails.
+    pub max_restarts: u32,
+    /// Delay before the first restart, ms; doubles each time up to `backoff_max_ms`.
+    pub backoff_ms: u64,
+    /// Longest delay before a restart, ms.
+    pub backoff_max_ms: u64,
+    /// A process silent (no status heartbeat) this long is deemed hung, SIGKILLed and
+    /// restarted, ms. Processes send one every 250 ms.
+    pub heartbeat_timeout_ms: u64,
+    /// How long after its spawn a process may take to finish starting (until it reports
+    /// anything but "starting": importing an interpreter, loading a model, compiling on a
+    /// cold machine) before it is SIGKILLed and restarted, ms; its "starting" heartbeats do
+    /// not extend it.
+    pub startup_timeout_ms: u64,
+}
+
+impl Default for RestartPolicy {
+    fn default() -> Self {
+        Self {
+            max_restarts: 10,
+            backoff_ms: 50,
+            backoff_max_ms: 2000,
+            heartbeat_timeout_ms: 5000,
+            startup_timeout_ms: 120_000,
+        }
+    }
 }
 
 /// Something the supervisor noticed.

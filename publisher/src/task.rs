@@ -4,7 +4,9 @@ use std::path::Path;
 
 use anyhow::Context;
 use coi_expert::ExpertConfig;
-use coi_world::{Pacing, Rules};
+use coi_world::{Pacing, Rules, Task};
+
+use crate::supervisor::RestartPolicy;
 use serde::{Deserialize, Serialize};
 
 /// A task file.
@@ -86,6 +88,10 @@ fn yes() -> bool {
 }
 fn strip_every() -> u64 {
     25
+}
+/// Every event the expert can pursue.
+fn expert_events() -> Vec<String> {
+    Task::ALL.iter().map(|t| t.event().to_string()).collect()
 }
 
 /// Which policy plugin policy-proc runs.
@@ -204,7 +210,7 @@ pub struct InstructionSpec {
 #[serde(deny_unknown_fields)]
 pub struct RandomSchedule {
     /// Events to draw from (default: every task the expert knows).
-    #[serde(default = "crate::schedule::expert_events")]
+    #[serde(default = "expert_events")]
     pub events: Vec<String>,
     /// Frames before an unfinished instruction gives way.
     #[serde(default = "timeout")]
@@ -220,38 +226,6 @@ fn weights_dir() -> std::path::PathBuf {
 
 fn timeout() -> u64 {
     150
-}
-
-/// Restart policy of a supervised process (as dora's `restart_policy`).
-#[derive(Debug, Clone, Copy, Serialize, Deserialize)]
-#[serde(default, deny_unknown_fields)]
-pub struct RestartPolicy {
-    /// Restarts allowed per process before the run fails.
-    pub max_restarts: u32,
-    /// Delay before the first restart, ms; doubles each time up to `backoff_max_ms`.
-    pub backoff_ms: u64,
-    /// Longest delay before a restart, ms.
-    pub backoff_max_ms: u64,
-    /// A process silent (no status heartbeat) this long is deemed hung, SIGKILLed and
-    /// restarted, ms. Processes send one every 250 ms.
-    pub heartbeat_timeout_ms: u64,
-    /// How long after its spawn a process may take to finish starting (until it reports
-    /// anything but "starting": importing an interpreter, loading a model, compiling on a
-    /// cold machine) before it is SIGKILLed and restarted, ms; its "starting" heartbeats do
-    /// not extend it.
-    pub startup_timeout_ms: u64,
-}
-
-impl Default for RestartPolicy {
-    fn default() -> Self {
-        Self {
-            max_restarts: 10,
-            backoff_ms: 50,
-            backoff_max_ms: 2000,
-            heartbeat_timeout_ms: 5000,
-            startup_timeout_ms: 120_000,
-        }
-    }
 }
 
 /// A fault to inject: signal a process when the env reaches a step.
@@ -300,7 +274,7 @@ impl TaskFile {
         }
         for fault in &self.faults {
             anyhow::ensure!(
-                crate::supervisor::kind_by_name(&fault.process).is_some(),
+                coi_protocol::payload::ProcessKind::from_name(&fault.process).is_some(),
                 "fault names unknown process {:?}",
                 fault.process
             );

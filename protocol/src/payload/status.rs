@@ -24,6 +24,11 @@ impl ProcessKind {
         Self::ALL.into_iter().find(|k| *k as u32 == value)
     }
 
+    /// The kind whose [`name`](Self::name) is `name`.
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|k| k.name() == name)
+    }
+
     /// The binary and node name of this process.
     pub fn name(self) -> &'static str {
         match self {

@@ -6,8 +6,8 @@ use std::path::Path;
 use anyhow::Context;
 use image::{Rgb, RgbImage};
 
+use super::{Cell, EvalTask, Method};
 use crate::draw;
-use crate::eval::{Cell, EvalTask, Method};
 
 const PANEL_W: u32 = 300;
 const PANEL_H: u32 = 240;
