@@ -578,7 +578,10 @@ impl Loop<'_> {
 
     fn receive_instructions(&mut self) -> Result<(), BridgeError> {
         for refusal in self.ports.instructions.poll()? {
-            self.heartbeat(ProcessState::Running, &refusal)?;
+            let counters = self.counters();
+            self.ports
+                .heartbeat
+                .refusal(ProcessState::Running, &counters, &refusal)?;
         }
         self.instruction_id = self.ports.instructions.current_id().unwrap_or(0);
         Ok(())
@@ -590,7 +593,8 @@ impl Loop<'_> {
             step: self.step,
             frames: self.summary.frames,
             outputs: self.summary.frames,
-            misses: self.summary.misses,
+            missed_deadlines: self.summary.misses,
+            refused: self.ports.instructions.refused(),
         }
     }
 

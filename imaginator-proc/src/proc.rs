@@ -164,13 +164,16 @@ impl State<'_> {
 
     fn receive_instructions(&mut self) -> Result<(), PortError> {
         for refusal in self.ports.instructions.poll()? {
-            self.report(ProcessState::Running, &refusal)?;
+            self.counters.refused = self.ports.instructions.refused();
+            self.ports
+                .heartbeat
+                .refusal(ProcessState::Running, &self.counters, &refusal)?;
         }
         Ok(())
     }
 
     fn report(&mut self, state: ProcessState, message: &str) -> Result<(), PortError> {
-        self.counters.misses = self.ports.instructions.refused();
+        self.counters.refused = self.ports.instructions.refused();
         self.ports.heartbeat.send(state, &self.counters, message)
     }
 

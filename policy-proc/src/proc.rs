@@ -230,7 +230,10 @@ impl State<'_> {
             self.goal.receive(goal);
         }
         for refusal in self.ports.instructions.poll()? {
-            self.heartbeat(ProcessState::Running, &refusal)?;
+            self.count();
+            self.ports
+                .heartbeat
+                .refusal(ProcessState::Running, &self.counters, &refusal)?;
         }
         Ok(())
     }
@@ -350,9 +353,13 @@ impl State<'_> {
         }
     }
 
-    fn heartbeat(&mut self, state: ProcessState, message: &str) -> Result<(), PortError> {
+    fn count(&mut self) {
         self.counters.outputs = self.summary.actions;
-        self.counters.misses = self.ports.instructions.refused();
+        self.counters.refused = self.ports.instructions.refused();
+    }
+
+    fn heartbeat(&mut self, state: ProcessState, message: &str) -> Result<(), PortError> {
+        self.count();
         self.ports.heartbeat.send(state, &self.counters, message)
     }
 }

@@ -6,7 +6,7 @@ use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
 use crate::clock::monotonic_ns;
-use crate::payload::{ProcessKind, ProcessState, Status};
+use crate::payload::{MessageKind, ProcessKind, ProcessState, Status};
 use crate::ports::{PortError, Sender};
 
 /// Counters a process reports in its heartbeat (see [`Status`] for their meaning per process).
@@ -20,8 +20,10 @@ pub struct Counters {
     pub frames: u64,
     /// Outputs sent (frames, actions or goals).
     pub outputs: u64,
-    /// Misses (env-bridge) or refused inputs (others).
-    pub misses: u64,
+    /// Frames whose action missed its deadline (env-bridge; 0 in the others).
+    pub missed_deadlines: u64,
+    /// Inputs refused.
+    pub refused: u64,
 }
 
 /// Sends one process's `Status`.
@@ -100,11 +102,31 @@ impl Heartbeat {
         })
     }
 
-    /// Sends a status now.
+    /// Sends a status now, with `note` (what the process is doing; may be empty).
     pub fn send(
         &self,
         state: ProcessState,
         counters: &Counters,
+        note: &str,
+    ) -> Result<(), PortError> {
+        self.send_message(state, counters, MessageKind::Note, note)
+    }
+
+    /// Sends a status now that reports one refused input: which, and why.
+    pub fn refusal(
+        &self,
+        state: ProcessState,
+        counters: &Counters,
+        why: &str,
+    ) -> Result<(), PortError> {
+        self.send_message(state, counters, MessageKind::Refusal, why)
+    }
+
+    fn send_message(
+        &self,
+        state: ProcessState,
+        counters: &Counters,
+        message_kind: MessageKind,
         message: &str,
     ) -> Result<(), PortError> {
         self.last.set(Some(Instant::now()));
@@ -115,11 +137,13 @@ impl Heartbeat {
             s.step = counters.step;
             s.frames = counters.frames;
             s.outputs = counters.outputs;
-            s.misses = counters.misses;
+            s.missed_deadlines = counters.missed_deadlines;
+            s.refused = counters.refused;
             s.process = kind as u32;
             s.state = state as u32;
             s.pid = std::process::id();
-            s.set_message(message);
+            s.reserved = 0;
+            s.set_message(message_kind, message);
         })
     }
 }

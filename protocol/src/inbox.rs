@@ -34,8 +34,8 @@ impl InstructionInbox {
         &self.receiver
     }
 
-    /// Takes every pending instruction. Returns one message per refused sample ("refused
-    /// instruction <id>: <why>"), which the caller reports in its status.
+    /// Takes every pending instruction. Returns one message per refused sample ("instruction
+    /// <id>: <why>"), which the caller reports as a refusal in its status.
     pub fn poll(&self) -> Result<Vec<String>, PortError> {
         self.receiver.drain_events()?;
         let mut refusals = Vec::new();
@@ -50,7 +50,7 @@ impl InstructionInbox {
                 }
                 Err(e) => {
                     self.refused.set(self.refused.get() + 1);
-                    refusals.push(format!("refused instruction {}: {e}", ins.id));
+                    refusals.push(format!("instruction {}: {e}", ins.id));
                 }
             }
         }

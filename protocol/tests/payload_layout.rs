@@ -97,8 +97,8 @@ fn payloads() -> Vec<Live> {
             source_episode, source_step, steps, instruction_id, reserved, pixels,
         ] },
         live! { Status, "status.rs", [
-            sent_ns, episode, step, frames, outputs, misses, process, state, pid, message_len,
-            message,
+            sent_ns, episode, step, frames, outputs, missed_deadlines, refused, process, state, pid,
+            message_kind, message_len, reserved, message,
         ] },
         live! { Tick, "tick.rs", [episode, step] },
         live! { WorldState, "world_state.rs", [

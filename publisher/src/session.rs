@@ -14,8 +14,8 @@ use coi_protocol::clock::monotonic_ns;
 use coi_protocol::iceoryx2::prelude::*;
 use coi_protocol::iceoryx2::waitset::{WaitSetAttachmentError, WaitSetRunResult};
 use coi_protocol::payload::{
-    Action, Frame, Goal, Imagination, Instruction, NO_GOAL, ProcessKind, ProcessState, Status,
-    Tick, WorldState,
+    Action, Frame, Goal, Imagination, Instruction, MessageKind, NO_GOAL, ProcessKind, ProcessState,
+    Status, Tick, WorldState,
 };
 use coi_protocol::{Deployment, Receiver, Role, Sender};
 use coi_world::Task;
@@ -536,12 +536,11 @@ impl Session<'_> {
                 supervisor.heartbeat(kind, s.pid, state);
             }
             if s.process == ProcessKind::EnvBridge as u32 {
-                self.env_misses = s.misses;
+                self.env_misses = s.missed_deadlines;
             }
-            let message = s.message();
-            if message.starts_with("refused") {
+            if MessageKind::from_u32(s.message_kind) == Some(MessageKind::Refusal) {
                 let who = ProcessKind::from_u32(s.process).map_or("?", |k| k.name());
-                let line = format!("{who}: {message}");
+                let line = format!("{who}: refused {}", s.message());
                 if !self.refusals.contains(&line) {
                     self.refusals.push(line.clone());
                     self.println(&line);

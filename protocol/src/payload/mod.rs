@@ -49,6 +49,6 @@ pub use goal::{GOAL_MAX_DIM, Goal, GoalProducer};
 pub use imagination::Imagination;
 pub use instruction::{INSTRUCTION_MAX_BYTES, Instruction, InstructionError};
 pub use oracle::OracleFrame;
-pub use status::{ProcessKind, ProcessState, STATUS_MESSAGE_BYTES, Status};
+pub use status::{MessageKind, ProcessKind, ProcessState, STATUS_MESSAGE_BYTES, Status};
 pub use tick::Tick;
 pub use world_state::{ACHIEVEMENTS, INVENTORY_ITEMS, SEMANTIC_SIZE, WorldState, semantic};

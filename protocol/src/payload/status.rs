@@ -62,10 +62,31 @@ impl ProcessState {
     }
 }
 
+/// What [`Status::message`] is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[repr(u32)]
+pub enum MessageKind {
+    /// No message.
+    None = 0,
+    /// What the process is doing or why it stopped (e.g. "loading the PolicyNet").
+    Note = 1,
+    /// An input was refused; the message says which and why (one per refused input).
+    Refusal = 2,
+}
+
+impl MessageKind {
+    /// Decodes the `u32` stored in [`Status::message_kind`].
+    pub fn from_u32(value: u32) -> Option<Self> {
+        [Self::None, Self::Note, Self::Refusal]
+            .into_iter()
+            .find(|k| *k as u32 == value)
+    }
+}
+
 /// Heartbeat of one process, on service `coi/status`; sent about every 250 ms and whenever
 /// something noteworthy happens (an episode ends, an input is refused).
 ///
-/// Size 192 bytes, alignment 8.
+/// Size 208 bytes, alignment 8.
 #[derive(Debug, Clone, Copy, ZeroCopySend, PlacementDefault)]
 #[type_name("coi::Status")]
 #[repr(C)]
@@ -80,39 +101,55 @@ pub struct Status {
     pub frames: u64,
     /// Offset 32, `u64`. Outputs since start: frames sent, actions sent or goals published.
     pub outputs: u64,
-    /// Offset 40, `u64`. env-bridge: frames whose action missed its deadline (noop applied);
-    /// others: inputs refused.
-    pub misses: u64,
-    /// Offset 48, `u32`. [`ProcessKind`] as `u32`.
+    /// Offset 40, `u64`. Frames since start whose action missed its deadline (a noop was
+    /// applied): counted by env-bridge, 0 in the others.
+    pub missed_deadlines: u64,
+    /// Offset 48, `u64`. Inputs refused since start (an instruction whose text is not valid
+    /// UTF-8 or too long), by whichever process received them.
+    pub refused: u64,
+    /// Offset 56, `u32`. [`ProcessKind`] as `u32`.
     pub process: u32,
-    /// Offset 52, `u32`. [`ProcessState`] as `u32`.
+    /// Offset 60, `u32`. [`ProcessState`] as `u32`.
     pub state: u32,
-    /// Offset 56, `u32`. Operating-system process id.
+    /// Offset 64, `u32`. Operating-system process id.
     pub pid: u32,
-    /// Offset 60, `u32`. Number of valid bytes in `message`.
+    /// Offset 68, `u32`. [`MessageKind`] of `message` as `u32`.
+    pub message_kind: u32,
+    /// Offset 72, `u32`. Number of valid bytes in `message`.
     pub message_len: u32,
-    /// Offset 64, `[u8; 128]`. UTF-8 message (e.g. why an instruction was refused); may be cut at a
-    /// byte boundary that is not a char boundary, so decode lossily.
+    /// Offset 76, `u32`. Zero; keeps `message` 8-aligned and the struct free of padding.
+    pub reserved: u32,
+    /// Offset 80, `[u8; 128]`. UTF-8 message of kind `message_kind`; may be cut at a byte
+    /// boundary that is not a char boundary, so decode lossily.
     pub message: [u8; STATUS_MESSAGE_BYTES],
 }
 
-assert_layout!(Status, size 192, align 8, {
+assert_layout!(Status, size 208, align 8, {
     sent_ns: 0,
     episode: 8,
     step: 16,
     frames: 24,
     outputs: 32,
-    misses: 40,
-    process: 48,
-    state: 52,
-    pid: 56,
-    message_len: 60,
-    message: 64,
+    missed_deadlines: 40,
+    refused: 48,
+    process: 56,
+    state: 60,
+    pid: 64,
+    message_kind: 68,
+    message_len: 72,
+    reserved: 76,
+    message: 80,
 });
 
 impl Status {
-    /// Sets the message, cut to [`STATUS_MESSAGE_BYTES`].
-    pub fn set_message(&mut self, text: &str) {
+    /// Sets the message and its kind ([`MessageKind::None`] for an empty text), cut to
+    /// [`STATUS_MESSAGE_BYTES`].
+    pub fn set_message(&mut self, kind: MessageKind, text: &str) {
+        self.message_kind = if text.is_empty() {
+            MessageKind::None
+        } else {
+            kind
+        } as u32;
         let bytes = text.as_bytes();
         let len = bytes.len().min(STATUS_MESSAGE_BYTES);
         self.message = [0; STATUS_MESSAGE_BYTES];
