@@ -282,3 +282,108 @@ impl TaskFile {
         Ok(())
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use std::collections::BTreeMap;
+
+    use serde_json::Value;
+
+    use super::*;
+
+    /// A task file with every table present and only the required keys set.
+    const MINIMAL: &str = r#"
+name = "REQUIRED"
+[[instructions]]
+text = "REQUIRED"
+[random_schedule]
+[oracle]
+every = 0
+horizon = 0
+[[faults]]
+process = "REQUIRED"
+step = 0
+"#;
+
+    /// Keys without a default: the value `MINIMAL` gives them is a placeholder.
+    const REQUIRED: [&str; 6] = [
+        "name",
+        "instructions[].text",
+        "oracle.every",
+        "oracle.horizon",
+        "faults[].process",
+        "faults[].step",
+    ];
+
+    fn flatten(prefix: &str, v: &Value, out: &mut BTreeMap<String, String>) {
+        let join = |k: &str| {
+            if prefix.is_empty() {
+                k.to_string()
+            } else {
+                format!("{prefix}.{k}")
+            }
+        };
+        match v {
+            Value::Object(m) if !m.is_empty() && !prefix.ends_with("start_inventory") => {
+                for (k, x) in m {
+                    flatten(&join(k), x, out);
+                }
+            }
+            Value::Array(a) if a.first().is_some_and(Value::is_object) => {
+                flatten(&format!("{prefix}[]"), &a[0], out);
+            }
+            _ => {
+                let shown = match v {
+                    _ if REQUIRED.contains(&prefix) => "required".to_string(),
+                    Value::Null => "unset".to_string(),
+                    other => format!("`{other}`"),
+                };
+                out.insert(prefix.to_string(), shown);
+            }
+        }
+    }
+
+    /// Every key of a task file with its default, from the types themselves.
+    fn keys_and_defaults() -> BTreeMap<String, String> {
+        let mut out = BTreeMap::new();
+        let task: TaskFile = toml::from_str(MINIMAL).expect("the minimal task file parses");
+        flatten("", &serde_json::to_value(&task).expect("json"), &mut out);
+        // The other pacing mode's keys exist only when it is chosen.
+        let real_time = format!("{MINIMAL}\n[pacing]\nmode = \"real-time\"\nfps = 20.0\n");
+        let task: TaskFile = toml::from_str(&real_time).expect("real-time parses");
+        let mut alt = BTreeMap::new();
+        flatten("", &serde_json::to_value(&task).expect("json"), &mut alt);
+        for (k, _) in alt {
+            out.entry(k)
+                .or_insert_with(|| "required (real-time)".into());
+        }
+        out
+    }
+
+    #[test]
+    fn the_task_file_reference_lists_every_key_with_its_default() {
+        let doc = include_str!("../../docs/task-file.md");
+        // Rows of the reference: | `key` | default | meaning |
+        let rows: BTreeMap<String, String> = doc
+            .lines()
+            .filter_map(|l| {
+                let cells: Vec<&str> = l.split('|').map(str::trim).collect();
+                let key = cells.get(1)?.strip_prefix('`')?.strip_suffix('`')?;
+                Some((key.to_string(), cells.get(2)?.to_string()))
+            })
+            .collect();
+        let want = keys_and_defaults();
+        let missing: Vec<_> = want.keys().filter(|k| !rows.contains_key(*k)).collect();
+        let stale: Vec<_> = rows.keys().filter(|k| !want.contains_key(*k)).collect();
+        assert!(
+            missing.is_empty() && stale.is_empty(),
+            "docs/task-file.md: keys missing {missing:?}, keys that no longer exist {stale:?}"
+        );
+        for (key, default) in &want {
+            assert_eq!(
+                &rows[key], default,
+                "docs/task-file.md: the default of `{key}`"
+            );
+        }
+    }
+}
