@@ -3,12 +3,11 @@
 //! `coi collect` records expert play (see [`layout`] for the folders); `coi drift` indexes it:
 //! events per step (recorded counters plus the derived `explore`), Goal Drift triplets
 //! ([`drift`], the paper's Algorithm 1 and its ablations) and the episode list with splits
-//! ([`seeds`]). Triplets and hindsight pairs ([`hindsight`]) are indices into the recorded
-//! episodes; no frame is copied. [`Dataset`] reads it all back; the Python package
-//! `training/coi_training` reads the same files.
+//! ([`seeds`]). Triplets are indices into the recorded episodes; no frame is copied.
+//! [`Dataset`] reads it all back; the Python package `training/coi_training` reads the same
+//! files and draws the hindsight pairs training uses.
 
 pub mod drift;
-pub mod hindsight;
 pub mod index;
 pub mod layout;
 mod parallel;
@@ -16,8 +15,7 @@ mod reader;
 pub mod seeds;
 
 pub use drift::{DriftConfig, Triplet, Variant};
-pub use hindsight::{HindsightConfig, HindsightPair};
 pub use index::{EpisodeEntry, IndexError};
 pub use layout::{DataDir, cache_root, default_play_root};
-pub use reader::{Batch, Dataset, FrameStore};
+pub use reader::Dataset;
 pub use seeds::{DAGGER_SEEDS, EVALUATION_SEEDS, Split, SplitShares};

@@ -1,14 +1,12 @@
-//! Reading a dataset back: episodes, events, triplets, hindsight pairs and their frames.
+//! Reading a dataset back: episodes, events and triplets. Hindsight pairs and batches for
+//! training are drawn by the trainer (`training/coi_training/data.py`), the one sampler.
 
 use coi_recording::{EVENT_NAMES, Episode, ReadError};
 use coi_world::Phrasings;
-use ndarray::{Array1, Array4, Axis, s};
 
 use crate::drift::{Triplet, Variant};
-use crate::hindsight::{HindsightConfig, HindsightPair, hindsight_pairs};
 use crate::index::{DriftReport, EpisodeEntry, EventColumns, IndexError, read_json, read_triplets};
 use crate::layout::DataDir;
-use crate::parallel::par_map;
 use crate::seeds::Split;
 
 /// An indexed dataset (after `coi drift`).
@@ -88,84 +86,8 @@ impl Dataset {
             .unwrap_or_default()
     }
 
-    /// Hindsight pairs of one epoch over the episodes of `split`.
-    pub fn hindsight(&self, split: Split, cfg: &HindsightConfig, epoch: u64) -> Vec<HindsightPair> {
-        let episodes: Vec<(u32, u64, u32)> = self
-            .episodes_in(split)
-            .into_iter()
-            .map(|i| {
-                let e = &self.episodes[i as usize];
-                (i, e.seed, e.steps)
-            })
-            .collect();
-        hindsight_pairs(&episodes, cfg, epoch)
-    }
-
     /// Loads episode `index` whole (frames included).
     pub fn load_episode(&self, index: u32) -> Result<Episode, ReadError> {
         Episode::load(&self.dir.root.join(&self.episodes[index as usize].path))
-    }
-}
-
-/// Frames and actions of some episodes in memory, for assembling batches.
-#[derive(Debug)]
-pub struct FrameStore {
-    frames: Vec<Option<Array4<u8>>>,
-    actions: Vec<Option<Array1<i16>>>,
-}
-
-/// A batch of hindsight pairs.
-#[derive(Debug)]
-pub struct Batch {
-    /// `[B, 64, 64, 3]` frames acted on.
-    pub obs: Array4<u8>,
-    /// `[B, 64, 64, 3]` goal frames (zeros where the goal was dropped).
-    pub goal: Array4<u8>,
-    /// `[B]` expert actions.
-    pub action: Array1<i16>,
-    /// `[B]` 1 where a goal is given.
-    pub has_goal: Array1<u8>,
-}
-
-impl FrameStore {
-    /// Loads `episodes` of `data` on up to `jobs` threads.
-    pub fn load(data: &Dataset, episodes: &[u32], jobs: usize) -> Result<Self, ReadError> {
-        let n = data.episodes.len();
-        let mut frames = vec![None; n];
-        let mut actions = vec![None; n];
-        let loaded = par_map(episodes, jobs, |&i| data.load_episode(i).map(|e| (i, e)));
-        for result in loaded {
-            let (i, e) = result?;
-            frames[i as usize] = Some(e.frame);
-            actions[i as usize] = Some(e.action);
-        }
-        Ok(Self { frames, actions })
-    }
-
-    /// The batch of `pairs` (their episodes must be loaded).
-    pub fn batch(&self, pairs: &[HindsightPair]) -> Option<Batch> {
-        let b = pairs.len();
-        let mut obs = Array4::zeros((b, 64, 64, 3));
-        let mut goal = Array4::zeros((b, 64, 64, 3));
-        let mut action = Array1::zeros(b);
-        let mut has_goal = Array1::zeros(b);
-        for (row, p) in pairs.iter().enumerate() {
-            let frames = self.frames.get(p.episode as usize)?.as_ref()?;
-            let actions = self.actions.get(p.episode as usize)?.as_ref()?;
-            obs.index_axis_mut(Axis(0), row)
-                .assign(&frames.slice(s![p.step as usize, .., .., ..]));
-            action[row] = *actions.get(p.step as usize)?;
-            if let Some(g) = p.goal {
-                goal.index_axis_mut(Axis(0), row)
-                    .assign(&frames.slice(s![g as usize, .., .., ..]));
-                has_goal[row] = 1;
-            }
-        }
-        Some(Batch {
-            obs,
-            goal,
-            action,
-            has_goal,
-        })
     }
 }

@@ -5,38 +5,23 @@ use std::process::ExitCode;
 use std::time::Duration;
 
 use anyhow::Context;
-use clap::{Parser, ValueEnum};
+use clap::Parser;
 use coi_imaginator::Producer;
 use coi_imaginator::baselines::{MemoryProducer, Noise, OracleProducer, TextPriorProducer};
 use coi_imaginator::coi::{CoiProducer, card_decoding};
 use coi_imaginator::delay::Delay;
 use coi_imaginator::proc::{ImaginatorPorts, Schedule};
 use coi_models::{Decoding, TextEncoder, WeightsError};
+use coi_protocol::payload::GoalProducer;
 use coi_protocol::{Deployment, exit};
-
-/// Which goal producer runs.
-#[derive(Debug, Clone, Copy, ValueEnum)]
-enum Kind {
-    /// Stand-in for tests and benchmarks: burn CPU for --delay-ms, then echo the frame.
-    Delay,
-    /// Random goal embeddings (the paper's "random noise" row).
-    Noise,
-    /// STEVE-1(text): a CVAE from the instruction's text embedding to a goal embedding.
-    TextPrior,
-    /// Multi-Modal Memory: retrieved goal of the closest instruction and observation.
-    Memory,
-    /// Evaluation only: φ of the expert's look-ahead frame from env-bridge (`--oracle`).
-    Oracle,
-    /// The Imaginator: discrete diffusion over tile tokens, then φ of the imagined frame.
-    Coi,
-}
 
 /// Produces goals for a coi deployment (`COI_DEPLOYMENT` names it).
 #[derive(Debug, Parser)]
 struct Args {
-    /// Goal producer plugin.
-    #[arg(long, value_enum, default_value = "delay")]
-    producer: Kind,
+    /// Goal producer plugin: coi, text-prior, memory, noise, oracle, or delay (the stand-in
+    /// for tests and benchmarks).
+    #[arg(long, default_value = "delay")]
+    producer: GoalProducer,
     /// Delay: CPU time burnt per imagination, milliseconds.
     #[arg(long, default_value_t = 100)]
     delay_ms: u64,
@@ -127,27 +112,27 @@ fn run() -> anyhow::Result<()> {
     let w = &args.weights_dir;
     let policy_net = w.join("policy_net.safetensors");
     let mut producer: Box<dyn Producer> = match args.producer {
-        Kind::Delay => Box::new(Delay::new(Duration::from_millis(args.delay_ms))),
-        Kind::Noise => {
+        GoalProducer::Delay => Box::new(Delay::new(Duration::from_millis(args.delay_ms))),
+        GoalProducer::Noise => {
             let (dim, std) = noise_std(&policy_net.with_extension("json"))?;
             Box::new(Noise::new(dim, std, args.seed))
         }
-        Kind::TextPrior => Box::new(TextPriorProducer::open(
+        GoalProducer::TextPrior => Box::new(TextPriorProducer::open(
             &minilm_dir(&args)?,
             &w.join("text_prior.safetensors"),
         )?),
-        Kind::Memory => Box::new(MemoryProducer::open(
+        GoalProducer::Memory => Box::new(MemoryProducer::open(
             &minilm_dir(&args)?,
             &policy_net,
             &w.join("memory.safetensors"),
         )?),
-        Kind::Oracle => {
+        GoalProducer::Oracle => {
             let frames = ports
                 .extra_receiver(&deployment, 2)
                 .context("opening the oracle's service")?;
             Box::new(OracleProducer::open(&policy_net, frames)?)
         }
-        Kind::Coi => Box::new(CoiProducer::open(
+        GoalProducer::Imaginator => Box::new(CoiProducer::open(
             &minilm_dir(&args)?,
             w,
             Some(decoding(&args)?),

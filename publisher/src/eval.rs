@@ -16,6 +16,7 @@ use anyhow::{Context, bail};
 use coi_dataset::index::{read_json, write_json};
 use coi_dataset::{DAGGER_SEEDS, EVALUATION_SEEDS};
 use coi_protocol::config::OracleConfig;
+use coi_protocol::payload::GoalProducer;
 use coi_recording::{Episode, list_episodes};
 use coi_world::Rules;
 use ndarray::ArrayView2;
@@ -282,13 +283,13 @@ impl Method {
         }
     }
 
-    fn producer(self) -> Option<&'static str> {
+    fn producer(self) -> Option<GoalProducer> {
         match self {
-            Self::Oracle => Some("oracle"),
-            Self::Coi => Some("coi"),
-            Self::TextPrior => Some("text-prior"),
-            Self::Memory => Some("memory"),
-            Self::Noise => Some("noise"),
+            Self::Oracle => Some(GoalProducer::Oracle),
+            Self::Coi => Some(GoalProducer::Imaginator),
+            Self::TextPrior => Some(GoalProducer::TextPrior),
+            Self::Memory => Some(GoalProducer::Memory),
+            Self::Noise => Some(GoalProducer::Noise),
             _ => None,
         }
     }

@@ -374,7 +374,7 @@ fn proc_args(
         }
         ProcessKind::Imaginator => {
             let spec = &task.imaginator;
-            push(&mut args, "--producer", spec.producer.clone());
+            push(&mut args, "--producer", spec.producer.name().to_string());
             push(&mut args, "--delay-ms", spec.delay_ms.to_string());
             push(&mut args, "--every", spec.every.to_string());
             push(

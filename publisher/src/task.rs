@@ -4,6 +4,7 @@ use std::path::Path;
 
 use anyhow::Context;
 use coi_expert::ExpertConfig;
+use coi_protocol::payload::GoalProducer;
 use coi_world::{Pacing, Rules, Task};
 
 use crate::supervisor::RestartPolicy;
@@ -145,8 +146,8 @@ pub struct ImaginatorSpec {
     #[serde(default = "yes")]
     pub enabled: bool,
     /// Producer plugin (`delay`: the stand-in for tests and benchmarks).
-    #[serde(default = "delay")]
-    pub producer: String,
+    #[serde(default)]
+    pub producer: GoalProducer,
     /// Delay producer: CPU time per imagination in ms.
     #[serde(default = "delay_ms")]
     pub delay_ms: u64,
@@ -161,9 +162,6 @@ pub struct ImaginatorSpec {
     pub threads: Option<usize>,
 }
 
-fn delay() -> String {
-    "delay".into()
-}
 fn delay_ms() -> u64 {
     100
 }
@@ -175,7 +173,7 @@ impl Default for ImaginatorSpec {
     fn default() -> Self {
         Self {
             enabled: true,
-            producer: delay(),
+            producer: GoalProducer::Delay,
             delay_ms: delay_ms(),
             every: every(),
             continuous: false,

@@ -5,6 +5,8 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Output};
 use std::sync::{Mutex, MutexGuard, Once};
 
+use coi_protocol::payload::{FRAME_BYTES, WorldState};
+
 /// Folder of the binaries under test (the same profile as the tests).
 pub fn bin_dir() -> PathBuf {
     static BUILD: Once = Once::new();
@@ -31,6 +33,35 @@ pub fn bin_dir() -> PathBuf {
 /// World seeds whose explore walks pass lava under stock and evaluation rules (found by search:
 /// 6000 and 6001 never came next to any; the tests that use them count the steps beside lava).
 pub const LAVA_SEEDS: [u64; 2] = [6029, 6039];
+
+/// Walks the expert's explore on each of [`LAVA_SEEDS`] for up to `steps` steps in `crafter`,
+/// calling `each(crafter, pixels, state, action)` with every state and the action the expert
+/// takes there, before it is taken.
+pub fn walk_past_lava(
+    crafter: &coi_env_bridge::Crafter,
+    steps: u64,
+    mut each: impl FnMut(&coi_env_bridge::Crafter, &[u8; FRAME_BYTES], &WorldState, u8),
+) {
+    let mut pixels = Box::new([0u8; FRAME_BYTES]);
+    // SAFETY: WorldState is plain old data: all-zero bytes are valid.
+    let mut state: Box<WorldState> = unsafe { Box::new(std::mem::zeroed()) };
+    for seed in LAVA_SEEDS {
+        crafter.reset(seed, &mut pixels, &mut state).expect("reset");
+        let mut expert = coi_expert::Expert::new(coi_expert::ExpertConfig { survival: true });
+        expert.set_task(Some(coi_world::Task::Explore), &state);
+        for _ in 0..steps {
+            let action = expert.decide(&state);
+            each(crafter, &pixels, &state, action);
+            if crafter
+                .step(action, &mut pixels, &mut state)
+                .expect("step")
+                .done
+            {
+                break;
+            }
+        }
+    }
+}
 
 /// Serialises the tests that start a pipeline: on 2 cores, two at once would measure each
 /// other (the isolation test starts its two on purpose).

@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use coi_dataset::drift::Triplet;
 use coi_dataset::index::{SplitsFile, episode_events, read_json};
-use coi_dataset::{Dataset, EVALUATION_SEEDS, FrameStore, HindsightConfig, Split, Variant};
+use coi_dataset::{Dataset, EVALUATION_SEEDS, Split, Variant};
 use coi_recording::{EVENT_NAMES, Episode, list_episodes};
 use coi_tests::{bin_dir, pipeline_lock, python_json};
 use coi_world::Phrasings;
@@ -151,7 +151,6 @@ fn collect_and_drift_build_a_repeatable_well_formed_dataset() {
     check_events(&ds);
     check_triplets(&ds);
     check_phrasings(&ds);
-    check_hindsight(&ds);
     check_python_reader(&ds);
     check_damaged_episode(&a);
 }
@@ -229,42 +228,6 @@ fn check_phrasings(ds: &Dataset) {
     }
 }
 
-fn check_hindsight(ds: &Dataset) {
-    let cfg = HindsightConfig::default();
-    let pairs = ds.hindsight(Split::Train, &cfg, 0);
-    assert!(!pairs.is_empty());
-    for p in &pairs {
-        let e = &ds.episodes[p.episode as usize];
-        assert_eq!(e.split, Split::Train);
-        if let Some(g) = p.goal {
-            assert!(g > p.step && g < e.steps && g - p.step <= cfg.gap_max);
-        }
-    }
-    // Batches gather the frames the pairs name.
-    let first = pairs[0].episode;
-    let store = FrameStore::load(ds, &[first], 2).expect("frame store");
-    let some: Vec<_> = pairs
-        .iter()
-        .filter(|p| p.episode == first)
-        .take(8)
-        .copied()
-        .collect();
-    let batch = store.batch(&some).expect("batch of loaded episodes");
-    let e = ds.load_episode(first).expect("episode");
-    for (row, p) in some.iter().enumerate() {
-        let frame = |t: u32| e.frame.index_axis(ndarray::Axis(0), t as usize).to_owned();
-        assert_eq!(batch.obs.index_axis(ndarray::Axis(0), row), frame(p.step));
-        assert_eq!(
-            i16::from(batch.has_goal[row] == 1),
-            i16::from(p.goal.is_some())
-        );
-        if let Some(g) = p.goal {
-            assert_eq!(batch.goal.index_axis(ndarray::Axis(0), row), frame(g));
-        }
-        assert_eq!(batch.action[row], e.action[p.step as usize]);
-    }
-}
-
 const PY_CHECK: &str = r#"
 import json, sys
 import numpy as np
@@ -280,6 +243,10 @@ p = d.hindsight("train", epoch=0)
 g = p["goal"]
 out["pairs"] = int(len(g))
 out["hindsight_ok"] = bool(((g < 0) | ((g > p["step"]) & (g - p["step"] <= 40))).all())
+rows = np.flatnonzero(g >= 0)[:50]
+hobs, hgoal, _, has_goal, _ = d.hindsight_batch("train", p, rows)
+out["hindsight_pairs"] = [[int(p["episode"][r]), int(p["step"][r]), int(p["goal"][r])] for r in rows]
+out["hindsight_sums"] = [int(hobs.astype(np.uint64).sum()), int(hgoal.astype(np.uint64).sum()), int(has_goal.sum())]
 held = {x for e in range(len(d.event_names)) for x in d.instructions(e, held_out=True)}
 out["held_out_in_train"] = any(x in held for x in texts)
 out["skipped"] = d.frames("train").skipped
@@ -320,6 +287,24 @@ fn check_python_reader(ds: &Dataset) {
     );
     assert_eq!(py["goal_sum"], goal_sum);
     assert_eq!(py["hindsight_ok"], true);
+    // The trainer's hindsight batch gathers the frames its pairs name.
+    let (mut obs, mut goal, mut n) = (0u64, 0u64, 0u64);
+    for pair in py["hindsight_pairs"].as_array().expect("pairs") {
+        let [ep, step, g] = [0, 1, 2].map(|i| pair[i].as_u64().expect("index"));
+        let e = ds.load_episode(ep as u32).expect("episode");
+        let sum = |t: u64| -> u64 {
+            e.frame
+                .index_axis(ndarray::Axis(0), t as usize)
+                .iter()
+                .map(|&v| u64::from(v))
+                .sum()
+        };
+        obs += sum(step);
+        goal += sum(g);
+        n += 1;
+    }
+    assert!(n > 0, "no hindsight pair with a goal");
+    assert_eq!(py["hindsight_sums"], serde_json::json!([obs, goal, n]));
     assert_eq!(py["held_out_in_train"], false);
     assert!(py["pairs"].as_u64().expect("pairs") > 0);
 }

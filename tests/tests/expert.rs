@@ -5,7 +5,7 @@ use coi_expert::{Expert, ExpertConfig};
 use coi_protocol::PythonEnv;
 use coi_protocol::payload::actions::MOVES;
 use coi_protocol::payload::{FRAME_BYTES, WorldState};
-use coi_tests::LAVA_SEEDS;
+use coi_tests::walk_past_lava;
 use coi_world::Rules;
 use coi_world::Task;
 
@@ -50,33 +50,14 @@ fn the_expert_never_walks_into_lava_on_stock_rules() {
     // expert ever having had the chance to step in.
     let crafter =
         Crafter::open(&PythonEnv::locate().expect("venv"), &Rules::default()).expect("crafter");
-    let mut pixels = Box::new([0u8; FRAME_BYTES]);
-    // SAFETY: plain old data.
-    let mut state: Box<WorldState> = unsafe { Box::new(std::mem::zeroed()) };
     let mut beside_lava = 0;
-    for seed in LAVA_SEEDS {
-        crafter.reset(seed, &mut pixels, &mut state).expect("reset");
-        let mut expert = Expert::new(ExpertConfig { survival: true });
-        expert.set_task(Some(Task::Explore), &state);
-        for _ in 0..400 {
-            let lava = |(dx, dy)| state.around(dx, dy) == coi_protocol::payload::semantic::LAVA;
-            beside_lava += u32::from(MOVES.iter().any(|&(_, dx, dy)| lava((dx, dy))));
-            let action = expert.decide(&state);
-            if let Some(&(_, dx, dy)) = MOVES.iter().find(|&&(a, _, _)| a == action) {
-                assert!(
-                    !lava((dx, dy)),
-                    "the expert stepped toward lava (seed {seed})"
-                );
-            }
-            if crafter
-                .step(action, &mut pixels, &mut state)
-                .expect("step")
-                .done
-            {
-                break;
-            }
+    walk_past_lava(&crafter, 400, |_, _, state, action| {
+        let lava = |(dx, dy)| state.around(dx, dy) == coi_protocol::payload::semantic::LAVA;
+        beside_lava += u32::from(MOVES.iter().any(|&(_, dx, dy)| lava((dx, dy))));
+        if let Some(&(_, dx, dy)) = MOVES.iter().find(|&&(a, _, _)| a == action) {
+            assert!(!lava((dx, dy)), "the expert stepped toward lava");
         }
-    }
+    });
     assert!(
         beside_lava >= 10,
         "lava was next to the player on {beside_lava} steps: the seeds no longer test it"

@@ -3,13 +3,11 @@
 //! of the expert's walk that passes lava, each move is stepped on a fork of the world.
 
 use coi_env_bridge::Crafter;
-use coi_expert::{Expert, ExpertConfig};
 use coi_protocol::PythonEnv;
 use coi_protocol::payload::actions::MOVES;
-use coi_protocol::payload::{FRAME_BYTES, WorldState, semantic};
-use coi_tests::{LAVA_SEEDS, python_json};
+use coi_protocol::payload::semantic;
+use coi_tests::{python_json, walk_past_lava};
 use coi_world::Rules;
-use coi_world::Task;
 
 const CHECK: &str = r#"
 import json, sys
@@ -27,42 +25,25 @@ fn the_lava_mask_names_the_moves_that_kill() {
     // Evaluation rules: nothing but lava can kill within one step.
     let crafter =
         Crafter::open(&PythonEnv::locate().expect("venv"), &Rules::evaluation()).expect("crafter");
-    let mut pixels = Box::new([0u8; FRAME_BYTES]);
-    // SAFETY: plain old data.
-    let mut state: Box<WorldState> = unsafe { Box::new(std::mem::zeroed()) };
     let mut cases = Vec::new();
     let mut kills = 0;
-    for seed in LAVA_SEEDS {
-        crafter.reset(seed, &mut pixels, &mut state).expect("reset");
-        let mut expert = Expert::new(ExpertConfig { survival: true });
-        expert.set_task(Some(Task::Explore), &state);
-        for _ in 0..400 {
-            // Which steps to check comes from the Rust view; what kills comes from Crafter.
-            let beside =
-                (-2..=2).any(|dx| (-2..=2).any(|dy| state.around(dx, dy) == semantic::LAVA));
-            if beside {
-                let mut killing = Vec::new();
-                for &(action, _, _) in MOVES.iter() {
-                    let fork = crafter.fork().expect("fork");
-                    let (mut p, mut s) = (pixels.clone(), state.clone());
-                    if fork.step(action, &mut p, &mut s).expect("step").dead {
-                        killing.push(action);
-                    }
-                }
-                kills += killing.len();
-                cases
-                    .push(serde_json::json!({"window": state.semantic.to_vec(), "kills": killing}));
-            }
-            let action = expert.decide(&state);
-            if crafter
-                .step(action, &mut pixels, &mut state)
-                .expect("step")
-                .done
-            {
-                break;
+    walk_past_lava(&crafter, 400, |crafter, pixels, state, _| {
+        // Which steps to check comes from the Rust view; what kills comes from Crafter.
+        let beside = (-2..=2).any(|dx| (-2..=2).any(|dy| state.around(dx, dy) == semantic::LAVA));
+        if !beside {
+            return;
+        }
+        let mut killing = Vec::new();
+        for &(action, _, _) in MOVES.iter() {
+            let fork = crafter.fork().expect("fork");
+            let (mut p, mut s) = (Box::new(*pixels), Box::new(*state));
+            if fork.step(action, &mut p, &mut s).expect("step").dead {
+                killing.push(action);
             }
         }
-    }
+        kills += killing.len();
+        cases.push(serde_json::json!({"window": state.semantic.to_vec(), "kills": killing}));
+    });
     assert!(
         kills >= 10,
         "{} steps near lava, {kills} killing moves: the seeds no longer test it",

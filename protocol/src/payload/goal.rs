@@ -3,14 +3,18 @@ use iceoryx2::prelude::*;
 /// Largest goal embedding dimension the contract carries.
 pub const GOAL_MAX_DIM: usize = 1024;
 
-/// Which kind of goal producer made a goal.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// Which goal producer imaginator-proc runs (task files and `--producer` name it), and which
+/// made a goal ([`Goal::producer`] stores it as `u32`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
 #[repr(u32)]
 pub enum GoalProducer {
-    /// The learned Imaginator + Goal Generator.
+    /// The learned Imaginator + Goal Generator (named `coi`).
+    #[serde(rename = "coi")]
     Imaginator = 1,
     /// Stand-in for tests and benchmarks: burns CPU for a fixed time, then republishes the
     /// frame it was given as the "imagination" (its goal embedding is empty).
+    #[default]
     Delay = 2,
     /// Text-only goal prior (STEVE-1 text CVAE).
     TextPrior = 3,
@@ -23,6 +27,28 @@ pub enum GoalProducer {
 }
 
 impl GoalProducer {
+    /// Every producer.
+    pub const ALL: [GoalProducer; 6] = [
+        Self::Imaginator,
+        Self::Delay,
+        Self::TextPrior,
+        Self::Memory,
+        Self::Noise,
+        Self::Oracle,
+    ];
+
+    /// The name task files and `--producer` use.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Imaginator => "coi",
+            Self::Delay => "delay",
+            Self::TextPrior => "text-prior",
+            Self::Memory => "memory",
+            Self::Noise => "noise",
+            Self::Oracle => "oracle",
+        }
+    }
+
     /// Decodes the `u32` stored in [`Goal::producer`].
     pub fn from_u32(value: u32) -> Option<Self> {
         Some(match value {
@@ -34,6 +60,20 @@ impl GoalProducer {
             6 => Self::Oracle,
             _ => return None,
         })
+    }
+}
+
+impl std::str::FromStr for GoalProducer {
+    type Err = String;
+
+    fn from_str(name: &str) -> Result<Self, String> {
+        Self::ALL
+            .into_iter()
+            .find(|p| p.name() == name)
+            .ok_or_else(|| {
+                let names: Vec<&str> = Self::ALL.iter().map(|p| p.name()).collect();
+                format!("no goal producer {name:?}; one of {}", names.join(", "))
+            })
     }
 }
 
@@ -87,5 +127,23 @@ impl Goal {
     /// The valid part of the embedding (clamped to the maximum if `dim` is corrupt).
     pub fn embedding(&self) -> &[f32] {
         &self.embedding[..(self.dim as usize).min(GOAL_MAX_DIM)]
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn producer_names_parse_back_and_match_the_payload_codes() {
+        for p in GoalProducer::ALL {
+            assert_eq!(p.name().parse::<GoalProducer>(), Ok(p));
+            assert_eq!(GoalProducer::from_u32(p as u32), Some(p));
+        }
+        assert_eq!("coi".parse(), Ok(GoalProducer::Imaginator));
+        let err = "imaginator"
+            .parse::<GoalProducer>()
+            .expect_err("not a name");
+        assert!(err.contains("text-prior"), "{err}");
     }
 }
