@@ -253,6 +253,15 @@ out["skipped"] = d.frames("train").skipped
 print(json.dumps(out))
 "#;
 
+/// The sum of the pixel values of frame `t` of `e`.
+fn frame_sum(e: &Episode, t: usize) -> u64 {
+    e.frame
+        .index_axis(ndarray::Axis(0), t)
+        .iter()
+        .map(|&v| u64::from(v))
+        .sum()
+}
+
 fn check_python_reader(ds: &Dataset) {
     let py = python_json(PY_CHECK, &[&ds.dir.root]);
     for v in Variant::ALL {
@@ -271,15 +280,8 @@ fn check_python_reader(ds: &Dataset) {
     let mut goal_sum = 0u64;
     for t in train.iter().take(50) {
         let e = ds.load_episode(t.episode).expect("episode");
-        let sum = |step: u32| -> u64 {
-            e.frame
-                .index_axis(ndarray::Axis(0), step as usize)
-                .iter()
-                .map(|&v| u64::from(v))
-                .sum()
-        };
-        obs_sum += sum(t.obs);
-        goal_sum += sum(t.goal);
+        obs_sum += frame_sum(&e, t.obs as usize);
+        goal_sum += frame_sum(&e, t.goal as usize);
     }
     assert_eq!(
         py["obs_sum"], obs_sum,
@@ -292,15 +294,8 @@ fn check_python_reader(ds: &Dataset) {
     for pair in py["hindsight_pairs"].as_array().expect("pairs") {
         let [ep, step, g] = [0, 1, 2].map(|i| pair[i].as_u64().expect("index"));
         let e = ds.load_episode(ep as u32).expect("episode");
-        let sum = |t: u64| -> u64 {
-            e.frame
-                .index_axis(ndarray::Axis(0), t as usize)
-                .iter()
-                .map(|&v| u64::from(v))
-                .sum()
-        };
-        obs += sum(step);
-        goal += sum(g);
+        obs += frame_sum(&e, step as usize);
+        goal += frame_sum(&e, g as usize);
         n += 1;
     }
     assert!(n > 0, "no hindsight pair with a goal");

@@ -18,13 +18,13 @@ import numpy as np
 
 from .data import PlayData, default_play_root, load_episode_arrays
 from .imagination_data import EVENT_ITEM, load_triplets
+from .semantic import CENTRE
 from .tiles import ITEMS
 
 # Crafter's semantic ids (engine.SemanticView: materials in constants order, then objects).
 TARGETS = {"collect_drink": {1}, "collect_wood": {6}, "collect_stone": {3}, "collect_sapling": {2},
            "eat_cow": {14}}
 WALKABLE = {2, 4, 5}  # grass, path, sand
-CENTRE = 32  # the recorded semantic map is centred on the player
 
 
 def walk_to_target(sem: np.ndarray, targets: set[int]) -> int:
