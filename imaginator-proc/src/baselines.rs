@@ -48,12 +48,17 @@ impl Noise {
         }
     }
 
-    /// One N(0, σ²) draw (Box–Muller).
+    /// One N(0, σ²) draw.
     fn normal(&mut self) -> f32 {
-        let u1: f32 = self.rng.random::<f32>().max(f32::MIN_POSITIVE);
-        let u2: f32 = self.rng.random();
-        self.std * (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
+        self.std * standard_normal(&mut self.rng)
     }
+}
+
+/// One N(0, 1) draw (Box–Muller).
+pub(crate) fn standard_normal(rng: &mut SmallRng) -> f32 {
+    let u1: f32 = rng.random::<f32>().max(f32::MIN_POSITIVE);
+    let u2: f32 = rng.random();
+    (-2.0 * u1.ln()).sqrt() * (std::f32::consts::TAU * u2).cos()
 }
 
 impl Producer for Noise {

@@ -8,10 +8,10 @@ use std::path::Path;
 
 use coi_models::tiles::WORLD_TILES;
 use coi_models::{Decoding, Imaginator, PolicyNet, TextEncoder, Tokenizer, WeightsError};
-use coi_protocol::payload::{Frame, GoalProducer};
+use coi_protocol::payload::GoalProducer;
 
 use crate::baselines::embed_frame;
-use crate::producer::{Output, ProduceError, Producer};
+use crate::producer::{FrameImaginator, ProduceError};
 
 fn card(path: &Path) -> Result<serde_json::Value, WeightsError> {
     let bytes = std::fs::read(path).map_err(|source| WeightsError::Io {
@@ -99,9 +99,14 @@ impl CoiProducer {
             horizon,
         })
     }
+}
 
-    /// The imagined frame for `pixels` and `instruction`, written to `out`.
-    pub fn imagine_frame(
+impl FrameImaginator for CoiProducer {
+    fn kind(&self) -> GoalProducer {
+        GoalProducer::Imaginator
+    }
+
+    fn imagine_frame(
         &mut self,
         pixels: &[u8],
         instruction: &str,
@@ -125,29 +130,8 @@ impl CoiProducer {
         self.tokenizer.decode(&tokens, lighting, out);
         Ok(())
     }
-}
 
-impl CoiProducer {
-    /// The goal the PolicyNet follows for an imagined frame (the identity Goal Generator: φ).
-    pub fn goal_of(&self, imagined: &[u8]) -> Result<Vec<f32>, ProduceError> {
+    fn goal_of(&self, imagined: &[u8]) -> Result<Vec<f32>, ProduceError> {
         embed_frame(&self.policy, imagined)
-    }
-}
-
-impl Producer for CoiProducer {
-    fn kind(&self) -> GoalProducer {
-        GoalProducer::Imaginator
-    }
-
-    fn produce(
-        &mut self,
-        frame: &Frame,
-        instruction: &str,
-        out: Output<'_>,
-    ) -> Result<usize, ProduceError> {
-        self.imagine_frame(&frame.pixels, instruction, out.pixels)?;
-        let e = self.goal_of(out.pixels)?;
-        out.embedding[..e.len()].copy_from_slice(&e);
-        Ok(e.len())
     }
 }

@@ -5,7 +5,8 @@
 pub mod baselines;
 pub mod coi;
 pub mod delay;
+pub mod latent_diffusion;
 pub mod proc;
 pub mod producer;
 
-pub use producer::{Output, ProduceError, Producer};
+pub use producer::{FrameImaginator, Output, ProduceError, Producer};

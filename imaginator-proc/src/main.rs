@@ -10,16 +10,17 @@ use coi_imaginator::Producer;
 use coi_imaginator::baselines::{MemoryProducer, Noise, OracleProducer, TextPriorProducer};
 use coi_imaginator::coi::{CoiProducer, card_decoding};
 use coi_imaginator::delay::Delay;
+use coi_imaginator::latent_diffusion::{LatentDiffusionProducer, card_sampling};
 use coi_imaginator::proc::{ImaginatorPorts, Schedule};
-use coi_models::{Decoding, TextEncoder, WeightsError};
+use coi_models::{Decoding, Sampling, TextEncoder, WeightsError};
 use coi_protocol::payload::GoalProducer;
 use coi_protocol::{Deployment, exit};
 
 /// Produces goals for a coi deployment (`COI_DEPLOYMENT` names it).
 #[derive(Debug, Parser)]
 struct Args {
-    /// Goal producer plugin: coi, text-prior, memory, noise, oracle, or delay (the stand-in
-    /// for tests and benchmarks).
+    /// Goal producer plugin: coi, latent-diffusion, text-prior, memory, noise, oracle, or
+    /// delay (the stand-in for tests and benchmarks).
     #[arg(long, default_value = "delay")]
     producer: GoalProducer,
     /// Delay: CPU time burnt per imagination, milliseconds.
@@ -37,16 +38,17 @@ struct Args {
     /// Folder of all-MiniLM-L6-v2 (default: from the project venv).
     #[arg(long)]
     minilm: Option<PathBuf>,
-    /// Seed of the noise producer.
+    /// Seed of the noise producer and of latent-diffusion's starting noise.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// coi: unmasking rounds (default: the card's `decoding`, chosen on validation).
+    /// coi: unmasking rounds; latent-diffusion: DDIM steps (default: the card's `decoding` /
+    /// `sampling`, chosen on validation).
     #[arg(long)]
     imagine_steps: Option<usize>,
-    /// coi: classifier-free guidance on the instruction.
+    /// coi, latent-diffusion: classifier-free guidance on the instruction.
     #[arg(long)]
     text_scale: Option<f32>,
-    /// coi: classifier-free guidance on the current frame.
+    /// coi, latent-diffusion: classifier-free guidance on the current frame.
     #[arg(long)]
     image_scale: Option<f32>,
     /// Threads of candle's CPU kernels (the PolicyNet, the Imaginator).
@@ -65,6 +67,16 @@ fn decoding(args: &Args) -> anyhow::Result<Decoding> {
         text_scale: args.text_scale.unwrap_or(card.text_scale),
         image_scale: args.image_scale.unwrap_or(card.image_scale),
         change_threshold: args.change_threshold.or(card.change_threshold),
+    })
+}
+
+/// latent-diffusion: the card's sampling with any flag given on the command line.
+fn sampling(args: &Args) -> anyhow::Result<Sampling> {
+    let card = card_sampling(&args.weights_dir.join("latent_diffusion.json"))?;
+    Ok(Sampling {
+        steps: args.imagine_steps.unwrap_or(card.steps),
+        text_scale: args.text_scale.unwrap_or(card.text_scale),
+        image_scale: args.image_scale.unwrap_or(card.image_scale),
     })
 }
 
@@ -137,6 +149,13 @@ fn run() -> anyhow::Result<()> {
             w,
             Some(decoding(&args)?),
             args.every,
+        )?),
+        GoalProducer::LatentDiffusion => Box::new(LatentDiffusionProducer::open(
+            &minilm_dir(&args)?,
+            w,
+            Some(sampling(&args)?),
+            args.every,
+            args.seed,
         )?),
     };
     let schedule = if args.continuous {

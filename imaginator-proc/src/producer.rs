@@ -30,3 +30,39 @@ pub trait Producer {
         out: Output<'_>,
     ) -> Result<usize, ProduceError>;
 }
+
+/// An Imaginator whose goal is the PolicyNet's φ of the imagined frame (the identity Goal
+/// Generator): `coi` and `latent-diffusion`. Every one is a [`Producer`].
+pub trait FrameImaginator {
+    /// What to put in `Goal::producer`.
+    fn kind(&self) -> GoalProducer;
+
+    /// The imagined frame (`[y][x][c]`, lit as `pixels`) for `pixels` and `instruction`.
+    fn imagine_frame(
+        &mut self,
+        pixels: &[u8],
+        instruction: &str,
+        out: &mut [u8],
+    ) -> Result<(), ProduceError>;
+
+    /// The goal the PolicyNet follows for an imagined frame.
+    fn goal_of(&self, imagined: &[u8]) -> Result<Vec<f32>, ProduceError>;
+}
+
+impl<T: FrameImaginator> Producer for T {
+    fn kind(&self) -> GoalProducer {
+        FrameImaginator::kind(self)
+    }
+
+    fn produce(
+        &mut self,
+        frame: &Frame,
+        instruction: &str,
+        out: Output<'_>,
+    ) -> Result<usize, ProduceError> {
+        self.imagine_frame(&frame.pixels, instruction, out.pixels)?;
+        let e = self.goal_of(out.pixels)?;
+        out.embedding[..e.len()].copy_from_slice(&e);
+        Ok(e.len())
+    }
+}

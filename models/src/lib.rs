@@ -6,6 +6,7 @@
 //! truncated, wrong shapes, non-finite values) with an error naming the file and the tensor.
 
 pub mod imaginator;
+pub mod latent_diffusion;
 pub mod memory;
 pub mod policy_net;
 pub mod text_encoder;
@@ -14,6 +15,7 @@ pub mod tiles;
 pub mod weights;
 
 pub use imaginator::{Decoding, Imaginator, ImaginatorConfig, Imagined};
+pub use latent_diffusion::{LatentDiffusion, LatentDiffusionConfig, Sampling};
 pub use memory::Memory;
 pub use policy_net::{PolicyNet, PolicyNetConfig};
 pub use text_encoder::{TEXT_DIM, TextEncoder};

@@ -87,6 +87,21 @@ fn light_tile(code: &[u8; TILE_BYTES], lighting: Lighting) -> [u8; TILE_BYTES] {
     out
 }
 
+/// Lights the world view of an unlit frame (`[y][x][c]`, 64×64) in place, as Crafter would
+/// under `lighting` (without the night noise); the inventory rows stay unlit.
+pub fn light_world(frame: &mut [u8], lighting: Lighting) {
+    if lighting == Lighting::UNLIT {
+        return;
+    }
+    for y in 0..WORLD_ROWS * TILE {
+        for x in 0..GRID * TILE {
+            let i = (y * FRAME_SIDE + x) * 3;
+            let p = light([frame[i], frame[i + 1], frame[i + 2]], lighting);
+            frame[i..i + 3].copy_from_slice(&p);
+        }
+    }
+}
+
 /// The tile `t` of a frame, `[y][x][c]` bytes.
 fn tile_of(frame: &[u8], t: usize) -> [u8; TILE_BYTES] {
     let (row, col) = (t / GRID, t % GRID);

@@ -153,3 +153,20 @@ fn a_tokenizer_whose_tables_do_not_fit_its_codebook_is_refused() {
     let text = err.to_string();
     assert!(text.contains("do not fit 10 codes"), "{text}");
 }
+
+#[test]
+fn a_latent_diffusion_missing_a_tensor_is_refused_naming_it() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let src = weights_file("latent_diffusion.safetensors");
+    let mut t = candle_core::safetensors::load(&src, &Device::Cpu).expect("committed model");
+    t.remove("unet.attn_up.attn2.k.weight");
+    let path = dir.path().join("latent_diffusion.safetensors");
+    candle_core::safetensors::save(&t, &path).expect("saving");
+    std::fs::copy(src.with_extension("json"), path.with_extension("json")).expect("card");
+    let err = coi_models::LatentDiffusion::open(&path).expect_err("refused");
+    let text = err.to_string();
+    assert!(
+        text.contains("unet.attn_up.attn2.k.weight") && text.contains(&path.display().to_string()),
+        "{text}"
+    );
+}

@@ -1,14 +1,15 @@
 //! The committed models give Python's outputs on their golden vectors (no torch needed: the
 //! inputs and outputs are in `weights/*.golden.safetensors`): the PolicyNet, the tile
-//! tokenizer and the `coi` Imaginator. `COI_IMAGINATOR_WEIGHTS` points the Imaginator checks
-//! at another folder (a fresh export).
+//! tokenizer, the `coi` Imaginator and the `latent-diffusion` one. `COI_IMAGINATOR_WEIGHTS`
+//! points the Imaginator checks at another folder (a fresh export).
 
 use std::collections::HashMap;
 use std::path::{Path, PathBuf};
 
 use candle_core::{DType, Device, Tensor};
-use coi_models::tiles::{TILES, WORLD_TILES};
-use coi_models::{Decoding, Imaginator, Lighting, PolicyNet, Tokenizer};
+use coi_models::latent_diffusion::frame_tensor;
+use coi_models::tiles::{TILES, WORLD_TILES, light_world};
+use coi_models::{Decoding, Imaginator, LatentDiffusion, Lighting, PolicyNet, Sampling, Tokenizer};
 
 fn weights(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -319,4 +320,114 @@ fn the_imaginator_matches_pytorch_golden_vectors() {
             "{prefix}decoding: {differ} of {tiles} world tiles differ from PyTorch's"
         );
     }
+}
+
+fn pixels(t: &Tensor, row: usize) -> Vec<u8> {
+    t.get(row)
+        .and_then(|f| f.flatten_all())
+        .and_then(|f| f.to_vec1::<u8>())
+        .expect("frame")
+}
+
+#[test]
+fn latent_diffusion_matches_pytorch_golden_vectors() {
+    let dir = imaginator_dir();
+    let net =
+        LatentDiffusion::open(&dir.join("latent_diffusion.safetensors")).expect("latent diffusion");
+    let g = golden(&dir.join("latent_diffusion.golden.safetensors"));
+    let n = g["frames"].dim(0).expect("rows");
+    let frames: Vec<Vec<u8>> = (0..n).map(|i| pixels(&g["frames"], i)).collect();
+    let x = Tensor::cat(
+        &frames
+            .iter()
+            .map(|f| frame_tensor(f))
+            .collect::<candle_core::Result<Vec<_>>>()
+            .expect("frames"),
+        0,
+    )
+    .expect("batch");
+    let latent = net.encode(&x).expect("encode");
+    let decoded = net.decode(&g["latent"]).expect("decode");
+    let keep: Vec<bool> = g["keep_text"]
+        .to_vec1::<u8>()
+        .expect("keep")
+        .iter()
+        .map(|&b| b == 1)
+        .collect();
+    let k = g["k"].to_dtype(DType::U32).expect("k");
+    let instructed = g["instructed"].to_dtype(DType::U32).expect("instructed");
+    let ctx = net
+        .context(&g["text"], &keep, &k, &instructed)
+        .expect("context");
+    let t: Vec<u32> = g["t"]
+        .to_vec1::<i64>()
+        .expect("t")
+        .iter()
+        .map(|&t| t as u32)
+        .collect();
+    let eps = net.eps(&g["noise"], &g["latent"], &t, &ctx).expect("unet");
+    for (name, got) in [("latent", &latent), ("decoded", &decoded), ("eps", &eps)] {
+        let err = max_abs_diff(got, &g[name]);
+        assert!(err <= 1e-3, "{name}: max abs error {err}");
+    }
+    let text = g["text"].to_vec2::<f32>().expect("text");
+    let ks = g["k"].to_vec1::<i64>().expect("k");
+    for (name, how) in [
+        (
+            "imagined",
+            Sampling {
+                steps: 4,
+                text_scale: 1.0,
+                image_scale: 1.0,
+            },
+        ),
+        (
+            "guided",
+            Sampling {
+                steps: 4,
+                text_scale: 3.0,
+                image_scale: 1.5,
+            },
+        ),
+    ] {
+        for i in 0..n {
+            let noise = g["noise"].narrow(0, i, 1).expect("noise");
+            let got = net
+                .imagine(&frames[i], &text[i], ks[i] as usize, how, &noise)
+                .expect("imagine");
+            let want = pixels(&g[name], i);
+            // Rounding to bytes may go either way where a value is within float noise of .5.
+            let off: Vec<u8> = got.iter().zip(&want).map(|(a, b)| a.abs_diff(*b)).collect();
+            let worst = off.iter().copied().max().unwrap_or(0);
+            let moved = off.iter().filter(|&&d| d > 0).count();
+            assert!(
+                worst <= 2 && moved * 100 <= off.len(),
+                "{name} row {i}: {moved} bytes differ from PyTorch's, by up to {worst}"
+            );
+        }
+    }
+}
+
+#[test]
+fn lighting_an_unlit_frame_equals_decoding_it_lit() {
+    let tok = Tokenizer::open(&weights("tiles.safetensors")).expect("tokenizer");
+    let g = golden(&weights("tiles.golden.safetensors"));
+    let mut lit_frames = 0;
+    for i in 0..g["frame"].dim(0).expect("frames") {
+        let (tokens, lighting) = tok.encode(&pixels(&g["frame"], i));
+        if lighting == Lighting::UNLIT {
+            continue;
+        }
+        lit_frames += 1;
+        let (mut unlit, mut lit) = (vec![0u8; 64 * 64 * 3], vec![0u8; 64 * 64 * 3]);
+        tok.decode(&tokens, Lighting::UNLIT, &mut unlit);
+        tok.decode(&tokens, lighting, &mut lit);
+        assert_ne!(unlit, lit, "frame {i}: lighting changed nothing");
+        light_world(&mut unlit, lighting);
+        assert!(
+            unlit == lit,
+            "frame {i}: light_world differs from the lit decode"
+        );
+    }
+    assert!(lit_frames >= 4, "the golden frames must include lit ones");
 }

@@ -219,6 +219,8 @@ pub enum Method {
     Oracle,
     /// PolicyNet with the `coi` Imaginator's goals (Chain-of-Imagination).
     Coi,
+    /// PolicyNet with the `latent-diffusion` Imaginator's goals (the paper's design).
+    LatentDiffusion,
     /// PolicyNet with STEVE-1(text) prior goals.
     TextPrior,
     /// PolicyNet with Multi-Modal Memory goals.
@@ -233,10 +235,11 @@ pub enum Method {
 
 impl Method {
     /// All methods, in table order.
-    pub const ALL: [Method; 8] = [
+    pub const ALL: [Method; 9] = [
         Self::Expert,
         Self::Oracle,
         Self::Coi,
+        Self::LatentDiffusion,
         Self::TextPrior,
         Self::Memory,
         Self::Noise,
@@ -250,6 +253,7 @@ impl Method {
             Self::Expert => "expert",
             Self::Oracle => "policy-net + oracle",
             Self::Coi => "policy-net + coi",
+            Self::LatentDiffusion => "policy-net + latent-diffusion",
             Self::TextPrior => "policy-net + text-prior",
             Self::Memory => "policy-net + memory",
             Self::Noise => "policy-net + noise",
@@ -263,6 +267,7 @@ impl Method {
             Self::Expert => "expert",
             Self::Oracle => "oracle",
             Self::Coi => "coi",
+            Self::LatentDiffusion => "latent-diffusion",
             Self::TextPrior => "text-prior",
             Self::Memory => "memory",
             Self::Noise => "noise",
@@ -280,6 +285,7 @@ impl Method {
             Self::TextPrior => &["policy_net", "text_prior"],
             Self::Memory => &["policy_net", "memory"],
             Self::Coi => &["policy_net", "tiles", "imaginator"],
+            Self::LatentDiffusion => &["policy_net", "tiles", "latent_diffusion"],
         }
     }
 
@@ -287,6 +293,7 @@ impl Method {
         match self {
             Self::Oracle => Some(GoalProducer::Oracle),
             Self::Coi => Some(GoalProducer::Imaginator),
+            Self::LatentDiffusion => Some(GoalProducer::LatentDiffusion),
             Self::TextPrior => Some(GoalProducer::TextPrior),
             Self::Memory => Some(GoalProducer::Memory),
             Self::Noise => Some(GoalProducer::Noise),

@@ -21,6 +21,9 @@ pub enum Model {
     Tiles,
     /// The `coi` Imaginator (discrete diffusion over tile tokens); needs the tiles.
     Imaginator,
+    /// The `latent-diffusion` Imaginator (VAE + latent UNet, the paper's design), stage `vae`
+    /// then `unet`; needs the tiles.
+    LatentDiffusion,
 }
 
 impl Model {
@@ -32,6 +35,7 @@ impl Model {
             Model::Memory => "coi_training.build_memory",
             Model::Tiles => "coi_training.tokenize_play",
             Model::Imaginator => "coi_training.train_imaginator",
+            Model::LatentDiffusion => "coi_training.train_latent_diffusion",
         }
     }
 }

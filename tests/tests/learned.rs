@@ -120,18 +120,31 @@ fn strip_cell(img: &image::RgbImage, row: u32, col: u32) -> Vec<u8> {
 
 #[test]
 fn the_imaginator_imagines_through_the_runtime() {
+    imagines_through_the_runtime("coi");
+}
+
+#[test]
+fn the_latent_diffusion_imaginator_imagines_through_the_runtime() {
+    imagines_through_the_runtime("latent-diffusion");
+}
+
+fn imagines_through_the_runtime(producer: &str) {
     let _lock = pipeline_lock();
     let dir = tempfile::tempdir().expect("tempdir");
     let toml = task(
-        "imagined",
+        &format!("imagined-{producer}"),
         &weights_dir(),
-        "coi",
+        producer,
         // Paced in real time: in lockstep a 1-ms PolicyNet finishes 80 frames before the
         // imaginator (tens of ms per imagination) can keep up with one every 10 frames.
         "strip_every = 10\ngif_every = 3\n[pacing]\nmode = \"real-time\"\nfps = 40\n",
     )
     .replace("episode_length = 150", "episode_length = 80");
-    let run = run_task(dir.path(), &toml, &deployment("imagined"));
+    let run = run_task(
+        dir.path(),
+        &toml,
+        &deployment(&format!("imagined-{producer}")),
+    );
     assert!(run.output.status.success(), "{}", run.stderr());
     let ep = run.episode(0);
     let steps = ep["steps"].as_u64().expect("steps");

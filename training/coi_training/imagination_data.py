@@ -110,12 +110,17 @@ class Phrasings:
         return out
 
 
-def quality(tok: Tokenizer, trip: Triplets, world: np.ndarray, shift: np.ndarray, counts: np.ndarray,
-            event_names: list[str]) -> dict:
+def quality(tok: Tokenizer, trip: Triplets, world: np.ndarray, shift: np.ndarray, counts: np.ndarray | None,
+            event_names: list[str], slots: np.ndarray | None = None) -> dict:
     """Strict next-event accuracy (the imagined count of the instructed item equals the true
     sub-goal's; split by whether the true count changed), displacement accuracy and tile
-    accuracy (on tiles visible in both frames), per event and overall."""
-    imagined = tok.draw_inventory(np.concatenate([world, trip.cur[:, WORLD_TILES:]], 1), counts)
+    accuracy (on tiles visible in both frames), per event and overall. The imagined inventory is
+    ``counts`` drawn into the slots, or the imagined slot tokens ``slots`` [N, 18] as they are
+    (a slot the tokenizer cannot read counts as wrong)."""
+    if slots is None:
+        imagined = tok.draw_inventory(np.concatenate([world, trip.cur[:, WORLD_TILES:]], 1), counts)
+    else:
+        imagined = np.concatenate([world, slots], 1)
     read = tok.read_inventory(imagined)
     true_read = tok.read_inventory(trip.goal)
     cur_read = tok.read_inventory(trip.cur)
@@ -158,3 +163,31 @@ def quality(tok: Tokenizer, trip: Triplets, world: np.ndarray, shift: np.ndarray
 def copy_quality(tok: Tokenizer, trip: Triplets, event_names: list[str]) -> dict:
     """The copy-the-current-frame baseline on the same metrics."""
     return quality(tok, trip, trip.cur[:, :WORLD_TILES], np.zeros_like(trip.shift), trip.cur_inventory, event_names)
+
+
+def read_shift(cur: np.ndarray, world: np.ndarray, max_shift: int = 8) -> np.ndarray:
+    """The displacement an imagined world view shows: the (dx, dy) whose shifted current view
+    agrees with ``world`` [N, 63] on the most tiles (ties to the smallest |dx| + |dy|).
+    For imaginations that have no displacement head (`latent-diffusion`)."""
+    from .imaginator import shifted_canvas
+
+    n = len(cur)
+    cands = [(dx, dy) for dy in range(-max_shift, max_shift + 1) for dx in range(-max_shift, max_shift + 1)]
+    cands.sort(key=lambda d: abs(d[0]) + abs(d[1]))
+    best = np.full(n, -1)
+    out = np.zeros((n, 2), np.int64)
+    for d in cands:
+        canvas = shifted_canvas(cur, np.broadcast_to(np.array(d), (n, 2)), -1)
+        agree = ((canvas == world) & (canvas >= 0)).sum(1)
+        better = agree > best
+        best = np.where(better, agree, best)
+        out[better] = d
+    return out
+
+
+def latent_quality(tok: Tokenizer, trip: Triplets, imagined_unlit: np.ndarray, event_names: list[str]) -> dict:
+    """`quality` of imagined unlit frames [N, 64, 64, 3]: the tokenizer reads them (nearest code
+    per tile) for the world tiles and the inventory; the displacement is ``read_shift``'s."""
+    tokens = tok.encode(imagined_unlit, [(1.0, False)] * len(imagined_unlit)).astype(np.int64)
+    world = tokens[:, :WORLD_TILES]
+    return quality(tok, trip, world, read_shift(trip.cur, world), None, event_names, tokens[:, WORLD_TILES:])

@@ -109,17 +109,18 @@ def contact_sheet(tok: Tokenizer, trip, imagined_tokens: np.ndarray, texts: list
 
 
 @torch.no_grad()
-def goal_reaching(data: PlayData, tok: Tokenizer, trip, imagined: np.ndarray, weights: Path, starts: int,
+def goal_reaching(data: PlayData, tok: Tokenizer, trip, imaginations: dict, weights: Path, starts: int,
                   seed: int) -> dict:
     """The PolicyNet's closed-loop reach of the *true* sub-goal state within 2k steps (the
-    goal_reaching criterion) when its goal is the true sub-goal frame, the imagination, or none."""
+    goal_reaching criterion) when its goal is the true sub-goal frame, an imagination, or none.
+    ``imaginations``: name → (row of ``trip``, the observation's lighting mode) → lit frame."""
     from .goal_reaching import bridge_module, replay, rollout, wilson95
     from .goals import load_policy_net
 
     net = load_policy_net(weights / "policy_net.safetensors")
     mod = bridge_module()
     rng = np.random.default_rng(seed)
-    counts = {"true sub-goal": [0, 0], "imagination": [0, 0], "no goal": [0, 0]}
+    counts = {"true sub-goal": [0, 0], **{name: [0, 0] for name in imaginations}, "no goal": [0, 0]}
     dropped = 0
     for n, row in enumerate(rng.choice(len(trip), size=min(starts, len(trip)), replace=False)):
         e = data.episode_list[int(trip.episode[row])]
@@ -130,7 +131,7 @@ def goal_reaching(data: PlayData, tok: Tokenizer, trip, imagined: np.ndarray, we
             continue
         bridge, obs, arrays = replayed
         _, mode = tok.encode_frame(obs)
-        frames = {"true sub-goal": arrays["frame"][t + k], "imagination": tok.decode(imagined[row : row + 1], mode)[0]}
+        frames = {"true sub-goal": arrays["frame"][t + k], **{name: f(row, mode) for name, f in imaginations.items()}}
         target = (arrays["player_pos"][t + k], arrays["inventory"][t + k])
         for name in counts:
             if name == "no goal":
@@ -169,8 +170,10 @@ def report(args) -> None:
             imagined = tok.draw_inventory(np.concatenate([r["world"], test.cur[:, WORLD_TILES:]], 1), r["inventory"])
             text_rows = phr.draw(test.event, np.random.default_rng(0))
     # The PolicyNet follows imaginations where an instructed agent would be: instructed triplets.
-    out["goal_reaching"] = goal_reaching(data, tok, test.take(instructed), imagined[instructed], weights,
-                                         args.starts, 0)
+    out["goal_reaching"] = goal_reaching(
+        data, tok, test.take(instructed),
+        {"imagination": lambda i, mode: tok.decode(imagined[instructed[i] : instructed[i] + 1], mode)[0]},
+        weights, args.starts, 0)
     dest = Path(args.out)
     dest.mkdir(parents=True, exist_ok=True)
     (dest / "imagination.json").write_text(json.dumps(out, indent=2) + "\n")

@@ -24,12 +24,16 @@ pub enum GoalProducer {
     Noise = 5,
     /// Privileged oracle: the frame the expert reaches k steps ahead.
     Oracle = 6,
+    /// The paper's Imaginator design (VAE + latent UNet, InstructPix2Pix conditioning), the
+    /// reference for `coi`.
+    LatentDiffusion = 7,
 }
 
 impl GoalProducer {
     /// Every producer.
-    pub const ALL: [GoalProducer; 6] = [
+    pub const ALL: [GoalProducer; 7] = [
         Self::Imaginator,
+        Self::LatentDiffusion,
         Self::Delay,
         Self::TextPrior,
         Self::Memory,
@@ -46,6 +50,7 @@ impl GoalProducer {
             Self::Memory => "memory",
             Self::Noise => "noise",
             Self::Oracle => "oracle",
+            Self::LatentDiffusion => "latent-diffusion",
         }
     }
 
@@ -58,6 +63,7 @@ impl GoalProducer {
             4 => Self::Memory,
             5 => Self::Noise,
             6 => Self::Oracle,
+            7 => Self::LatentDiffusion,
             _ => return None,
         })
     }
