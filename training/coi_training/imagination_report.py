@@ -275,17 +275,22 @@ def markdown(out: dict, card: dict, names) -> str:
     return "\n".join(rows)
 
 
-def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+def report_parser(doc: str, size: int | None, size_help: str, starts: int) -> argparse.ArgumentParser:
+    """The command line of an imagination report: ``select`` on validation, ``report`` on test."""
+    ap = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("mode", choices=("select", "report"))
     ap.add_argument("--data", default=default_play_root())
     ap.add_argument("--weights", default=str(REPO / "models/weights"))
     ap.add_argument("--out", default=str(REPO / "docs/results"))
     ap.add_argument("--split", default="test")
-    ap.add_argument("--size", type=int, default=3000, help="select: validation triplets")
+    ap.add_argument("--size", type=int, default=size, help=size_help)
     ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--starts", type=int, default=200, help="report: goal-reaching start states")
-    args = ap.parse_args()
+    ap.add_argument("--starts", type=int, default=starts, help="report: goal-reaching start states")
+    return ap
+
+
+def main() -> None:
+    args = report_parser(__doc__, 3000, "select: validation triplets", 200).parse_args()
     torch.set_num_threads(args.threads)
     select(args) if args.mode == "select" else report(args)
 

@@ -13,7 +13,6 @@ when fed each imagination; plus a contact sheet (frame | latent-diffusion | coi 
 
 from __future__ import annotations
 
-import argparse
 import itertools
 import json
 import sys
@@ -24,9 +23,9 @@ import numpy as np
 import torch
 from safetensors.torch import load_file
 
-from .data import PlayData, default_play_root
+from .data import PlayData
 from .imagination_data import Phrasings, copy_quality, latent_quality, load_triplets, quality
-from .imagination_report import goal_reaching, load_net, run
+from .imagination_report import goal_reaching, load_net, report_parser, run
 from .latent_diffusion import LatentDiffusion, LatentDiffusionConfig, imagine, to_pixels, to_unit
 from .tiles import WORLD_TILES, Tokenizer, light
 from .train_latent_diffusion import noise_for, score, unlit
@@ -269,16 +268,7 @@ def markdown(out: dict) -> str:
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("mode", choices=("select", "report"))
-    ap.add_argument("--data", default=default_play_root())
-    ap.add_argument("--weights", default=str(REPO / "models/weights"))
-    ap.add_argument("--out", default=str(REPO / "docs/results"))
-    ap.add_argument("--split", default="test")
-    ap.add_argument("--size", type=int, default=None, help="triplets (default: 400 select, 2000 report)")
-    ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--starts", type=int, default=100, help="report: goal-reaching start states")
-    args = ap.parse_args()
+    args = report_parser(__doc__, None, "triplets (default: 400 select, 2000 report)", 100).parse_args()
     args.size = args.size or (400 if args.mode == "select" else 2000)
     torch.set_num_threads(args.threads)
     select(args) if args.mode == "select" else report(args)
