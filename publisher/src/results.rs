@@ -61,6 +61,8 @@ pub struct EpisodeResult {
     pub empty_goals: u64,
     /// The distinct sizes of the published goals' embeddings (the policy's `goal_dim`).
     pub goal_dims: std::collections::BTreeSet<u32>,
+    /// The producers that made them, by name (`coi`, `oracle`, …).
+    pub goal_producers: std::collections::BTreeSet<String>,
     /// The smallest L2 norm of a published goal embedding (0 would be "no goal").
     pub smallest_goal_norm: Option<f64>,
     /// Whether the player died.

@@ -14,8 +14,8 @@ use coi_protocol::clock::monotonic_ns;
 use coi_protocol::iceoryx2::prelude::*;
 use coi_protocol::iceoryx2::waitset::{WaitSetAttachmentError, WaitSetRunResult};
 use coi_protocol::payload::{
-    Action, Frame, Goal, Imagination, Instruction, MessageKind, NO_GOAL, ProcessKind, ProcessState,
-    Status, Tick, WorldState,
+    Action, Frame, Goal, GoalProducer, Imagination, Instruction, MessageKind, NO_GOAL, ProcessKind,
+    ProcessState, Status, Tick, WorldState,
 };
 use coi_protocol::{Deployment, Receiver, Role, Sender};
 use coi_world::Task;
@@ -273,6 +273,12 @@ fn count_goal(result: &mut EpisodeResult, goal: &Goal) {
     if goal.dim > 0 {
         result.goals += 1;
         result.goal_dims.insert(goal.dim);
+        result
+            .goal_producers
+            .insert(GoalProducer::from_u32(goal.producer).map_or_else(
+                || format!("unknown ({})", goal.producer),
+                |p| p.name().to_string(),
+            ));
         let norm = goal
             .embedding()
             .iter()
@@ -779,6 +785,7 @@ impl Session<'_> {
                 goals: 0,
                 empty_goals: 0,
                 goal_dims: Default::default(),
+                goal_producers: Default::default(),
                 smallest_goal_norm: None,
                 died: false,
                 env_seconds: 0.0,

@@ -70,6 +70,7 @@ fn the_policy_net_acts_on_oracle_goals() {
     .expect("card json");
     let dim = card["config"]["goal_dim"].as_u64().expect("goal_dim");
     assert_eq!(ep["goal_dims"], serde_json::json!([dim]), "{ep}");
+    assert_eq!(ep["goal_producers"], serde_json::json!(["oracle"]), "{ep}");
     let norm = ep["smallest_goal_norm"].as_f64().expect("norm");
     assert!(norm > 0.1, "a goal close to the zero map: norm {norm}");
 }
@@ -158,6 +159,7 @@ fn imagines_through_the_runtime(producer: &str) {
         ep["smallest_goal_norm"].as_f64().expect("norm") > 0.1,
         "{ep}"
     );
+    assert_eq!(ep["goal_producers"], serde_json::json!([producer]), "{ep}");
     let results = run.run_dir.expect("run dir").join("results");
     let strip = image::open(results.join("episode-00000.png"))
         .expect("strip")
@@ -165,8 +167,9 @@ fn imagines_through_the_runtime(producer: &str) {
     assert_eq!(strip.height(), 3 * 132 + 4, "frame | imagination | k later");
     let cols = (strip.width() - 4) / 132;
     assert!(cols >= 2, "{cols} columns");
-    // Imaginations are drawn (not the grey of a missing one) and are not copies of the frame
-    // they were imagined from.
+    // Imaginations are drawn (not the grey of a missing one). `coi` pastes exact tiles, so a
+    // copy of the frame it imagined from would be byte-equal: some must differ. (A pixel
+    // decoder changes every frame it draws, so for `latent-diffusion` that says nothing.)
     let grey = [90u8, 90, 90].repeat(128 * 128);
     let mut differs = 0;
     for c in 0..cols {
@@ -174,7 +177,9 @@ fn imagines_through_the_runtime(producer: &str) {
         assert_ne!(im, grey, "column {c}: no imagination");
         differs += usize::from(src != im);
     }
-    assert!(differs > 0, "every imagination is a copy of its frame");
+    if producer == "coi" {
+        assert!(differs > 0, "every imagination is a copy of its frame");
+    }
     let gif = std::fs::File::open(results.join("episode-00000.gif")).expect("gif");
     let frames = image::AnimationDecoder::into_frames(
         image::codecs::gif::GifDecoder::new(std::io::BufReader::new(gif)).expect("gif decoder"),

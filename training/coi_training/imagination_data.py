@@ -142,7 +142,7 @@ def quality(tok: Tokenizer, trip: Triplets, world: np.ndarray, shift: np.ndarray
         item = EVENT_ITEM.get(name)
         if item is not None:
             i = ITEMS.index(item)
-            ok = read[rows, i] == true_read[rows, i]
+            ok = (read[rows, i] == true_read[rows, i]) & (read[rows, i] >= 0)  # unreadable is wrong
             changed = true_read[rows, i] != cur_read[rows, i]
             r["next_event"] = float(ok.mean())
             r["next_event_changed"] = float(ok[changed].mean()) if changed.any() else None
@@ -165,22 +165,28 @@ def copy_quality(tok: Tokenizer, trip: Triplets, event_names: list[str]) -> dict
     return quality(tok, trip, trip.cur[:, :WORLD_TILES], np.zeros_like(trip.shift), trip.cur_inventory, event_names)
 
 
-def read_shift(cur: np.ndarray, world: np.ndarray, max_shift: int = 8) -> np.ndarray:
+def read_shift(cur: np.ndarray, world: np.ndarray, max_shift: int = 8, min_overlap: int = 9) -> np.ndarray:
     """The displacement an imagined world view shows: the (dx, dy) whose shifted current view
-    agrees with ``world`` [N, 63] on the most tiles (ties to the smallest |dx| + |dy|).
+    agrees with ``world`` [N, 63] on the largest share of the tiles both show (the player's own
+    tile excluded; at least ``min_overlap`` of them; ties to the smallest |dx| + |dy|).
     For imaginations that have no displacement head (`latent-diffusion`)."""
     from .imaginator import shifted_canvas
 
     n = len(cur)
     cands = [(dx, dy) for dy in range(-max_shift, max_shift + 1) for dx in range(-max_shift, max_shift + 1)]
     cands.sort(key=lambda d: abs(d[0]) + abs(d[1]))
-    best = np.full(n, -1)
+    best = np.full(n, -1.0)
     out = np.zeros((n, 2), np.int64)
     for d in cands:
         canvas = shifted_canvas(cur, np.broadcast_to(np.array(d), (n, 2)), -1)
-        agree = ((canvas == world) & (canvas >= 0)).sum(1)
-        better = agree > best
-        best = np.where(better, agree, best)
+        known = canvas >= 0
+        known[:, PLAYER] = False
+        overlap = known.sum(1)
+        if overlap.max() < min_overlap:
+            continue
+        share = ((canvas == world) & known).sum(1) / np.maximum(overlap, 1)
+        better = (share > best) & (overlap >= min_overlap)
+        best = np.where(better, share, best)
         out[better] = d
     return out
 
