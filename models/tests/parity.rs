@@ -382,6 +382,14 @@ fn latent_diffusion_matches_pytorch_golden_vectors() {
             },
         ),
         (
+            "text_guided",
+            Sampling {
+                steps: 4,
+                text_scale: 4.0,
+                image_scale: 1.0,
+            },
+        ),
+        (
             "guided",
             Sampling {
                 steps: 4,

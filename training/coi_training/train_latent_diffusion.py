@@ -263,7 +263,13 @@ def export(net: LatentDiffusion, out_dir: Path, meta: dict, val, phr: Phrasings,
     tensors = {k: v.detach().half().contiguous() for k, v in net.state_dict().items()}
     save_file(tensors, str(out_dir / "latent_diffusion.safetensors"))
     (out_dir / "latent_diffusion.json").write_text(json.dumps({"config": net.cfg.to_dict(), **meta}, indent=2) + "\n")
-    # Golden vectors: validation inputs → PyTorch's latents, one UNet output and the imagined frames.
+    write_golden(net, out_dir, val, phr, tok)
+
+
+def write_golden(net: LatentDiffusion, out_dir: Path, val, phr: Phrasings, tok: Tokenizer) -> None:
+    """Golden vectors: validation inputs → PyTorch's latents, one UNet output and the imagined
+    frames unguided, with text guidance only and with dual guidance (the runtime's three
+    batch shapes)."""
     rows = np.arange(3)
     text = phr.emb[phr.draw(val.event[rows], np.random.default_rng(5))]
     frames, k = unlit(tok, val.cur[rows]), val.k[rows]
@@ -273,16 +279,16 @@ def export(net: LatentDiffusion, out_dir: Path, meta: dict, val, phr: Phrasings,
         latent = net.encode(x)
         decoded = net.decode(latent)
         noise = noise_for(net.cfg, 0, len(rows))
-        yes = torch.ones(len(rows), dtype=torch.bool)
         ins = torch.as_tensor([True, False, True])
         ctx = net.unet.context(torch.as_tensor(text), torch.as_tensor([True, True, False]), torch.as_tensor(k), ins)
         t = torch.as_tensor([999, 500, 20])
         eps = net.unet(noise, latent, t, ctx)
     plain = imagine(net, frames, text, k, 4, 1.0, 1.0, noise)
+    text_guided = imagine(net, frames, text, k, 4, 4.0, 1.0, noise)
     guided = imagine(net, frames, text, k, 4, 3.0, 1.5, noise)
     g = {"frames": frames, "text": text, "k": k, "instructed": ins.to(torch.uint8), "keep_text": torch.as_tensor([1, 1, 0], dtype=torch.uint8),
          "latent": latent, "decoded": decoded, "noise": noise, "t": t, "eps": eps,
-         "imagined": plain, "guided": guided, "yes": yes.to(torch.uint8)}
+         "imagined": plain, "text_guided": text_guided, "guided": guided}
     save_file({k: torch.as_tensor(np.ascontiguousarray(v)).contiguous() for k, v in g.items()},
               str(out_dir / "latent_diffusion.golden.safetensors"))
 
