@@ -13,7 +13,8 @@ use coi_protocol::payload::GoalProducer;
 use crate::baselines::embed_frame;
 use crate::producer::{FrameImaginator, ProduceError};
 
-fn card(path: &Path) -> Result<serde_json::Value, WeightsError> {
+/// A model card (`*.json` beside the weights), refused as a bad weights file when unreadable.
+pub(crate) fn card(path: &Path) -> Result<serde_json::Value, WeightsError> {
     let bytes = std::fs::read(path).map_err(|source| WeightsError::Io {
         path: path.to_path_buf(),
         source,

@@ -13,23 +13,15 @@ use coi_protocol::payload::{FRAME_BYTES, GoalProducer};
 use rand::{SeedableRng, rngs::SmallRng};
 
 use crate::baselines::{embed_frame, standard_normal};
-use crate::coi::card_horizons;
+use crate::coi::{card, card_horizons};
 use crate::producer::{FrameImaginator, ProduceError};
 
 /// The sampling `latent_diffusion.json` selected on the validation split (`sampling`).
 pub fn card_sampling(path: &Path) -> Result<Sampling, WeightsError> {
-    let bytes = std::fs::read(path).map_err(|source| WeightsError::Io {
+    serde_json::from_value(card(path)?["sampling"].clone()).map_err(|e| WeightsError::Format {
         path: path.to_path_buf(),
-        source,
-    })?;
-    let format = |detail: String| WeightsError::Format {
-        path: path.to_path_buf(),
-        detail,
-    };
-    let card: serde_json::Value =
-        serde_json::from_slice(&bytes).map_err(|e| format(e.to_string()))?;
-    serde_json::from_value(card["sampling"].clone())
-        .map_err(|e| format(format!("no `sampling` chosen on validation: {e}")))
+        detail: format!("no `sampling` chosen on validation: {e}"),
+    })
 }
 
 /// The `latent-diffusion` producer.
