@@ -2,9 +2,8 @@
 # The `latent-diffusion` Imaginator from play data to its report, resumably (each stage
 # checkpoints under $COI_CACHE/train/latent-diffusion and picks up where it stopped):
 #   training/latent_diffusion.sh [vae steps] [unet steps]
-# Needs the play data (`coi collect`) and its token caches (`coi train tiles` writes them; when
-# they are missing this rebuilds them into a scratch copy and checks that the regrown codebook
-# is the committed one). Writes models/weights/latent_diffusion.* and
+# Needs the play data (`coi collect`, `coi drift`) and its token caches (rebuilt here with the
+# committed codebook when missing). Writes models/weights/latent_diffusion.* and
 # docs/results/latent_diffusion.*.
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -14,9 +13,7 @@ py=.venv/bin/python
 cache=${COI_CACHE:-${XDG_CACHE_HOME:-$HOME/.cache}/coi}
 if [ ! -f "$cache/play/cache/test-tiles.npz" ]; then
   scratch=$(mktemp -d)
-  $py -m coi_training.tokenize_play --out "$scratch/tiles.safetensors"
-  cmp "$scratch/tiles.safetensors" models/weights/tiles.safetensors \
-    || { echo "the regrown codebook differs from models/weights/tiles.safetensors" >&2; exit 1; }
+  $py -m coi_training.tokenize_play --codebook models/weights/tiles.safetensors --out "$scratch/tiles.safetensors"
   rm -rf "$scratch"
 fi
 $py -m coi_training.train_latent_diffusion vae --steps "$vae_steps"

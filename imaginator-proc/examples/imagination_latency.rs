@@ -1,5 +1,6 @@
-//! Cost of one imagination on this machine (frame in → imagined frame out; then φ of the
-//! imagined frame), on the golden validation frames:
+//! Cost of one imagination on this machine (frame in → imagined frame out; then its goal: φ
+//! of the imagined frame, through the Goal Generator where the card chose it), on the golden
+//! validation frames:
 //! `RAYON_NUM_THREADS=1 cargo run --release -p coi-imaginator --example imagination_latency [n] [coi|latent-diffusion]`.
 //! Prints figures, asserts nothing. The instruction's text embedding is computed once and
 //! cached, as imaginator-proc does (its first cost is printed apart).
@@ -11,7 +12,7 @@ use anyhow::Context;
 
 use candle_core::Device;
 use coi_imaginator::FrameImaginator;
-use coi_imaginator::coi::CoiProducer;
+use coi_imaginator::coi::{CoiProducer, chosen_goal_path};
 use coi_imaginator::latent_diffusion::LatentDiffusionProducer;
 use coi_models::TextEncoder;
 
@@ -23,9 +24,10 @@ fn main() -> anyhow::Result<()> {
     let minilm = TextEncoder::default_dir().context("all-MiniLM-L6-v2 not found (./setup.sh)")?;
     let (mut imaginator, how): (Box<dyn FrameImaginator>, String) = match which.as_str() {
         "coi" => {
-            let p = CoiProducer::open(&minilm, &weights, None, 8)?;
+            let path = chosen_goal_path(&weights)?;
+            let p = CoiProducer::open(&minilm, &weights, None, 8, path)?;
             let how = format!(
-                "{:?}",
+                "{:?}, goal path {path:?}",
                 coi_imaginator::coi::card_decoding(&weights.join("imaginator.json"))?
             );
             (Box::new(p), how)
@@ -52,7 +54,8 @@ fn main() -> anyhow::Result<()> {
     for i in 0..n + 10 {
         let t = Instant::now();
         imaginator.imagine_frame(&frames[i % count], "collect wood", &mut out)?;
-        std::hint::black_box(imaginator.goal_of(&out)?);
+        let frame = &frames[i % count];
+        std::hint::black_box(imaginator.goal_of(frame, "collect wood", &out)?);
         if i >= 10 {
             costs.push(t.elapsed().as_secs_f64() * 1e3);
         }

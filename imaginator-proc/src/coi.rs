@@ -1,13 +1,18 @@
-//! `coi`: the Imaginator (discrete diffusion over tile tokens) and the identity Goal Generator
-//! (the PolicyNet's own goal encoder φ on the imagined frame).
+//! `coi`: the Imaginator (discrete diffusion over tile tokens) and its Goal Generator.
 //!
 //! frame → tile tokens + lighting → imagined world tokens, displacement and inventory →
-//! the imagined frame, lit as the current one → φ → goal.
+//! the imagined frame, lit as the current one → φ → goal, through the learned Goal Generator
+//! (φ(imagination), φ(frame), instruction → goal) or the identity path (φ(imagination) as it
+//! is), whichever `goal_generator.json` chose on the validation split.
 
 use std::path::Path;
 
+use candle_core::{Device, Tensor};
 use coi_models::tiles::WORLD_TILES;
-use coi_models::{Decoding, Imaginator, PolicyNet, TextEncoder, Tokenizer, WeightsError};
+use coi_models::{
+    Decoding, GoalGenerator, Imaginator, PolicyNet, TEXT_DIM, TextEncoder, Tokenizer, WeightsError,
+};
+use coi_protocol::config::GoalPath;
 use coi_protocol::payload::GoalProducer;
 
 use crate::baselines::embed_frame;
@@ -51,6 +56,23 @@ pub fn card_decoding(path: &Path) -> Result<Decoding, WeightsError> {
     })
 }
 
+/// The goal path `goal_generator.json` chose on the validation split (`chosen`); the identity
+/// path where the weights folder has no Goal Generator.
+pub fn chosen_goal_path(weights: &Path) -> Result<GoalPath, WeightsError> {
+    let path = weights.join("goal_generator.json");
+    if !path.exists() {
+        return Ok(GoalPath::Identity);
+    }
+    match card(&path)?["chosen"].as_str() {
+        Some("identity") => Ok(GoalPath::Identity),
+        Some(s) if s.starts_with("cvae") => Ok(GoalPath::Cvae),
+        other => Err(WeightsError::Format {
+            path,
+            detail: format!("`chosen` is {other:?}, not identity or cvae-*"),
+        }),
+    }
+}
+
 /// The `coi` producer.
 #[derive(Debug)]
 pub struct CoiProducer {
@@ -58,19 +80,21 @@ pub struct CoiProducer {
     imaginator: Imaginator,
     text: TextEncoder,
     policy: PolicyNet,
+    generator: Option<GoalGenerator>,
     decoding: Decoding,
     horizon: usize,
 }
 
 impl CoiProducer {
-    /// Opens MiniLM in `minilm` and, in `weights`, the tokenizer, the Imaginator and the
-    /// PolicyNet (for φ). It imagines `every` steps ahead, clamped to the horizons it was
-    /// trained on (the card's `horizons`).
+    /// Opens MiniLM in `minilm` and, in `weights`, the tokenizer, the Imaginator, the
+    /// PolicyNet (for φ) and, on the `Cvae` path, the Goal Generator. It imagines `every` steps
+    /// ahead, clamped to the horizons it was trained on (the card's `horizons`).
     pub fn open(
         minilm: &Path,
         weights: &Path,
         decoding: Option<Decoding>,
         every: u64,
+        path: GoalPath,
     ) -> Result<Self, WeightsError> {
         let card = weights.join("imaginator.json");
         let decoding = match decoding {
@@ -91,14 +115,44 @@ impl CoiProducer {
                 ),
             });
         }
+        let policy = PolicyNet::open(&weights.join("policy_net.safetensors"))?;
+        let generator = match path {
+            GoalPath::Identity => None,
+            GoalPath::Cvae => {
+                let file = weights.join("goal_generator.safetensors");
+                let g = GoalGenerator::open(&file)?;
+                let c = g.config();
+                if c.goal_dim() != policy.config().goal_dim() || c.text_dim != TEXT_DIM {
+                    return Err(WeightsError::Model {
+                        path: file,
+                        detail: format!(
+                            "made for goals of {} and texts of {}, the PolicyNet's goals have {}",
+                            c.goal_dim(),
+                            c.text_dim,
+                            policy.config().goal_dim()
+                        ),
+                    });
+                }
+                Some(g)
+            }
+        };
         Ok(Self {
             tokenizer,
             imaginator,
             text: TextEncoder::open(minilm)?,
-            policy: PolicyNet::open(&weights.join("policy_net.safetensors"))?,
+            policy,
+            generator,
             decoding,
             horizon,
         })
+    }
+
+    /// The goal path in use.
+    pub fn goal_path(&self) -> GoalPath {
+        match self.generator {
+            Some(_) => GoalPath::Cvae,
+            None => GoalPath::Identity,
+        }
     }
 }
 
@@ -132,7 +186,27 @@ impl FrameImaginator for CoiProducer {
         Ok(())
     }
 
-    fn goal_of(&self, imagined: &[u8]) -> Result<Vec<f32>, ProduceError> {
-        embed_frame(&self.policy, imagined)
+    fn goal_of(
+        &self,
+        pixels: &[u8],
+        instruction: &str,
+        imagined: &[u8],
+    ) -> Result<Vec<f32>, ProduceError> {
+        let phi = embed_frame(&self.policy, imagined)?;
+        let Some(generator) = &self.generator else {
+            return Ok(phi);
+        };
+        let failed = |e: candle_core::Error| ProduceError(e.to_string());
+        let row = |v: Vec<f32>| {
+            let n = v.len();
+            Tensor::from_vec(v, (1, n), &Device::Cpu).map_err(failed)
+        };
+        let frame = row(embed_frame(&self.policy, pixels)?)?;
+        let text = row(self.text.embed(instruction).map_err(failed)?)?;
+        generator
+            .forward(&row(phi)?, &frame, &text)
+            .and_then(|g| g.squeeze(0))
+            .and_then(|g| g.to_vec1::<f32>())
+            .map_err(failed)
     }
 }

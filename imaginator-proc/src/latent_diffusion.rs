@@ -98,7 +98,8 @@ impl FrameImaginator for LatentDiffusionProducer {
         Ok(())
     }
 
-    fn goal_of(&self, imagined: &[u8]) -> Result<Vec<f32>, ProduceError> {
+    /// The identity path: the Goal Generator was trained on `coi`'s imaginations, not these.
+    fn goal_of(&self, _: &[u8], _: &str, imagined: &[u8]) -> Result<Vec<f32>, ProduceError> {
         embed_frame(&self.policy, imagined)
     }
 }

@@ -8,11 +8,12 @@ use anyhow::Context;
 use clap::Parser;
 use coi_imaginator::Producer;
 use coi_imaginator::baselines::{MemoryProducer, Noise, OracleProducer, TextPriorProducer};
-use coi_imaginator::coi::{CoiProducer, card_decoding};
+use coi_imaginator::coi::{CoiProducer, card_decoding, chosen_goal_path};
 use coi_imaginator::delay::Delay;
 use coi_imaginator::latent_diffusion::{LatentDiffusionProducer, card_sampling};
 use coi_imaginator::proc::{ImaginatorPorts, Schedule};
 use coi_models::{Decoding, Sampling, TextEncoder, WeightsError};
+use coi_protocol::config::GoalPath;
 use coi_protocol::payload::GoalProducer;
 use coi_protocol::{Deployment, exit};
 
@@ -57,6 +58,10 @@ struct Args {
     /// coi: least probability of a changed inventory count for the imagination to change it.
     #[arg(long)]
     change_threshold: Option<f32>,
+    /// coi: how an imagination becomes the goal (default: what `goal_generator.json` chose on
+    /// the validation split; identity where the weights folder has no Goal Generator).
+    #[arg(long)]
+    goal_generator: Option<GoalPath>,
 }
 
 /// The card's decoding with any flag given on the command line.
@@ -149,6 +154,10 @@ fn run() -> anyhow::Result<()> {
             w,
             Some(decoding(&args)?),
             args.every,
+            match args.goal_generator {
+                Some(path) => path,
+                None => chosen_goal_path(w)?,
+            },
         )?),
         GoalProducer::LatentDiffusion => Box::new(LatentDiffusionProducer::open(
             &minilm_dir(&args)?,

@@ -31,8 +31,8 @@ pub trait Producer {
     ) -> Result<usize, ProduceError>;
 }
 
-/// An Imaginator whose goal is the PolicyNet's φ of the imagined frame (the identity Goal
-/// Generator): `coi` and `latent-diffusion`. Every one is a [`Producer`].
+/// An Imaginator and its Goal Generator: `coi` and `latent-diffusion`. Every one is a
+/// [`Producer`].
 pub trait FrameImaginator {
     /// What to put in `Goal::producer`.
     fn kind(&self) -> GoalProducer;
@@ -45,8 +45,13 @@ pub trait FrameImaginator {
         out: &mut [u8],
     ) -> Result<(), ProduceError>;
 
-    /// The goal the PolicyNet follows for an imagined frame.
-    fn goal_of(&self, imagined: &[u8]) -> Result<Vec<f32>, ProduceError>;
+    /// The goal the PolicyNet follows for the frame `imagined` from `pixels` for `instruction`.
+    fn goal_of(
+        &self,
+        pixels: &[u8],
+        instruction: &str,
+        imagined: &[u8],
+    ) -> Result<Vec<f32>, ProduceError>;
 }
 
 impl<T: FrameImaginator> Producer for T {
@@ -61,7 +66,7 @@ impl<T: FrameImaginator> Producer for T {
         out: Output<'_>,
     ) -> Result<usize, ProduceError> {
         self.imagine_frame(&frame.pixels, instruction, out.pixels)?;
-        let e = self.goal_of(out.pixels)?;
+        let e = self.goal_of(&frame.pixels, instruction, out.pixels)?;
         out.embedding[..e.len()].copy_from_slice(&e);
         Ok(e.len())
     }

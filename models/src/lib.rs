@@ -5,6 +5,7 @@
 //! (`training/coi_training/`). [`weights`] opens a checkpoint and refuses a bad one (missing,
 //! truncated, wrong shapes, non-finite values) with an error naming the file and the tensor.
 
+pub mod goal_generator;
 pub mod imaginator;
 pub mod latent_diffusion;
 pub mod memory;
@@ -14,6 +15,7 @@ pub mod text_prior;
 pub mod tiles;
 pub mod weights;
 
+pub use goal_generator::{GoalGenerator, GoalGeneratorConfig};
 pub use imaginator::{Decoding, Imaginator, ImaginatorConfig, Imagined};
 pub use latent_diffusion::{LatentDiffusion, LatentDiffusionConfig, Sampling};
 pub use memory::Memory;

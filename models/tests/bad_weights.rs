@@ -170,3 +170,20 @@ fn a_latent_diffusion_missing_a_tensor_is_refused_naming_it() {
         "{text}"
     );
 }
+
+#[test]
+fn a_goal_generator_missing_a_tensor_is_refused_naming_it() {
+    let dir = tempfile::tempdir().expect("tempdir");
+    let src = weights_file("goal_generator.safetensors");
+    let mut t = candle_core::safetensors::load(&src, &Device::Cpu).expect("committed model");
+    t.remove("decoder.conv.1.weight");
+    let path = dir.path().join("goal_generator.safetensors");
+    candle_core::safetensors::save(&t, &path).expect("saving");
+    std::fs::copy(src.with_extension("json"), path.with_extension("json")).expect("card");
+    let err = coi_models::GoalGenerator::open(&path).expect_err("refused");
+    let text = err.to_string();
+    assert!(
+        text.contains("decoder.conv.1.weight") && text.contains(&path.display().to_string()),
+        "{text}"
+    );
+}

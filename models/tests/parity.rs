@@ -159,6 +159,26 @@ fn text_prior_matches_pytorch_golden_vectors() {
 }
 
 #[test]
+fn goal_generator_matches_pytorch_golden_vectors() {
+    let generator =
+        coi_models::GoalGenerator::open(&weights("goal_generator.safetensors")).expect("weights");
+    let golden =
+        candle_core::safetensors::load(weights("goal_generator.golden.safetensors"), &Device::Cpu)
+            .expect("golden vectors");
+    let out = generator
+        .forward(&golden["imagined"], &golden["frame"], &golden["text"])
+        .expect("forward");
+    let err = max_abs_diff(&out, &golden["goal"]);
+    assert!(err <= 1e-4, "max abs error {err}");
+    // The trained correction is not the identity path (its last layer starts at zero).
+    let moved = max_abs_diff(&out, &golden["imagined"]);
+    assert!(
+        moved > 1e-2,
+        "the generator returns φ(imagination) unchanged ({moved})"
+    );
+}
+
+#[test]
 fn memory_returns_a_stored_goal() {
     let memory = coi_models::Memory::open(&weights("memory.safetensors")).expect("memory");
     let ckpt =

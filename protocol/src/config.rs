@@ -29,3 +29,36 @@ pub struct OracleConfig {
 /// are the guided policy (scale 2) distilled into the plain one, chosen on the validation split
 /// and on training seeds (see `models/weights/policy_net.md`); a larger scale still works.
 pub const DEFAULT_GUIDANCE: f64 = 1.0;
+
+/// How imaginator-proc's `coi` producer turns an imagination into the goal the PolicyNet
+/// follows (`--goal-generator`; by default what `goal_generator.json` chose on validation).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum GoalPath {
+    /// φ(imagination) as it is (the PolicyNet's own goal encoder on the imagined frame).
+    Identity,
+    /// The learned Goal Generator: a CVAE decoder at z = 0 from φ(imagination), φ(frame) and
+    /// the instruction.
+    Cvae,
+}
+
+impl GoalPath {
+    /// Its name on command lines and in task files.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Identity => "identity",
+            Self::Cvae => "cvae",
+        }
+    }
+}
+
+impl std::str::FromStr for GoalPath {
+    type Err = String;
+
+    fn from_str(name: &str) -> Result<Self, String> {
+        [Self::Identity, Self::Cvae]
+            .into_iter()
+            .find(|p| p.name() == name)
+            .ok_or_else(|| format!("no goal path {name:?}; identity or cvae"))
+    }
+}

@@ -15,7 +15,7 @@ use std::time::Instant;
 use anyhow::{Context, bail};
 use coi_dataset::index::{read_json, write_json};
 use coi_dataset::{DAGGER_SEEDS, EVALUATION_SEEDS};
-use coi_protocol::config::OracleConfig;
+use coi_protocol::config::{GoalPath, OracleConfig};
 use coi_protocol::payload::GoalProducer;
 use coi_recording::{Episode, list_episodes};
 use coi_world::Rules;
@@ -217,8 +217,12 @@ pub enum Method {
     Expert,
     /// PolicyNet with the oracle's look-ahead goals (what a perfect Imaginator would give).
     Oracle,
-    /// PolicyNet with the `coi` Imaginator's goals (Chain-of-Imagination).
+    /// PolicyNet with the `coi` Imaginator's goals (Chain-of-Imagination), through the goal
+    /// path `goal_generator.json` chose.
     Coi,
+    /// The same with φ(imagination) as the goal (the identity path, the Goal Generator's
+    /// ablation).
+    CoiIdentity,
     /// PolicyNet with the `latent-diffusion` Imaginator's goals (the paper's design).
     LatentDiffusion,
     /// PolicyNet with STEVE-1(text) prior goals.
@@ -235,10 +239,11 @@ pub enum Method {
 
 impl Method {
     /// All methods, in table order.
-    pub const ALL: [Method; 9] = [
+    pub const ALL: [Method; 10] = [
         Self::Expert,
         Self::Oracle,
         Self::Coi,
+        Self::CoiIdentity,
         Self::LatentDiffusion,
         Self::TextPrior,
         Self::Memory,
@@ -253,6 +258,7 @@ impl Method {
             Self::Expert => "expert",
             Self::Oracle => "policy-net + oracle",
             Self::Coi => "policy-net + coi",
+            Self::CoiIdentity => "policy-net + coi, identity goal",
             Self::LatentDiffusion => "policy-net + latent-diffusion",
             Self::TextPrior => "policy-net + text-prior",
             Self::Memory => "policy-net + memory",
@@ -267,6 +273,7 @@ impl Method {
             Self::Expert => "expert",
             Self::Oracle => "oracle",
             Self::Coi => "coi",
+            Self::CoiIdentity => "coi-identity",
             Self::LatentDiffusion => "latent-diffusion",
             Self::TextPrior => "text-prior",
             Self::Memory => "memory",
@@ -284,7 +291,8 @@ impl Method {
             Self::Oracle | Self::Noise | Self::Unconditional => &["policy_net"],
             Self::TextPrior => &["policy_net", "text_prior"],
             Self::Memory => &["policy_net", "memory"],
-            Self::Coi => &["policy_net", "tiles", "imaginator"],
+            Self::Coi => &["policy_net", "tiles", "imaginator", "goal_generator"],
+            Self::CoiIdentity => &["policy_net", "tiles", "imaginator"],
             Self::LatentDiffusion => &["policy_net", "tiles", "latent_diffusion"],
         }
     }
@@ -292,7 +300,7 @@ impl Method {
     fn producer(self) -> Option<GoalProducer> {
         match self {
             Self::Oracle => Some(GoalProducer::Oracle),
-            Self::Coi => Some(GoalProducer::Imaginator),
+            Self::Coi | Self::CoiIdentity => Some(GoalProducer::Imaginator),
             Self::LatentDiffusion => Some(GoalProducer::LatentDiffusion),
             Self::TextPrior => Some(GoalProducer::TextPrior),
             Self::Memory => Some(GoalProducer::Memory),
@@ -444,7 +452,12 @@ pub(crate) fn task_file(
     };
     let imaginator = match method.producer() {
         Some(p) => {
-            serde_json::json!({"enabled": true, "producer": p, "every": cfg.every_of(method)})
+            let mut spec =
+                serde_json::json!({"enabled": true, "producer": p, "every": cfg.every_of(method)});
+            if method == Method::CoiIdentity {
+                spec["goal_generator"] = serde_json::json!(GoalPath::Identity);
+            }
+            spec
         }
         None => serde_json::json!({"enabled": false}),
     };
@@ -911,6 +924,28 @@ mod tests {
         episode_folder(root.path(), "ep-00002-seed-2", 2, false);
         let err = completed_episodes(root.path()).expect_err("a cut episode without retry");
         assert!(err.to_string().contains("episode 2"), "{err}");
+    }
+
+    #[test]
+    fn only_the_identity_row_overrides_the_chosen_goal_path() {
+        let cfg = EvalConfig {
+            tasks: vec![EvalTask::Wood],
+            methods: vec![Method::Coi, Method::CoiIdentity],
+            seeds: 1,
+            first_seed: 0,
+            steps: 100,
+            every: 10,
+            oracle_every: None,
+            guidance: 1.0,
+            labels: false,
+            guard_lava: false,
+        };
+        let weights = Path::new("models/weights");
+        let coi = task_file(&cfg, EvalTask::Wood, Method::Coi, weights).expect("task");
+        assert_eq!(coi.imaginator.goal_generator, None);
+        let ident = task_file(&cfg, EvalTask::Wood, Method::CoiIdentity, weights).expect("task");
+        assert_eq!(ident.imaginator.goal_generator, Some(GoalPath::Identity));
+        assert_eq!(ident.imaginator.producer, coi.imaginator.producer);
     }
 
     #[test]

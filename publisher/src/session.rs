@@ -395,6 +395,9 @@ fn proc_args(
             if let Some(n) = spec.threads {
                 push(&mut args, "--threads", n.to_string());
             }
+            if let Some(path) = spec.goal_generator {
+                push(&mut args, "--goal-generator", path.name().to_string());
+            }
         }
     }
     Ok(args)

@@ -160,6 +160,9 @@ pub struct ImaginatorSpec {
     /// Threads of candle's kernels in imaginator-proc (default: `coi_models::DEFAULT_THREADS`).
     #[serde(default)]
     pub threads: Option<usize>,
+    /// `coi`: `"identity"` or `"cvae"` (default: what `goal_generator.json` chose).
+    #[serde(default)]
+    pub goal_generator: Option<coi_protocol::config::GoalPath>,
 }
 
 fn delay_ms() -> u64 {
@@ -178,6 +181,7 @@ impl Default for ImaginatorSpec {
             every: every(),
             continuous: false,
             threads: None,
+            goal_generator: None,
         }
     }
 }

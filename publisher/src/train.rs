@@ -24,6 +24,9 @@ pub enum Model {
     /// The `latent-diffusion` Imaginator (VAE + latent UNet, the paper's design), stage `vae`
     /// then `unet`; needs the tiles.
     LatentDiffusion,
+    /// The Goal Generator (CVAE from imagination, frame and instruction to the goal), stage
+    /// `prepare` then `train`; needs the Imaginator and the PolicyNet.
+    GoalGenerator,
 }
 
 impl Model {
@@ -36,6 +39,7 @@ impl Model {
             Model::Tiles => "coi_training.tokenize_play",
             Model::Imaginator => "coi_training.train_imaginator",
             Model::LatentDiffusion => "coi_training.train_latent_diffusion",
+            Model::GoalGenerator => "coi_training.train_goal_generator",
         }
     }
 }

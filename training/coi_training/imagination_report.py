@@ -110,19 +110,22 @@ def contact_sheet(tok: Tokenizer, trip, imagined_tokens: np.ndarray, texts: list
 
 @torch.no_grad()
 def goal_reaching(data: PlayData, tok: Tokenizer, trip, imaginations: dict, weights: Path, starts: int,
-                  seed: int) -> dict:
+                  seed: int, goal_maps: dict | None = None) -> dict:
     """The PolicyNet's closed-loop reach of the *true* sub-goal state within 2k steps (the
     goal_reaching criterion) when its goal is the true sub-goal frame, an imagination, or none.
-    ``imaginations``: name → (row of ``trip``, the observation's lighting mode) → lit frame."""
+    ``imaginations``: name → (row of ``trip``, the observation's lighting mode) → lit frame;
+    ``goal_maps``: name → row of ``trip`` → a goal map [1, goal_dim] given as it is (a Goal
+    Generator's). ``trip`` needs ``episode``, ``obs_step`` and ``k``."""
     from .goal_reaching import bridge_module, replay, rollout, wilson95
     from .goals import load_policy_net
 
     net = load_policy_net(weights / "policy_net.safetensors")
     mod = bridge_module()
     rng = np.random.default_rng(seed)
-    counts = {"true sub-goal": [0, 0], **{name: [0, 0] for name in imaginations}, "no goal": [0, 0]}
+    goal_maps = goal_maps or {}
+    counts = {"true sub-goal": [0, 0], **{name: [0, 0] for name in (*imaginations, *goal_maps)}, "no goal": [0, 0]}
     dropped = 0
-    for n, row in enumerate(rng.choice(len(trip), size=min(starts, len(trip)), replace=False)):
+    for n, row in enumerate(rng.choice(len(trip.k), size=min(starts, len(trip.k)), replace=False)):
         e = data.episode_list[int(trip.episode[row])]
         t, k = int(trip.obs_step[row]), int(trip.k[row])
         replayed = replay(mod, data.root, e, t)
@@ -136,6 +139,8 @@ def goal_reaching(data: PlayData, tok: Tokenizer, trip, imaginations: dict, weig
         for name in counts:
             if name == "no goal":
                 emb = torch.zeros_like(net.embed_goal(torch.from_numpy(frames["true sub-goal"][None].copy())))
+            elif name in goal_maps:
+                emb = goal_maps[name](row)
             else:
                 emb = net.embed_goal(torch.from_numpy(frames[name][None].copy()))
             act_rng = np.random.default_rng([seed, n, zlib.crc32(name.encode())])
@@ -207,8 +212,9 @@ yes), `motion` predicts where the view goes (displacement, |dx|, |dy| ≤ {c['ma
 sub-goal's inventory; `painter` fills the world tiles of the shifted canvas in {card.get('decoding', {}).get('steps', 4)}
 unmasking rounds. Architecture: `training/coi_training/imaginator.py` = `models/src/imaginator.rs`
 ({card['params']:,} parameters: width {c['dim']}, {c['motion_layers']} + {c['painter_layers']} blocks,
-{c['heads']} heads; stored as float16 values). The Goal Generator is the identity path: the PolicyNet's φ of the
-imagined frame (`imaginator-proc --producer coi`).
+{c['heads']} heads; stored as float16 values). Its imagined frame becomes the goal through the Goal Generator
+or the identity path (the PolicyNet's φ of the imagined frame), whichever `goal_generator.md`
+chose on validation (`imaginator-proc --producer coi`). The figures below are the imaginations'.
 
 - **Data**: `{card['data']}`, {card['train_triplets']:,} Goal Drift triplets of the train split (k ∈
   {card['horizons']}), balanced by event; text, image and both dropped 5% each (guidance). Only

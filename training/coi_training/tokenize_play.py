@@ -1,6 +1,11 @@
 """Grows the tile codebook over play frames and tokenizes every split.
 
     python -m coi_training.tokenize_play [--data $COI_CACHE/play] [--out models/weights/tiles.safetensors]
+    python -m coi_training.tokenize_play --codebook models/weights/tiles.safetensors --out <scratch>
+
+With ``--codebook`` the committed tokenizer (codes and inventory tables) is used as it is instead
+of growing one: the token caches then speak the committed models' codes even where the play
+data is not the data the codebook was grown on.
 
 Writes the tokenizer (``tiles.safetensors`` + ``tiles.json``: codebook size, reconstruction error
 on day and night frames, how often the lighting estimate from the player's tile is right) and,
@@ -49,6 +54,7 @@ def main() -> None:
     p.add_argument("--data", default=default_play_root())
     p.add_argument("--out", default=str(Path(__file__).resolve().parents[2] / "models/weights/tiles.safetensors"))
     p.add_argument("--threshold", type=float, default=4.0, help="mean squared distance (0–255) for a new code")
+    p.add_argument("--codebook", help="tokenize with this tokenizer instead of growing one")
     args = p.parse_args()
     data = PlayData(args.data)
     levels = daylight_levels()
@@ -57,15 +63,20 @@ def main() -> None:
     train = data.frames("train").frames
     unlit = np.flatnonzero((cols["train"]["daylight"] == 1.0) & (cols["train"]["sleeping"] == 0))
     print(f"growing the codebook over {len(unlit):,} unlit train frames", file=sys.stderr)
-    codes, player = grow((np.asarray(train[unlit[i : i + CHUNK]]) for i in range(0, len(unlit), CHUNK)),
-                         args.threshold)
-    empty_tables = (np.zeros((18, len(codes)), np.int8), np.zeros((18, 10), np.int32))
-    tok = Tokenizer(codes, np.array(sorted(player), np.int32), *empty_tables, args.threshold)
-    print(f"{tok.size} codes, {len(player)} seen on the player's tile", file=sys.stderr)
-
-    report: dict = {"codes": tok.size, "player_codes": len(player), "threshold": args.threshold,
-                    "grown_over": {"split": "train", "frames": int(len(unlit)), "data": display_path(args.data)},
-                    "reconstruction": {}, "lighting_estimate": {}}
+    if args.codebook:
+        tok = Tokenizer.load(Path(args.codebook))
+        report: dict = {"codes": tok.size, "player_codes": len(tok.player), "threshold": tok.threshold,
+                        "codebook": display_path(args.codebook), "reconstruction": {}, "lighting_estimate": {}}
+        print(f"tokenizing with {display_path(args.codebook)} ({tok.size} codes)", file=sys.stderr)
+    else:
+        codes, player = grow((np.asarray(train[unlit[i : i + CHUNK]]) for i in range(0, len(unlit), CHUNK)),
+                             args.threshold)
+        empty_tables = (np.zeros((18, len(codes)), np.int8), np.zeros((18, 10), np.int32))
+        tok = Tokenizer(codes, np.array(sorted(player), np.int32), *empty_tables, args.threshold)
+        print(f"{tok.size} codes, {len(player)} seen on the player's tile", file=sys.stderr)
+        report = {"codes": tok.size, "player_codes": len(player), "threshold": args.threshold,
+                  "grown_over": {"split": "train", "frames": int(len(unlit)), "data": display_path(args.data)},
+                  "reconstruction": {}, "lighting_estimate": {}}
     tokens = {}
     for split in SPLITS:
         frames, c = data.frames(split).frames, cols[split]
@@ -97,8 +108,8 @@ def main() -> None:
         }
         print(split, report["reconstruction"][split], file=sys.stderr)
 
-    slot_count, slot_code = inventory_tables(tokens["train"], cols["train"]["inventory"], tok.size)
-    tok.slot_count, tok.slot_code = slot_count, slot_code
+    if not args.codebook:
+        tok.slot_count, tok.slot_code = inventory_tables(tokens["train"], cols["train"]["inventory"], tok.size)
     for split in SPLITS:
         read = tok.read_inventory(tokens[split])
         report.setdefault("inventory_read_exact", {})[split] = float(

@@ -1,0 +1,213 @@
+"""Does the policy follow the Goal Generator better than the identity path? Chooses on validation,
+reports on test.
+
+    python -m coi_training.goal_generator_report select   # validation → models/weights/goal_generator.*
+    python -m coi_training.goal_generator_report report   # test → docs/results/goal_generator.{md,json}
+
+Both replay prepared triplets (``train_goal_generator prepare``: instructed triplets, imagined by
+the committed `coi` Imaginator as imaginator-proc imagines) in Crafter and roll the PolicyNet out
+for 2k steps with each goal: the true sub-goal's φ, the identity path φ(imagination), each trained
+design's generated goal, and no goal; "reached" is the goal_reaching criterion (the true sub-goal's
+position within 1 tile and its non-vital inventory). ``select`` keeps the design the policy
+reaches most with, and the identity path unless a design beats it (the runtime's default follows
+the card's ``chosen``); it exports the decoder and writes the golden vectors. ``report`` measures
+the chosen one and the identity path on the test split.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+from safetensors.torch import save_file
+
+from .data import PlayData, default_play_root
+from .goal_generator import GoalGenerator, GoalGeneratorConfig
+from .goals import load_policy_net
+from .imagination_data import Phrasings
+from .imagination_report import REPO, goal_reaching
+from .tiles import Tokenizer
+from .train_goal_generator import Pairs, policy_kl, run_root
+
+DESIGNS = ("mse", "policy")
+
+
+def load_design(design: str) -> tuple[GoalGenerator, dict]:
+    state = torch.load(run_root() / design / "best.pt", weights_only=False)
+    model = GoalGenerator(GoalGeneratorConfig(**state["config"]))
+    model.load_state_dict(state["model"])
+    return model.eval(), state
+
+
+@torch.no_grad()
+def offline(model: GoalGenerator | None, policy, pairs: Pairs, frames: np.ndarray) -> dict:
+    """φ-space MSE and what the policy does with the goal on the observations (KL and agreement
+    of the likeliest action with the true sub-goal's); ``model`` None: the identity path."""
+    g = pairs.imagined if model is None else model.decode(pairs.imagined, pairs.frame, pairs.text)
+    feats = policy.encode_frame(torch.from_numpy(frames))
+    best = policy.act(feats, pairs.goal).argmax(-1)
+    return {"mse": F.mse_loss(g, pairs.goal).item(), "policy_kl": policy_kl(policy, feats, pairs.goal, g).item(),
+            "agreement": (policy.act(feats, g).argmax(-1) == best).float().mean().item()}
+
+
+def measure(args, split: str, models: dict[str, GoalGenerator | None]) -> dict:
+    data = PlayData(args.data)
+    weights = Path(args.weights)
+    tok = Tokenizer.load(weights / "tiles.safetensors")
+    phr = Phrasings(data, weights)
+    pairs = Pairs(split, phr)
+    policy = load_policy_net(weights / "policy_net.safetensors")
+    cache = data.frames(split)
+    frames = np.asarray(cache.frames[cache.rows(pairs.episode, pairs.obs_step)])
+    with torch.no_grad():
+        goals = {name: pairs.imagined if m is None else m.decode(pairs.imagined, pairs.frame, pairs.text)
+                 for name, m in models.items()}
+    out = {"split": split, "pairs": len(pairs), "offline": {name: offline(m, policy, pairs, frames) for name, m in models.items()}}
+    out["goal_reaching"] = goal_reaching(data, tok, pairs, {}, weights, args.starts, args.seed,
+                                         goal_maps={name: (lambda r, g=g: g[r : r + 1]) for name, g in goals.items()})
+    for name, q in out["offline"].items():
+        print(f"{split} {name}: {q} reached {out['goal_reaching'][name]['reached']:.3f}", file=sys.stderr)
+    return out
+
+
+def select(args) -> None:
+    models = {"identity": None, **{f"cvae-{d}": load_design(d)[0] for d in DESIGNS}}
+    out = measure(args, "validation", models)
+    reached = {name: out["goal_reaching"][name]["reached"] for name in models}
+    # The identity path unless a design reaches more; between designs, the better reach.
+    chosen = max(models, key=lambda n: (reached[n], n == "identity"))
+    weights = Path(args.weights)
+    best = max(DESIGNS, key=lambda d: reached[f"cvae-{d}"])
+    model, state = load_design(best)
+    runs = {d: json.loads((run_root() / d / "run.json").read_text()) for d in DESIGNS}
+    card = {"config": state["config"], "design": best, "selected_step": state["step"], "chosen": chosen,
+            "selection": {"split": "validation", "rule": "the most goals reached; the identity path on ties",
+                          "starts": args.starts, "seed": args.seed, **out},
+            "runs": runs}
+    export(model, weights, card)
+    (weights / "goal_generator.json").write_text(json.dumps(card, indent=2) + "\n")
+    print(f"chosen: {chosen} (validation reached {reached})", file=sys.stderr)
+
+
+def export(model: GoalGenerator, weights: Path, card: dict) -> None:
+    """The decoder as float16 values, and golden vectors from those very values."""
+    save_file({k: v.detach().half().contiguous() for k, v in model.exported_state().items()},
+              str(weights / "goal_generator.safetensors"))
+    with torch.no_grad():
+        for v in model.exported_state().values():
+            v.copy_(v.half().float())
+        g = torch.Generator().manual_seed(0)
+        dim = model.cfg.goal_dim
+        imagined, frame = torch.randn(3, dim, generator=g), torch.randn(3, dim, generator=g)
+        text = F.normalize(torch.randn(3, model.cfg.text_dim, generator=g), dim=1)
+        save_file({"imagined": imagined, "frame": frame, "text": text,
+                   "goal": model.decode(imagined, frame, text).contiguous()},
+                  str(weights / "goal_generator.golden.safetensors"))
+    card["params_exported"] = sum(v.numel() for v in model.exported_state().values())
+
+
+def report(args) -> None:
+    weights = Path(args.weights)
+    card = json.loads((weights / "goal_generator.json").read_text())
+    model, _ = load_design(card["design"])
+    out = measure(args, args.split, {"identity": None, f"cvae-{card['design']}": model})
+    dest = Path(args.out)
+    dest.mkdir(parents=True, exist_ok=True)
+    (dest / "goal_generator.json").write_text(json.dumps(out, indent=2) + "\n")
+    card["test"] = {"split": args.split, "starts": args.starts, "seed": args.seed,
+                    "reached": {n: v["reached"] for n, v in out["goal_reaching"].items() if isinstance(v, dict)}}
+    (weights / "goal_generator.json").write_text(json.dumps(card, indent=2) + "\n")
+    (dest / "goal_generator.md").write_text(markdown(out, card))
+    (weights / "goal_generator.md").write_text(model_card(card, out))
+    print((dest / "goal_generator.md").read_text())
+
+
+def table(out: dict) -> list[str]:
+    g = out["goal_reaching"]
+    rows = ["| goal | reached | 95% | φ MSE | policy KL | action agreement |", "|---|---|---|---|---|---|"]
+    for name in g:
+        if not isinstance(g[name], dict):
+            continue
+        q = out["offline"].get(name)
+        extra = f"{q['mse']:.4f} | {q['policy_kl']:.4f} | {q['agreement']:.3f}" if q else "— | — | —"
+        rows.append(f"| {name} | {g[name]['reached']:.3f} | {g[name]['ci95']} | {extra} |")
+    return rows
+
+
+def markdown(out: dict, card: dict) -> str:
+    sel = card["selection"]
+    return "\n".join([
+        f"# Goal Generator ({out['split']} split)", "",
+        f"PolicyNet goal reaching from {out['goal_reaching']['no goal']['starts']} instructed triplets' observations of the "
+        f"{out['split']} split, replayed in Crafter (reaching the true sub-goal's state within 2k steps, 95% Wilson "
+        "intervals), with the goal each path gives for the committed `coi` imagination; offline, over all "
+        f"{out['pairs']:,} prepared triplets at the observation: the goal map's MSE to φ(true sub-goal), the KL from the "
+        "policy's action distribution under φ(true sub-goal), and how often its likeliest action is the same. "
+        "Produced by `python -m coi_training.goal_generator_report report`.", "",
+        *table(out), "",
+        f"Chosen on the validation split ({sel['starts']} starts, `select`): **{card['chosen']}**.", "",
+        *table(sel), ""])
+
+
+def model_card(card: dict, out: dict) -> str:
+    c, run = card["config"], card["runs"][card["design"]]
+    sel = card["selection"]
+    chosen = card["chosen"]
+    verdict = ("the `coi` producer gives the policy the generated goal" if chosen != "identity" else
+               "the `coi` producer keeps the identity path; the generated goal is there for comparison "
+               "(`--goal-generator cvae`)")
+    return f"""# Goal Generator (`goal_generator.safetensors`)
+
+The paper's CVAE from (imagination, current frame, instruction) to the PolicyNet's goal, on the
+tile grid: φ(imagination) and φ(current frame) (12×9×9 maps of the PolicyNet's goal encoder) and
+the instruction's MiniLM embedding (through `text`, {c['text_channels']} channels broadcast over the grid) →
+{c['layers']} 3×3 convolutions of width {c['width']} → a correction added to φ(imagination). z = 0 at inference
+(the prior's mean); only `text` and `decoder` are stored ({card['params_exported']:,} parameters, float16
+values). Architecture: `training/coi_training/goal_generator.py` = `models/src/goal_generator.rs`.
+
+- **Data** (`python -m coi_training.train_goal_generator prepare`): {run['train_pairs']:,} Goal Drift triplets of
+  the train split, balanced by event, each imagined by the committed `coi` Imaginator as
+  imaginator-proc imagines it; the target is φ(true sub-goal).
+- **Designs** (batches of {run['batch']}, lr {run['lr']}, β = {run['beta']}): `mse`: reconstruction of
+  φ(true sub-goal) + β·KL; `policy`: the same + {card['runs']['policy']['policy_weight']} × the KL from
+  π(· | frame, φ(true sub-goal)) to π(· | frame, generated goal) on the expert's frames between the
+  observation and the sub-goal (the PolicyNet frozen). Steps, and their time on this machine
+  ({run['threads']} threads): {', '.join(f"`{d}` {r['steps']} steps, {r['train_s'] / 60:.1f} min" for d, r in card['runs'].items())}.
+  Commands: {'; '.join(f"`{r['command']}`" for r in card['runs'].values())}.
+- **Checkpoint**: per design, the step with the lowest validation policy KL (stored: `{card['design']}`,
+  step {card['selected_step']}).
+- **Selection** (validation, {sel['starts']} instructed starts, `python -m coi_training.goal_generator_report
+  select`): chosen **{chosen}**; {verdict}.
+
+{chr(10).join(table(sel))}
+
+- **Test split** (`python -m coi_training.goal_generator_report report`, reported only):
+
+{chr(10).join(table(out))}
+- **Parity**: `goal_generator.golden.safetensors` (seeded inputs → PyTorch's goal);
+  `cargo test -p coi-models --test parity` checks candle against it.
+"""
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("mode", choices=("select", "report"))
+    ap.add_argument("--data", default=default_play_root())
+    ap.add_argument("--weights", default=str(REPO / "models/weights"))
+    ap.add_argument("--out", default=str(REPO / "docs/results"))
+    ap.add_argument("--split", default="test")
+    ap.add_argument("--starts", type=int, default=200)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--threads", type=int, default=2)
+    args = ap.parse_args()
+    torch.set_num_threads(args.threads)
+    select(args) if args.mode == "select" else report(args)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,23 @@
+#!/usr/bin/env bash
+# The Goal Generator from play data to its report, resumably (imaginations and checkpoints
+# under $COI_CACHE/train/goal-generator; each stage picks up where it stopped):
+#   training/goal_generator.sh [mse steps] [policy steps]
+# Needs the play data (`coi collect`, `coi drift`) and its token caches (rebuilt here with the
+# committed codebook when missing). Writes models/weights/goal_generator.* and
+# docs/results/goal_generator.*.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+mse_steps=${1:-2000}
+policy_steps=${2:-1500}
+py=.venv/bin/python
+cache=${COI_CACHE:-${XDG_CACHE_HOME:-$HOME/.cache}/coi}
+if [ ! -f "$cache/play/cache/test-tiles.npz" ]; then
+  scratch=$(mktemp -d)
+  $py -m coi_training.tokenize_play --codebook models/weights/tiles.safetensors --out "$scratch/tiles.safetensors"
+  rm -rf "$scratch"
+fi
+$py -m coi_training.train_goal_generator prepare
+$py -m coi_training.train_goal_generator train --design mse --steps "$mse_steps"
+$py -m coi_training.train_goal_generator train --design policy --steps "$policy_steps"
+$py -m coi_training.goal_generator_report select
+$py -m coi_training.goal_generator_report report
