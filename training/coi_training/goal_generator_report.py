@@ -154,6 +154,16 @@ def markdown(out: dict, card: dict) -> str:
         *table(sel), ""])
 
 
+def latency(card: dict) -> str:
+    """The `coi` producer's cost per imagination with the Goal Generator, from the card's
+    ``latency_ms`` (the imagination_latency example's figures, entered after a run of it)."""
+    lat = card.get("latency_ms")
+    if not lat:
+        return "not measured yet"
+    return (f"imagination + goal through the Goal Generator, p50 {lat['p50']:.1f} ms, p99 {lat['p99']:.1f} ms "
+            f"on one core (`{lat['command']}`; without it, p50 {lat['identity_p50']:.1f} ms in the Imaginator's card)")
+
+
 def model_card(card: dict, out: dict) -> str:
     c, run = card["config"], card["runs"][card["design"]]
     sel = card["selection"]
@@ -189,6 +199,8 @@ values). Architecture: `training/coi_training/goal_generator.py` = `models/src/g
 - **Test split** (`python -m coi_training.goal_generator_report report`, reported only):
 
 {chr(10).join(table(out))}
+
+- **Latency**: {latency(card)}.
 - **Parity**: `goal_generator.golden.safetensors` (seeded inputs → PyTorch's goal);
   `cargo test -p coi-models --test parity` checks candle against it.
 """
