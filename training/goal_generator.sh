@@ -11,11 +11,7 @@ mse_steps=${1:-2000}
 policy_steps=${2:-1500}
 py=.venv/bin/python
 cache=${COI_CACHE:-${XDG_CACHE_HOME:-$HOME/.cache}/coi}
-if [ ! -f "$cache/play/cache/test-tiles.npz" ]; then
-  scratch=$(mktemp -d)
-  $py -m coi_training.tokenize_play --codebook models/weights/tiles.safetensors --out "$scratch/tiles.safetensors"
-  rm -rf "$scratch"
-fi
+source training/token_caches.sh
 $py -m coi_training.train_goal_generator prepare
 $py -m coi_training.train_goal_generator train --design mse --steps "$mse_steps"
 $py -m coi_training.train_goal_generator train --design policy --steps "$policy_steps"

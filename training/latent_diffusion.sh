@@ -11,11 +11,7 @@ vae_steps=${1:-1500}
 unet_steps=${2:-4000}
 py=.venv/bin/python
 cache=${COI_CACHE:-${XDG_CACHE_HOME:-$HOME/.cache}/coi}
-if [ ! -f "$cache/play/cache/test-tiles.npz" ]; then
-  scratch=$(mktemp -d)
-  $py -m coi_training.tokenize_play --codebook models/weights/tiles.safetensors --out "$scratch/tiles.safetensors"
-  rm -rf "$scratch"
-fi
+source training/token_caches.sh
 $py -m coi_training.train_latent_diffusion vae --steps "$vae_steps"
 $py -m coi_training.train_latent_diffusion unet --steps "$unet_steps" --vae-steps "$vae_steps"
 $py -m coi_training.latent_report select

@@ -16,7 +16,6 @@ the chosen one and the identity path on the test split.
 
 from __future__ import annotations
 
-import argparse
 import json
 import sys
 from pathlib import Path
@@ -26,11 +25,11 @@ import torch
 import torch.nn.functional as F
 from safetensors.torch import save_file
 
-from .data import PlayData, default_play_root
+from .data import PlayData
 from .goal_generator import GoalGenerator, GoalGeneratorConfig
 from .goals import load_policy_net
 from .imagination_data import Phrasings
-from .imagination_report import REPO, goal_reaching
+from .imagination_report import goal_reaching, report_parser
 from .tiles import Tokenizer
 from .train_goal_generator import Pairs, policy_kl, run_root
 
@@ -207,15 +206,8 @@ values). Architecture: `training/coi_training/goal_generator.py` = `models/src/g
 
 
 def main() -> None:
-    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("mode", choices=("select", "report"))
-    ap.add_argument("--data", default=default_play_root())
-    ap.add_argument("--weights", default=str(REPO / "models/weights"))
-    ap.add_argument("--out", default=str(REPO / "docs/results"))
-    ap.add_argument("--split", default="test")
-    ap.add_argument("--starts", type=int, default=200)
-    ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--threads", type=int, default=2)
+    ap = report_parser(__doc__, None, None, 200)
+    ap.add_argument("--seed", type=int, default=0, help="goal-reaching starts and action sampling")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     select(args) if args.mode == "select" else report(args)

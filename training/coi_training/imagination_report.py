@@ -281,15 +281,17 @@ def markdown(out: dict, card: dict, names) -> str:
     return "\n".join(rows)
 
 
-def report_parser(doc: str, size: int | None, size_help: str, starts: int) -> argparse.ArgumentParser:
-    """The command line of an imagination report: ``select`` on validation, ``report`` on test."""
+def report_parser(doc: str, size: int | None, size_help: str | None, starts: int) -> argparse.ArgumentParser:
+    """The command line of an imagination report: ``select`` on validation, ``report`` on test
+    (``--size`` only where ``size_help`` says what it sizes)."""
     ap = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("mode", choices=("select", "report"))
     ap.add_argument("--data", default=default_play_root())
     ap.add_argument("--weights", default=str(REPO / "models/weights"))
     ap.add_argument("--out", default=str(REPO / "docs/results"))
     ap.add_argument("--split", default="test")
-    ap.add_argument("--size", type=int, default=size, help=size_help)
+    if size_help:
+        ap.add_argument("--size", type=int, default=size, help=size_help)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--starts", type=int, default=starts, help="report: goal-reaching start states")
     return ap
