@@ -44,14 +44,16 @@ def load_design(design: str) -> tuple[GoalGenerator, dict]:
 
 
 @torch.no_grad()
-def offline(model: GoalGenerator | None, policy, pairs: Pairs, frames: np.ndarray) -> dict:
-    """φ-space MSE and what the policy does with the goal on the observations (KL and agreement
-    of the likeliest action with the true sub-goal's); ``model`` None: the identity path."""
-    g = pairs.imagined if model is None else model.decode(pairs.imagined, pairs.frame, pairs.text)
+def offline(g: torch.Tensor, policy, pairs: Pairs, frames: np.ndarray, events: list[str]) -> dict:
+    """φ-space MSE of the goal maps ``g`` and what the policy does with them on the
+    observations: the KL from its action distribution under φ(true sub-goal) and how often its
+    likeliest action is the same (overall and per event)."""
     feats = policy.encode_frame(torch.from_numpy(frames))
     best = policy.act(feats, pairs.goal).argmax(-1)
+    same = (policy.act(feats, g).argmax(-1) == best).numpy()
     return {"mse": F.mse_loss(g, pairs.goal).item(), "policy_kl": policy_kl(policy, feats, pairs.goal, g).item(),
-            "agreement": (policy.act(feats, g).argmax(-1) == best).float().mean().item()}
+            "agreement": float(same.mean()),
+            "agreement_by_event": {events[e]: float(same[pairs.event == e].mean()) for e in np.unique(pairs.event)}}
 
 
 def measure(args, split: str, models: dict[str, GoalGenerator | None]) -> dict:
@@ -66,11 +68,15 @@ def measure(args, split: str, models: dict[str, GoalGenerator | None]) -> dict:
     with torch.no_grad():
         goals = {name: pairs.imagined if m is None else m.decode(pairs.imagined, pairs.frame, pairs.text)
                  for name, m in models.items()}
-    out = {"split": split, "pairs": len(pairs), "offline": {name: offline(m, policy, pairs, frames) for name, m in models.items()}}
+        # The no-goal policy beside them: a goal can be worse than none.
+        offline_rows = {name: offline(g, policy, pairs, frames, data.event_names)
+                        for name, g in {**goals, "no goal": torch.zeros_like(pairs.goal)}.items()}
+    out = {"split": split, "pairs": len(pairs), "offline": offline_rows}
     out["goal_reaching"] = goal_reaching(data, tok, pairs, {}, weights, args.starts, args.seed,
                                          goal_maps={name: (lambda r, g=g: g[r : r + 1]) for name, g in goals.items()})
     for name, q in out["offline"].items():
-        print(f"{split} {name}: {q} reached {out['goal_reaching'][name]['reached']:.3f}", file=sys.stderr)
+        print(f"{split} {name}: MSE {q['mse']:.4f} policy KL {q['policy_kl']:.4f} agreement {q['agreement']:.3f} "
+              f"reached {out['goal_reaching'][name]['reached']:.3f}", file=sys.stderr)
     return out
 
 
@@ -89,6 +95,9 @@ def select(args) -> None:
                           "starts": args.starts, "seed": args.seed, **out},
             "runs": runs}
     export(model, weights, card)
+    old = weights / "goal_generator.json"
+    if old.exists() and "latency_ms" in (previous := json.loads(old.read_text())):
+        card["latency_ms"] = previous["latency_ms"]  # measured by the example, entered by hand
     (weights / "goal_generator.json").write_text(json.dumps(card, indent=2) + "\n")
     print(f"chosen: {chosen} (validation reached {reached})", file=sys.stderr)
 
@@ -138,6 +147,15 @@ def table(out: dict) -> list[str]:
     return rows
 
 
+def event_table(out: dict) -> list[str]:
+    names = list(out["offline"])
+    events = list(out["offline"][names[0]]["agreement_by_event"])
+    rows = ["| event | " + " | ".join(names) + " |", "|---" * (len(names) + 1) + "|"]
+    for e in events:
+        rows.append(f"| {e} | " + " | ".join(f"{out['offline'][n]['agreement_by_event'][e]:.3f}" for n in names) + " |")
+    return rows
+
+
 def markdown(out: dict, card: dict) -> str:
     sel = card["selection"]
     return "\n".join([
@@ -149,6 +167,8 @@ def markdown(out: dict, card: dict) -> str:
         "policy's action distribution under φ(true sub-goal), and how often its likeliest action is the same. "
         "Produced by `python -m coi_training.goal_generator_report report`.", "",
         *table(out), "",
+        "Action agreement with φ(true sub-goal)'s likeliest action, per event:", "",
+        *event_table(out), "",
         f"Chosen on the validation split ({sel['starts']} starts, `select`): **{card['chosen']}**.", "",
         *table(sel), ""])
 
