@@ -122,21 +122,33 @@ fn weights_file(name: &str) -> PathBuf {
         .join(name)
 }
 
-#[test]
-fn an_imaginator_missing_a_tensor_is_refused_naming_it() {
+/// A copy of the committed `file` (and its card) without `tensor` is refused by `open`, with
+/// an error naming the tensor and the copy.
+fn refused_without_tensor<M: std::fmt::Debug>(
+    file: &str,
+    tensor: &str,
+    open: impl Fn(&Path) -> Result<M, WeightsError>,
+) {
     let dir = tempfile::tempdir().expect("tempdir");
-    let src = weights_file("imaginator.safetensors");
-    let mut t = candle_core::safetensors::load(&src, &Device::Cpu).expect("committed imaginator");
-    t.remove("painter.blocks.1.attn.qkv.weight");
-    let path = dir.path().join("imaginator.safetensors");
+    let src = weights_file(file);
+    let mut t = candle_core::safetensors::load(&src, &Device::Cpu).expect("committed model");
+    assert!(t.remove(tensor).is_some(), "{file} has no {tensor}");
+    let path = dir.path().join(file);
     candle_core::safetensors::save(&t, &path).expect("saving");
     std::fs::copy(src.with_extension("json"), path.with_extension("json")).expect("card");
-    let err = coi_models::Imaginator::open(&path).expect_err("refused");
-    let text = err.to_string();
+    let text = open(&path).expect_err("refused").to_string();
     assert!(
-        text.contains("painter.blocks.1.attn.qkv.weight")
-            && text.contains(&path.display().to_string()),
+        text.contains(tensor) && text.contains(&path.display().to_string()),
         "{text}"
+    );
+}
+
+#[test]
+fn an_imaginator_missing_a_tensor_is_refused_naming_it() {
+    refused_without_tensor(
+        "imaginator.safetensors",
+        "painter.blocks.1.attn.qkv.weight",
+        coi_models::Imaginator::open,
     );
 }
 
@@ -156,34 +168,18 @@ fn a_tokenizer_whose_tables_do_not_fit_its_codebook_is_refused() {
 
 #[test]
 fn a_latent_diffusion_missing_a_tensor_is_refused_naming_it() {
-    let dir = tempfile::tempdir().expect("tempdir");
-    let src = weights_file("latent_diffusion.safetensors");
-    let mut t = candle_core::safetensors::load(&src, &Device::Cpu).expect("committed model");
-    t.remove("unet.attn_up.attn2.k.weight");
-    let path = dir.path().join("latent_diffusion.safetensors");
-    candle_core::safetensors::save(&t, &path).expect("saving");
-    std::fs::copy(src.with_extension("json"), path.with_extension("json")).expect("card");
-    let err = coi_models::LatentDiffusion::open(&path).expect_err("refused");
-    let text = err.to_string();
-    assert!(
-        text.contains("unet.attn_up.attn2.k.weight") && text.contains(&path.display().to_string()),
-        "{text}"
+    refused_without_tensor(
+        "latent_diffusion.safetensors",
+        "unet.attn_up.attn2.k.weight",
+        coi_models::LatentDiffusion::open,
     );
 }
 
 #[test]
 fn a_goal_generator_missing_a_tensor_is_refused_naming_it() {
-    let dir = tempfile::tempdir().expect("tempdir");
-    let src = weights_file("goal_generator.safetensors");
-    let mut t = candle_core::safetensors::load(&src, &Device::Cpu).expect("committed model");
-    t.remove("decoder.conv.1.weight");
-    let path = dir.path().join("goal_generator.safetensors");
-    candle_core::safetensors::save(&t, &path).expect("saving");
-    std::fs::copy(src.with_extension("json"), path.with_extension("json")).expect("card");
-    let err = coi_models::GoalGenerator::open(&path).expect_err("refused");
-    let text = err.to_string();
-    assert!(
-        text.contains("decoder.conv.1.weight") && text.contains(&path.display().to_string()),
-        "{text}"
+    refused_without_tensor(
+        "goal_generator.safetensors",
+        "decoder.conv.1.weight",
+        coi_models::GoalGenerator::open,
     );
 }

@@ -926,20 +926,25 @@ mod tests {
         assert!(err.to_string().contains("episode 2"), "{err}");
     }
 
-    #[test]
-    fn only_the_identity_row_overrides_the_chosen_goal_path() {
-        let cfg = EvalConfig {
+    /// One seed of 100 steps of the wood task, a goal every 10 frames.
+    fn wood_config(methods: Vec<Method>, oracle_every: Option<u64>) -> EvalConfig {
+        EvalConfig {
             tasks: vec![EvalTask::Wood],
-            methods: vec![Method::Coi, Method::CoiIdentity],
+            methods,
             seeds: 1,
             first_seed: 0,
             steps: 100,
             every: 10,
-            oracle_every: None,
+            oracle_every,
             guidance: 1.0,
             labels: false,
             guard_lava: false,
-        };
+        }
+    }
+
+    #[test]
+    fn only_the_identity_row_overrides_the_chosen_goal_path() {
+        let cfg = wood_config(vec![Method::Coi, Method::CoiIdentity], None);
         let weights = Path::new("models/weights");
         let coi = task_file(&cfg, EvalTask::Wood, Method::Coi, weights).expect("task");
         assert_eq!(coi.imaginator.goal_generator, None);
@@ -950,18 +955,7 @@ mod tests {
 
     #[test]
     fn only_the_oracle_takes_its_own_goal_interval() {
-        let cfg = EvalConfig {
-            tasks: vec![EvalTask::Wood],
-            methods: vec![Method::Oracle, Method::Coi],
-            seeds: 1,
-            first_seed: 0,
-            steps: 100,
-            every: 10,
-            oracle_every: Some(2),
-            guidance: 1.0,
-            labels: false,
-            guard_lava: false,
-        };
+        let cfg = wood_config(vec![Method::Oracle, Method::Coi], Some(2));
         let weights = Path::new("models/weights");
         let oracle = task_file(&cfg, EvalTask::Wood, Method::Oracle, weights).expect("task");
         assert_eq!(oracle.imaginator.every, 2);

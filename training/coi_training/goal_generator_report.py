@@ -81,14 +81,15 @@ def measure(args, split: str, models: dict[str, GoalGenerator | None]) -> dict:
 
 
 def select(args) -> None:
-    models = {"identity": None, **{f"cvae-{d}": load_design(d)[0] for d in DESIGNS}}
+    loaded = {d: load_design(d) for d in DESIGNS}
+    models = {"identity": None, **{f"cvae-{d}": m for d, (m, _) in loaded.items()}}
     out = measure(args, "validation", models)
     reached = {name: out["goal_reaching"][name]["reached"] for name in models}
     # The identity path unless a design reaches more; between designs, the better reach.
     chosen = max(models, key=lambda n: (reached[n], n == "identity"))
     weights = Path(args.weights)
     best = max(DESIGNS, key=lambda d: reached[f"cvae-{d}"])
-    model, state = load_design(best)
+    model, state = loaded[best]
     runs = {d: json.loads((run_root() / d / "run.json").read_text()) for d in DESIGNS}
     card = {"config": state["config"], "design": best, "selected_step": state["step"], "chosen": chosen,
             "selection": {"split": "validation", "rule": "the most goals reached; the identity path on ties",
