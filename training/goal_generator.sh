@@ -2,7 +2,7 @@
 # The Goal Generator from play data to its report, resumably (imaginations and checkpoints
 # under $COI_CACHE/train/goal-generator; each stage picks up where it stopped):
 #   training/goal_generator.sh [mse steps] [policy steps]
-# Needs the play data (`coi collect`, `coi drift`) and its token caches (rebuilt here with the
+# Needs target/release/coi (cargo build --release), the play data (`coi collect`, `coi drift`) and its token caches (rebuilt here with the
 # committed codebook when missing). Writes models/weights/goal_generator.* and
 # docs/results/goal_generator.*.
 set -euo pipefail
@@ -16,4 +16,10 @@ $py -m coi_training.train_goal_generator prepare
 $py -m coi_training.train_goal_generator train --design mse --steps "$mse_steps"
 $py -m coi_training.train_goal_generator train --design policy --steps "$policy_steps"
 $py -m coi_training.goal_generator_report select
+# Validation's margin is small at 200 starts; the two paths then meet in closed loop on
+# training seeds (resumable: a finished cell is kept), and the larger mean share of the
+# expert becomes the card's `chosen`.
+target/release/coi dagger --out runs/goal-path/select --methods expert,coi-goal-generator,coi-identity \
+  --seeds 20 --offset 40 --steps 500 --every 10
+$py -m coi_training.goal_generator_report closed-loop --rollouts runs/goal-path/select
 $py -m coi_training.goal_generator_report report

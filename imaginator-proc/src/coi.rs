@@ -56,7 +56,7 @@ pub fn card_decoding(path: &Path) -> Result<Decoding, WeightsError> {
     })
 }
 
-/// The goal path `goal_generator.json` chose on the validation split (`chosen`); the identity
+/// The goal path `goal_generator.json` chose (`chosen`: validation, then closed loop); the identity
 /// path where the weights folder has no Goal Generator.
 pub fn chosen_goal_path(weights: &Path) -> Result<GoalPath, WeightsError> {
     let path = weights.join("goal_generator.json");

@@ -31,7 +31,8 @@ pub struct OracleConfig {
 pub const DEFAULT_GUIDANCE: f64 = 1.0;
 
 /// How imaginator-proc's `coi` producer turns an imagination into the goal the PolicyNet
-/// follows (`--goal-generator`; by default what `goal_generator.json` chose on validation).
+/// follows (`--goal-generator`; by default what `goal_generator.json` chose: on validation,
+/// then in closed loop on training seeds).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(rename_all = "lowercase")]
 pub enum GoalPath {

@@ -1,19 +1,9 @@
 //! `coi`: the one command of a coi deployment.
+//!
+//! A thin CLI: `coi run` is `coi_runtime::run`, every other command but `train` and
+//! `instruct` is an experiment of `coi_experiments`.
 
-mod bench;
-mod chain_view;
-mod collect;
-mod data;
-mod draw;
-mod eval;
-mod expert_table;
-mod results;
-mod schedule;
-mod session;
-mod supervisor;
-mod task;
 mod train;
-mod workers;
 
 use std::ffi::OsString;
 use std::path::PathBuf;
@@ -22,6 +12,8 @@ use std::process::ExitCode;
 use anyhow::Context;
 use clap::{Parser, Subcommand};
 use coi_dataset::{DriftConfig, Split, Variant};
+use coi_experiments::{bench, collect, data, eval, expert_table};
+use coi_runtime::{session, task};
 
 /// Chain-of-Imagination agents as separate processes over iceoryx2 shared memory.
 #[derive(Debug, Parser)]

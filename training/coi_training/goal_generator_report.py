@@ -2,6 +2,7 @@
 reports on test.
 
     python -m coi_training.goal_generator_report select   # validation → models/weights/goal_generator.*
+    python -m coi_training.goal_generator_report closed-loop --rollouts DIR   # training seeds → `chosen`
     python -m coi_training.goal_generator_report report   # test → docs/results/goal_generator.{md,json}
 
 Both replay prepared triplets (``train_goal_generator prepare``: instructed triplets, imagined by
@@ -10,8 +11,10 @@ for 2k steps with each goal: the true sub-goal's φ, the identity path φ(imagin
 design's generated goal, and no goal; "reached" is the goal_reaching criterion (the true sub-goal's
 position within 1 tile and its non-vital inventory). ``select`` keeps the design the policy
 reaches most with, and the identity path unless a design beats it (the runtime's default follows
-the card's ``chosen``); it exports the decoder and writes the golden vectors. ``report`` measures
-the chosen one and the identity path on the test split.
+the card's ``chosen``); it exports the decoder and writes the golden vectors. ``closed-loop`` then
+decides between the two paths in closed loop on training seeds (a ``coi dagger`` run of both rows
+beside the expert, ``--rollouts``): the larger mean share of the expert over the tasks wins, and
+becomes ``chosen``. ``report`` measures both paths on the test split.
 """
 
 from __future__ import annotations
@@ -103,6 +106,48 @@ def select(args) -> None:
     print(f"chosen: {chosen} (validation reached {reached})", file=sys.stderr)
 
 
+CLOSED_LOOP_COMMAND = ("coi dagger --out runs/goal-path/select --methods expert,coi-goal-generator,coi-identity "
+                       "--seeds 20 --offset 40 --steps 500 --every 10")
+CLOSED_LOOP_RULE = ("the larger mean share of the expert's units over the five tasks on the same training seeds "
+                    "(fixed before the run)")
+
+
+def shares(rollouts: Path, rows: dict[str, str]) -> dict:
+    """Per goal path: its units as a share of the expert's on the same seeds, per task and their
+    mean, from a ``coi dagger`` run (``rows``: goal path → the run's method slug)."""
+    cells = {(c["task"], c["method"]): c for c in json.loads((rollouts / "eval.json").read_text())}
+    tasks = sorted({task for task, _ in cells}, key=[c["task"] for c in cells.values()].index)
+    out = {}
+    for path, slug in rows.items():
+        per = {t: cells[(t, slug)]["mean"] / cells[(t, "expert")]["mean"] for t in tasks}
+        out[path] = {"method": slug, "units": {t: cells[(t, slug)]["mean"] for t in tasks},
+                     "share": per, "mean_share": float(np.mean(list(per.values())))}
+    out["expert"] = {t: cells[(t, "expert")]["mean"] for t in tasks}
+    return out
+
+
+def closed_loop(args) -> None:
+    weights = Path(args.weights)
+    card = json.loads((weights / "goal_generator.json").read_text())
+    rows = dict(pair.split("=") for pair in args.rows.split(","))
+    config = json.loads((Path(args.rollouts) / "config.json").read_text())
+    table = shares(Path(args.rollouts), rows)
+    paths = [p for p in rows]
+    chosen = max(paths, key=lambda p: table[p]["mean_share"])
+    card["chosen"] = "identity" if chosen == "identity" else f"cvae-{card['design']}"
+    card["closed_loop"] = {"rule": CLOSED_LOOP_RULE, "seeds": config["seeds"], "first_seed": config["first_seed"],
+                           "steps": config["steps"], "every": config["every"], "command": args.command,
+                           "rows": rows, **table}
+    (weights / "goal_generator.json").write_text(json.dumps(card, indent=2) + "\n")
+    test = Path(args.out) / "goal_generator.json"  # the last `report`'s test figures, for the card
+    if test.exists():
+        out = json.loads(test.read_text())
+        (weights / "goal_generator.md").write_text(model_card(card, out))
+        (Path(args.out) / "goal_generator.md").write_text(markdown(out, card))
+    means = ", ".join(f"{p} {table[p]['mean_share']:.3f}" for p in paths)
+    print(f"chosen: {card['chosen']} (mean share of the expert: {means})", file=sys.stderr)
+
+
 def export(model: GoalGenerator, weights: Path, card: dict) -> None:
     """The decoder as float16 values, and golden vectors from those very values."""
     save_file({k: v.detach().half().contiguous() for k, v in model.exported_state().items()},
@@ -170,7 +215,8 @@ def markdown(out: dict, card: dict) -> str:
         *table(out), "",
         "Action agreement with φ(true sub-goal)'s likeliest action, per event:", "",
         *event_table(out), "",
-        f"Chosen on the validation split ({sel['starts']} starts, `select`): **{card['chosen']}**.", "",
+        f"Chosen: **{card['chosen']}** ({'validation, then closed loop on training seeds (the model card)' if 'closed_loop' in card else 'validation'}). "
+        f"The validation split ({sel['starts']} starts, `select`):", "",
         *table(sel), ""])
 
 
@@ -182,6 +228,28 @@ def latency(card: dict) -> str:
         return "not measured yet"
     return (f"imagination + goal through the Goal Generator, p50 {lat['p50']:.1f} ms, p99 {lat['p99']:.1f} ms "
             f"on one core (`{lat['command']}`; without it, p50 {lat['identity_p50']:.1f} ms in the Imaginator's card)")
+
+
+def closed_loop_lines(card: dict) -> str:
+    """The card's closed-loop selection on training seeds, when it ran."""
+    loop = card.get("closed_loop")
+    if not loop:
+        return ""
+    tasks = list(loop["expert"])
+    paths = [p for p in loop["rows"]]
+    rows = ["| goal path (row) | " + " | ".join(tasks) + " | mean share |", "|---" * (len(tasks) + 2) + "|",
+            "| expert | " + " | ".join(f"{loop['expert'][t]:.2f}" for t in tasks) + " | 1 |"]
+    for p in paths:
+        r = loop[p]
+        rows.append(f"| {p} (`{r['method']}`) | " + " | ".join(f"{r['units'][t]:.2f} ({r['share'][t]:.0%})" for t in tasks)
+                    + f" | {r['mean_share']:.3f} |")
+    return (f"""
+- **Then in closed loop on training seeds** (the validation margin above lies inside its 95% intervals): both
+  paths with the committed PolicyNet, {loop['seeds']} seeds from {loop['first_seed']} (the DAgger range), {loop['steps']}
+  steps, a new goal every {loop['every']} frames, beside the expert (`{loop['command']}`, then
+  `python -m coi_training.goal_generator_report closed-loop --rollouts <that folder>`); rule: {loop['rule']}.
+
+""" + "\n".join(rows) + "\n")
 
 
 def model_card(card: dict, out: dict) -> str:
@@ -211,10 +279,12 @@ values). Architecture: `training/coi_training/goal_generator.py` = `models/src/g
   Commands: {'; '.join(f"`{r['command']}`" for r in card['runs'].values())}.
 - **Checkpoint**: per design, the step with the lowest validation policy KL (stored: `{card['design']}`,
   step {card['selected_step']}).
-- **Selection** (validation, {sel['starts']} instructed starts, `python -m coi_training.goal_generator_report
-  select`): chosen **{chosen}**; {verdict}.
+- **Selection**, first on validation ({sel['starts']} instructed starts, `python -m coi_training.goal_generator_report
+  select`, rule: {sel['rule']}):
 
 {chr(10).join(table(sel))}
+{closed_loop_lines(card)}
+  Chosen: **{chosen}**; {verdict}.
 
 - **Test split** (`python -m coi_training.goal_generator_report report`, reported only):
 
@@ -227,11 +297,15 @@ values). Architecture: `training/coi_training/goal_generator.py` = `models/src/g
 
 
 def main() -> None:
-    ap = report_parser(__doc__, None, None, 200)
+    ap = report_parser(__doc__, None, None, 200, modes=("select", "closed-loop", "report"))
     ap.add_argument("--seed", type=int, default=0, help="goal-reaching starts and action sampling")
+    ap.add_argument("--rollouts", help="closed-loop: a `coi dagger` folder with both goal paths and the expert")
+    ap.add_argument("--rows", default="identity=coi-identity,cvae=coi-goal-generator",
+                    help="closed-loop: goal path=the rollouts' method slug, for each path")
+    ap.add_argument("--command", default=CLOSED_LOOP_COMMAND, help="closed-loop: the command that made --rollouts")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
-    select(args) if args.mode == "select" else report(args)
+    {"select": select, "closed-loop": closed_loop, "report": report}[args.mode](args)
 
 
 if __name__ == "__main__":

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 import time
 import zlib
@@ -26,7 +27,7 @@ import torch
 from .data import PlayData, default_play_root, load_episode_arrays
 from .goals import load_policy_net
 from .policy_net import guided_logits
-from .tiles import GRID, WORLD_ROWS
+from .tiles import GRID, ITEMS, WORLD_ROWS
 
 VITALS = 4  # health, food, drink, energy come first in Crafter's inventory order
 
@@ -62,10 +63,12 @@ def state_of(bridge):
 
 
 @torch.no_grad()
-def rollout(net, bridge, obs, goal_emb, budget, target_pos, target_inv, scale, rng, greedy=False, prev=None):
+def rollout(net, bridge, obs, goal_emb, budget, target_pos, target_inv, scale, rng, greedy=False, prev=None,
+            met=None):
     """Steps the policy up to ``budget`` times (sampling its actions, or the most likely with
     ``greedy``); True as soon as the state matches. ``prev``: the frame before ``obs``, for a
-    policy that also sees the last frame."""
+    policy that also sees the last frame. ``met`` (a set), if given, collects which half of the
+    match some step met: "position", "inventory"."""
     prev = obs if prev is None else prev
     for _ in range(budget):
         seen = np.concatenate([obs, prev], axis=-1) if net.cfg.history else obs
@@ -78,44 +81,80 @@ def rollout(net, bridge, obs, goal_emb, budget, target_pos, target_inv, scale, r
         prev = obs
         obs, done, _dead = bridge.step(action)
         pos, inv = state_of(bridge)
-        if max(abs(pos[0] - target_pos[0]), abs(pos[1] - target_pos[1])) <= 1 and \
-                np.array_equal(inv[VITALS:], target_inv[VITALS:]):
+        near = max(abs(pos[0] - target_pos[0]), abs(pos[1] - target_pos[1])) <= 1
+        same = np.array_equal(inv[VITALS:], target_inv[VITALS:])
+        if met is not None:
+            met.update(name for name, ok in (("position", near), ("inventory", same)) if ok)
+        if near and same:
             return True
         if done:
             return False
     return False
 
 
-def goal_kind(arrays, t: int, dl: int) -> tuple[bool, bool]:
+def goal_kind(arrays, t: int, dl: int) -> tuple[bool, bool, str]:
     """(the non-vital inventory differs at t+Δ, the player's position at t+Δ lies inside the
-    current frame's 9×7 world view, centred on the player)."""
+    current frame's 9×7 world view, centred on the player, which non-vital items change:
+    "+3" for item 3 rising, "-2+5" for a craft, "" for none)."""
     inv = arrays["inventory"]
     dx, dy = (np.asarray(arrays["player_pos"][t + dl], np.int64) - np.asarray(arrays["player_pos"][t], np.int64))
     in_view = abs(dx) <= GRID // 2 and abs(dy) <= WORLD_ROWS // 2
-    return (not np.array_equal(inv[t][VITALS:], inv[t + dl][VITALS:]), bool(in_view))
+    diff = np.asarray(inv[t + dl][VITALS:], np.int64) - np.asarray(inv[t][VITALS:], np.int64)
+    change = "".join(f"{'+' if d > 0 else '-'}{i + VITALS}" for i, d in enumerate(diff) if d)
+    return (bool(change), bool(in_view), change)
+
+
+def change_name(change: str) -> str:
+    """"+5" → "wood +1"; "-5-6+10" → "wood, stone → wood_pickaxe" (names from ``ITEMS``)."""
+    parts = [(sign, ITEMS[int(i)]) for sign, i in re.findall(r"([+-])(\d+)", change)]
+    lost = [name for sign, name in parts if sign == "-"]
+    got = [name for sign, name in parts if sign == "+"]
+    return f"{', '.join(lost)} → {', '.join(got)}" if lost and got else \
+        ", ".join(got) + " +" if got else ", ".join(lost) + " −"
 
 
 def breakdown(kinds, deltas) -> dict:
-    """Success rate and count per Δ and kind of goal."""
+    """Success rate and count per Δ and kind of goal; for the goals whose inventory changes,
+    also per change, and which half of the match the misses met (the position within 1 tile,
+    the inventory, neither)."""
     out = {}
     for dl in deltas:
         rows = [k for k in kinds if k[0] == dl]
         per = {}
         for label, pick in (("inventory changes", lambda k: k[1]), ("inventory same", lambda k: not k[1]),
                             ("goal in view", lambda k: k[2]), ("goal out of view", lambda k: not k[2])):
-            hits = [k[3] for k in rows if pick(k)]
+            hits = [k[4] for k in rows if pick(k)]
             per[label] = {"n": len(hits), "reached": float(np.mean(hits)) if hits else float("nan")}
-        out[str(dl)] = per
+        changes = {}
+        for change in sorted({k[3] for k in rows if k[1]}):
+            hits = [k[4] for k in rows if k[3] == change]
+            name = change_name(change)
+            changes[name] = {"n": changes.get(name, {}).get("n", 0) + len(hits),
+                             "reached": int(sum(hits)) + changes.get(name, {}).get("reached", 0)}
+        misses = [k[5] for k in rows if k[1] and not k[4]]
+        out[str(dl)] = {"kinds": per, "changes": changes,
+                        "misses of inventory changes": {
+                            "n": len(misses),
+                            "position only": sum("position" in m and "inventory" not in m for m in misses),
+                            "inventory only": sum("inventory" in m and "position" not in m for m in misses),
+                            "both, never at once": sum("position" in m and "inventory" in m for m in misses),
+                            "neither": sum(not m for m in misses)}}
     return out
 
 
 def breakdown_lines(table: dict) -> list[str]:
     if not table:
         return []
-    labels = list(next(iter(table.values())))
+    labels = list(next(iter(table.values()))["kinds"])
     lines = ["main curve by kind of goal (reached, n):", "Δ    " + " | ".join(f"{lab:>20}" for lab in labels)]
     for dl, per in table.items():
-        lines.append(f"{dl:<4} " + " | ".join(f"{per[lab]['reached']:>13.2f} ({per[lab]['n']:>3})" for lab in labels))
+        kinds = per["kinds"]
+        lines.append(f"{dl:<4} " + " | ".join(f"{kinds[lab]['reached']:>13.2f} ({kinds[lab]['n']:>3})" for lab in labels))
+    lines.append("goals whose inventory changes, per change (reached / n), and what their misses met:")
+    for dl, per in table.items():
+        changes = ", ".join(f"{name} {c['reached']}/{c['n']}" for name, c in per["changes"].items())
+        misses = per["misses of inventory changes"]
+        lines.append(f"{dl:<4} {changes}; misses: " + ", ".join(f"{k} {v}" for k, v in misses.items()))
     return lines
 
 
@@ -200,7 +239,7 @@ def main() -> None:
         counts |= {f"greedy {s:g}": {d: [0, 0] for d in deltas} for s in scales}
     counts["no goal"] = {d: [0, 0] for d in deltas}
     dropped = 0
-    kinds = []  # (Δ, inventory changes, goal position in view, reached) of the main curve
+    kinds = []  # (Δ, inventory changes, goal position in view, which items change, reached, halves met)
     for n in range(args.starts):
         e = episodes[rng.integers(len(episodes))]
         t = int(rng.integers(0, e.steps - max(deltas) - 1))
@@ -218,12 +257,13 @@ def main() -> None:
             runs += [("no goal", torch.zeros_like(emb), 1.0, False)]
             for name, g, s, greedy in runs:
                 act_rng = np.random.default_rng([args.seed, n, dl, zlib.crc32(name.encode())])
+                met = set()
                 ok = rollout(net, bridge.fork(), obs, g, 2 * dl, target[0], target[1], s, act_rng, greedy,
-                             prev=arrays["frame"][max(t - 1, 0)])
+                             prev=arrays["frame"][max(t - 1, 0)], met=met)
                 counts[name][dl][0] += int(ok)
                 counts[name][dl][1] += 1
                 if name == runs[0][0]:
-                    kinds.append((dl, *goal_kind(arrays, t, dl), ok))
+                    kinds.append((dl, *goal_kind(arrays, t, dl), ok, met))
         print(f"goal_reaching: {n + 1}/{args.starts} starts, {time.perf_counter() - started:.0f} s", file=sys.stderr)
     curves = {name: {str(d): (c[0] / c[1] if c[1] else float("nan")) for d, c in per.items()} for name, per in counts.items()}
     ci95 = {name: {str(d): wilson95(*c) for d, c in per.items()} for name, per in counts.items()}

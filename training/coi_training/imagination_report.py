@@ -281,11 +281,12 @@ def markdown(out: dict, card: dict, names) -> str:
     return "\n".join(rows)
 
 
-def report_parser(doc: str, size: int | None, size_help: str | None, starts: int) -> argparse.ArgumentParser:
+def report_parser(doc: str, size: int | None, size_help: str | None, starts: int,
+                  modes: tuple[str, ...] = ("select", "report")) -> argparse.ArgumentParser:
     """The command line of an imagination report: ``select`` on validation, ``report`` on test
     (``--size`` only where ``size_help`` says what it sizes)."""
     ap = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("mode", choices=("select", "report"))
+    ap.add_argument("mode", choices=modes)
     ap.add_argument("--data", default=default_play_root())
     ap.add_argument("--weights", default=str(REPO / "models/weights"))
     ap.add_argument("--out", default=str(REPO / "docs/results"))

@@ -30,6 +30,9 @@ from .dagger import DaggerData
 from .data import PlayData, default_play_root, default_run, display_path
 from .policy_net import PolicyNet, PolicyNetConfig, guided_logits
 from .runlog import open_log
+from .tiles import GRID, TILE, WORLD_ROWS
+
+VITAL_SLOTS = 4  # health, food, drink, energy: the first four inventory slots (Crafter draws them first)
 
 
 def to_tensors(obs, goal, action, has_goal, expert):
@@ -101,12 +104,23 @@ def lava_loss(logits, lava):
     return -torch.log1p(-lava_mass(logits[near], lava[near]).clamp(max=1 - 1e-6)).mean()
 
 
+def inventory_changes(obs, goal):
+    """Per row: the goal frame's non-vital inventory slots (items and tools, drawn unlit below the
+    world view) differ from the current frame's, i.e. reaching the goal takes collecting,
+    placing or crafting something."""
+    top = WORLD_ROWS * TILE
+    region = lambda f: torch.cat([f[:, top : top + TILE, VITAL_SLOTS * TILE : GRID * TILE, :3].flatten(1),
+                                  f[:, top + TILE : top + 2 * TILE, : GRID * TILE, :3].flatten(1)], 1)
+    return (region(obs) != region(goal)).any(1)
+
+
 def batch_loss(net: PolicyNet, teacher: PolicyNet | None, scale: float, dagger_labels: bool, batch, n_play: int,
-               lava, lava_weight: float):
+               lava, lava_weight: float, inventory_weight: float = 0.0):
     """The loss of one batch: cross-entropy on the labels; with a teacher, distillation — on
     every row, or, with ``dagger_labels``, on the play rows while the DAgger rows learn the
     expert's labels (weighted by their share of the batch); plus ``lava_weight`` × the lava
-    loss over every row."""
+    loss over every row; plus ``inventory_weight`` × the cross-entropy on the labels of the
+    rows whose goal needs an inventory change (the goals a policy that walks well still misses)."""
     obs, goal, action, has_goal, expert = batch
     logits = student_logits(net, obs, goal, has_goal)
     if teacher is None:
@@ -120,6 +134,10 @@ def batch_loss(net: PolicyNet, teacher: PolicyNet | None, scale: float, dagger_l
         loss, acc = (1 - share) * l_play + share * l_dagger, (1 - share) * a_play + share * a_dagger
     if lava_weight:
         loss = loss + lava_weight * lava_loss(logits, lava)
+    if inventory_weight:
+        rows = has_goal & inventory_changes(obs, goal)
+        if rows.any():
+            loss = loss + inventory_weight * label_loss(logits[rows], action[rows], expert[rows])[0]
     return loss, acc
 
 
@@ -282,6 +300,9 @@ def main() -> None:
     ap.add_argument("--lava-loss", type=float, default=0.0, metavar="WEIGHT",
                     help="add WEIGHT × −log(1 − p(step onto lava)) over the states where a move would "
                          "(from the recorded semantic map; the policy never sees it)")
+    ap.add_argument("--inventory-weight", type=float, default=0.0, metavar="WEIGHT",
+                    help="add WEIGHT × the label cross-entropy of the rows whose goal frame shows another non-vital "
+                         "inventory than the current frame")
     ap.add_argument("--checkpoint-every", type=int, default=250)
     ap.add_argument("--validate-every", type=int, default=500)
     ap.add_argument("--export-only", action="store_true", help="export the checkpoint in --out, train nothing")
@@ -357,7 +378,7 @@ def main() -> None:
                                                  drng, cfg.history)
             pos += n_play
             loss, acc = batch_loss(net, teacher, args.distill_guidance, args.dagger_labels, batch, rows_play, lava,
-                                   args.lava_loss)
+                                   args.lava_loss, args.inventory_weight)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -413,6 +434,9 @@ def main() -> None:
     if args.lava_loss:
         meta["command"] += f" --lava-loss {args.lava_loss}"
         meta["lava_loss"] = args.lava_loss
+    if args.inventory_weight:
+        meta["command"] += f" --inventory-weight {args.inventory_weight}"
+        meta["inventory_weight"] = args.inventory_weight
     if dagger is not None:
         meta["command"] += " --dagger-labels" if args.dagger_labels else ""
         meta["command"] += f" --dagger-share {args.dagger_share}"

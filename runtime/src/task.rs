@@ -362,6 +362,45 @@ step = 0
         out
     }
 
+    /// A task file that `check` accepts, with `extra` appended.
+    fn checked(extra: &str) -> anyhow::Result<TaskFile> {
+        let text = format!("name = \"t\"\n{extra}");
+        let task: TaskFile = toml::from_str(&text)?;
+        task.check()?;
+        Ok(task)
+    }
+
+    #[test]
+    fn a_task_that_can_run_passes_the_checks() {
+        let task = checked("[[instructions]]\ntext = \"chop a tree\"\nframes = 10\n")
+            .expect("a plain instruction list runs");
+        assert_eq!(task.instructions.len(), 1);
+        checked("[random_schedule]\nevents = [\"collect_wood\"]\n")
+            .expect("a random schedule alone runs");
+    }
+
+    #[test]
+    fn the_checks_refuse_what_cannot_run_and_say_what() {
+        let refusal = |extra: &str| {
+            format!(
+                "{:#}",
+                checked(extra).expect_err(&format!("accepted: {extra}"))
+            )
+        };
+        assert!(refusal("").contains("no instructions"));
+        assert!(refusal("[random_schedule]\nevents = [\"fly\"]\n").contains("event \"fly\""));
+        let long = "x".repeat(257);
+        assert!(
+            refusal(&format!("[[instructions]]\ntext = \"{long}\"\n")).contains("instruction 1")
+        );
+        assert!(refusal("[[instructions]]\ntext = \"\"\n").contains("instruction 1"));
+        let unknown_process =
+            "[[instructions]]\ntext = \"a\"\n[[faults]]\nprocess = \"env-brigde\"\nstep = 3\n";
+        assert!(refusal(unknown_process).contains("unknown process \"env-brigde\""));
+        // A misspelt key is refused by the parser, not ignored.
+        assert!(refusal("[[instructions]]\ntext = \"a\"\nframs = 3\n").contains("frams"));
+    }
+
     #[test]
     fn the_task_file_reference_lists_every_key_with_its_default() {
         let doc = include_str!("../../docs/task-file.md");

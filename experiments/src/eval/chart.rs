@@ -7,7 +7,7 @@ use anyhow::Context;
 use image::{Rgb, RgbImage};
 
 use super::{Cell, EvalTask, Method};
-use crate::draw;
+use coi_runtime::draw;
 
 const PANEL_W: u32 = 300;
 const PANEL_H: u32 = 240;

@@ -5,8 +5,8 @@ use std::path::Path;
 
 use coi_world::Task;
 
-use crate::session::{self, RunOptions};
-use crate::task::TaskFile;
+use coi_runtime::session::{self, RunOptions};
+use coi_runtime::task::TaskFile;
 
 /// Runs every task the expert knows on `seeds` seeds and prints a markdown table.
 pub fn expert_table(seeds: u64, first_seed: u64, steps: u32, bin_dir: &Path) -> anyhow::Result<()> {

@@ -22,9 +22,9 @@ use coi_world::Rules;
 use ndarray::ArrayView2;
 use serde::{Deserialize, Serialize};
 
-use crate::session::{self, RunOptions};
-use crate::task::TaskFile;
 use crate::workers;
+use coi_runtime::session::{self, RunOptions};
+use coi_runtime::task::TaskFile;
 
 /// An evaluation task.
 #[derive(
@@ -220,9 +220,10 @@ pub enum Method {
     /// PolicyNet with the `coi` Imaginator's goals (Chain-of-Imagination), through the goal
     /// path `goal_generator.json` chose.
     Coi,
-    /// The same with φ(imagination) as the goal (the identity path, the Goal Generator's
-    /// ablation).
+    /// The same with φ(imagination) as the goal (the identity path), whatever the card chose.
     CoiIdentity,
+    /// The same with the Goal Generator's goal (the CVAE path), whatever the card chose.
+    CoiGoalGenerator,
     /// PolicyNet with the `latent-diffusion` Imaginator's goals (the paper's design).
     LatentDiffusion,
     /// PolicyNet with STEVE-1(text) prior goals.
@@ -238,12 +239,14 @@ pub enum Method {
 }
 
 impl Method {
-    /// All methods, in table order.
+    /// All methods, in table order. `coi` runs the path the Goal Generator's card chose
+    /// (the identity path), so the other path is its ablation row; `coi-identity` stays
+    /// selectable.
     pub const ALL: [Method; 10] = [
         Self::Expert,
         Self::Oracle,
         Self::Coi,
-        Self::CoiIdentity,
+        Self::CoiGoalGenerator,
         Self::LatentDiffusion,
         Self::TextPrior,
         Self::Memory,
@@ -259,6 +262,7 @@ impl Method {
             Self::Oracle => "policy-net + oracle",
             Self::Coi => "policy-net + coi",
             Self::CoiIdentity => "policy-net + coi, identity goal",
+            Self::CoiGoalGenerator => "policy-net + coi, Goal Generator",
             Self::LatentDiffusion => "policy-net + latent-diffusion",
             Self::TextPrior => "policy-net + text-prior",
             Self::Memory => "policy-net + memory",
@@ -274,6 +278,7 @@ impl Method {
             Self::Oracle => "oracle",
             Self::Coi => "coi",
             Self::CoiIdentity => "coi-identity",
+            Self::CoiGoalGenerator => "coi-goal-generator",
             Self::LatentDiffusion => "latent-diffusion",
             Self::TextPrior => "text-prior",
             Self::Memory => "memory",
@@ -291,7 +296,9 @@ impl Method {
             Self::Oracle | Self::Noise | Self::Unconditional => &["policy_net"],
             Self::TextPrior => &["policy_net", "text_prior"],
             Self::Memory => &["policy_net", "memory"],
-            Self::Coi => &["policy_net", "tiles", "imaginator", "goal_generator"],
+            Self::Coi | Self::CoiGoalGenerator => {
+                &["policy_net", "tiles", "imaginator", "goal_generator"]
+            }
             Self::CoiIdentity => &["policy_net", "tiles", "imaginator"],
             Self::LatentDiffusion => &["policy_net", "tiles", "latent_diffusion"],
         }
@@ -300,7 +307,9 @@ impl Method {
     fn producer(self) -> Option<GoalProducer> {
         match self {
             Self::Oracle => Some(GoalProducer::Oracle),
-            Self::Coi | Self::CoiIdentity => Some(GoalProducer::Imaginator),
+            Self::Coi | Self::CoiIdentity | Self::CoiGoalGenerator => {
+                Some(GoalProducer::Imaginator)
+            }
             Self::LatentDiffusion => Some(GoalProducer::LatentDiffusion),
             Self::TextPrior => Some(GoalProducer::TextPrior),
             Self::Memory => Some(GoalProducer::Memory),
@@ -454,8 +463,13 @@ pub(crate) fn task_file(
         Some(p) => {
             let mut spec =
                 serde_json::json!({"enabled": true, "producer": p, "every": cfg.every_of(method)});
-            if method == Method::CoiIdentity {
-                spec["goal_generator"] = serde_json::json!(GoalPath::Identity);
+            let forced = match method {
+                Method::CoiIdentity => Some(GoalPath::Identity),
+                Method::CoiGoalGenerator => Some(GoalPath::Cvae),
+                _ => None,
+            };
+            if let Some(path) = forced {
+                spec["goal_generator"] = serde_json::json!(path);
             }
             spec
         }
@@ -943,14 +957,22 @@ mod tests {
     }
 
     #[test]
-    fn only_the_identity_row_overrides_the_chosen_goal_path() {
-        let cfg = wood_config(vec![Method::Coi, Method::CoiIdentity], None);
+    fn only_the_ablation_rows_override_the_chosen_goal_path() {
+        let cfg = wood_config(
+            vec![Method::Coi, Method::CoiIdentity, Method::CoiGoalGenerator],
+            None,
+        );
         let weights = Path::new("models/weights");
         let coi = task_file(&cfg, EvalTask::Wood, Method::Coi, weights).expect("task");
         assert_eq!(coi.imaginator.goal_generator, None);
-        let ident = task_file(&cfg, EvalTask::Wood, Method::CoiIdentity, weights).expect("task");
-        assert_eq!(ident.imaginator.goal_generator, Some(GoalPath::Identity));
-        assert_eq!(ident.imaginator.producer, coi.imaginator.producer);
+        for (method, path) in [
+            (Method::CoiIdentity, GoalPath::Identity),
+            (Method::CoiGoalGenerator, GoalPath::Cvae),
+        ] {
+            let forced = task_file(&cfg, EvalTask::Wood, method, weights).expect("task");
+            assert_eq!(forced.imaginator.goal_generator, Some(path));
+            assert_eq!(forced.imaginator.producer, coi.imaginator.producer);
+        }
     }
 
     #[test]

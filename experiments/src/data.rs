@@ -13,7 +13,7 @@ use rand::{Rng, SeedableRng, rngs::SmallRng};
 use serde::Serialize;
 
 use crate::collect::dir_bytes;
-use crate::draw;
+use coi_runtime::draw;
 
 /// Builds the index (`coi drift`) and prints what it did.
 pub fn drift(root: &Path, cfg: &DriftConfig, jobs: usize) -> anyhow::Result<()> {

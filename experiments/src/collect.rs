@@ -21,9 +21,9 @@ use coi_world::Rules;
 use rand::{Rng, SeedableRng, rngs::SmallRng};
 use serde::{Deserialize, Serialize};
 
-use crate::session::{self, RunOptions};
-use crate::task::TaskFile;
 use crate::workers;
+use coi_runtime::session::{self, RunOptions};
+use coi_runtime::task::TaskFile;
 
 /// What to collect. The defaults are the documented dataset (`docs/data.md`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

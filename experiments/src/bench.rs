@@ -14,10 +14,10 @@ use coi_protocol::iceoryx2::waitset::WaitSetRunResult;
 use coi_protocol::{Deployment, Role};
 
 use crate::eval::{EvalConfig, EvalTask, Method};
-use crate::results::EpisodeResult;
-use crate::session::{self, RunOptions};
-use crate::task::TaskFile;
 use coi_dataset::EVALUATION_SEEDS;
+use coi_runtime::results::EpisodeResult;
+use coi_runtime::session::{self, RunOptions};
+use coi_runtime::task::TaskFile;
 
 /// Episodes of each learned-agent run: the first is reported apart (fresh processes).
 const LEARNED_EPISODES: u64 = 4;
