@@ -1,6 +1,5 @@
 //! The env loop.
 
-use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use coi_protocol::clock::monotonic_ns;
@@ -21,46 +20,13 @@ use serde::{Deserialize, Serialize};
 use crate::crafter::{Crafter, CrafterError};
 use crate::oracle::{look_ahead, oracle_expert};
 use coi_expert::Expert;
-use coi_protocol::config::OracleConfig;
-use coi_world::{Pacing, Rules};
+use coi_protocol::config::EnvBridgeConfig;
+use coi_world::Pacing;
 
 /// How long a supervised env waits for the first instruction (the supervisor publishes it
 /// before it starts any process, so this only guards against a missing supervisor).
 const FIRST_INSTRUCTION_TIMEOUT: Duration = Duration::from_secs(30);
 const FIRST_INSTRUCTION_POLL: Duration = Duration::from_millis(20);
-
-/// Everything the loop needs to know.
-#[derive(Debug, Clone, Serialize, Deserialize)]
-pub struct BridgeConfig {
-    /// Seed of the first episode; episode `e` uses `seed + e`.
-    pub seed: u64,
-    /// Episodes to run before exiting (indices `first_episode..episodes`).
-    pub episodes: u64,
-    /// Index of the first episode to run (a restarted bridge resumes where it died).
-    pub first_episode: u64,
-    /// World rules.
-    pub rules: Rules,
-    /// Pacing.
-    pub pacing: Pacing,
-    /// Where episodes are recorded (one folder each); `None` records nothing.
-    pub record_dir: Option<PathBuf>,
-    /// Steps per chunk file.
-    pub chunk_steps: usize,
-    /// Lockstep only: also wait (within the same deadline) for the supervisor's `Tick` of
-    /// each step, so instruction switches land on the same step in every run.
-    pub await_supervisor: bool,
-    /// Evaluation only: publish the privileged oracle's look-ahead frames (and record them).
-    pub oracle: Option<OracleConfig>,
-    /// DAgger: record at every state the scripted expert's action under the instruction in
-    /// force, a privileged label the policy never sees (always recorded with the oracle on).
-    #[serde(default)]
-    pub labels: bool,
-    /// DAgger only (with `labels`): where the policy's move would step onto lava, the expert's
-    /// label is executed instead, so a rollout goes on past the policy's fatal mistake and the
-    /// states around lava get labelled (the recording keeps the action executed).
-    #[serde(default)]
-    pub guard_lava: bool,
-}
 
 /// Whether `action` moves the player onto lava (Crafter lets it, and the player dies).
 fn steps_onto_lava(state: &WorldState, action: u8) -> bool {
@@ -151,7 +117,7 @@ impl BridgePorts {
 
 struct Loop<'a> {
     ports: &'a BridgePorts,
-    config: &'a BridgeConfig,
+    config: &'a EnvBridgeConfig,
     crafter: &'a Crafter,
     /// The expert behind the oracle's look-aheads and the labels: one instance, so a label
     /// and a goal frame follow the same committed targets (two would pick apart).
@@ -189,7 +155,7 @@ enum Wake {
 pub fn run(
     ports: &BridgePorts,
     crafter: &Crafter,
-    config: &BridgeConfig,
+    config: &EnvBridgeConfig,
 ) -> Result<RunSummary, BridgeError> {
     let mut lp = Loop {
         ports,
@@ -635,7 +601,7 @@ impl Loop<'_> {
 
 /// `root/name`, or `root/name.rN` for the first free N when an earlier attempt of the same
 /// episode (before a crash) is already there: no attempt overwrites another.
-fn fresh_dir(root: &std::path::Path, name: &str) -> PathBuf {
+fn fresh_dir(root: &std::path::Path, name: &str) -> std::path::PathBuf {
     let first = root.join(name);
     if !first.exists() {
         return first;

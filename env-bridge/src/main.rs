@@ -1,56 +1,21 @@
 //! env-bridge binary: parse the configuration, open Crafter and the ports, run.
 
-use std::path::PathBuf;
 use std::process::ExitCode;
 
 use anyhow::Context;
 use clap::Parser;
-use coi_env_bridge::{BridgeConfig, BridgePorts, Crafter, CrafterError};
+use coi_env_bridge::{BridgePorts, Crafter, CrafterError};
 use coi_protocol::PythonEnv;
-use coi_protocol::config::Render;
+use coi_protocol::config::EnvBridgeConfig;
 use coi_protocol::{Deployment, exit};
-use coi_world::{Pacing, Rules};
 
 /// Real Crafter behind iceoryx2 (started by `coi`; `COI_DEPLOYMENT` names the deployment).
 #[derive(Debug, Parser)]
 struct Args {
-    /// Seed of the first episode (episode e uses seed + e).
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
-    /// Episodes to run in all (indices first-episode..episodes).
-    #[arg(long, default_value_t = 1)]
-    episodes: u64,
-    /// First episode index (a restarted bridge resumes where it died).
-    #[arg(long, default_value_t = 0)]
-    first_episode: u64,
-    /// Rules as JSON (fields of `Rules`; missing fields keep Crafter's defaults).
+    /// The whole configuration as JSON: the fields of `coi_protocol::config::EnvBridgeConfig`
+    /// (what `coi` hands over; a missing field keeps its default).
     #[arg(long, default_value = "{}")]
-    rules: String,
-    /// Pacing as JSON, e.g. {"mode":"lockstep","deadline_ms":250} or {"mode":"real-time","fps":30}.
-    #[arg(long, default_value = r#"{"mode":"lockstep","deadline_ms":250}"#)]
-    pacing: String,
-    /// Folder to record episodes into.
-    #[arg(long)]
-    record_dir: Option<PathBuf>,
-    /// Steps per recorded chunk file.
-    #[arg(long, default_value_t = 64)]
-    chunk_steps: usize,
-    /// Lockstep: also wait for the supervisor's tick of each step (deterministic schedules).
-    #[arg(long)]
-    await_supervisor: bool,
-    /// Evaluation only: publish the oracle's look-ahead as JSON, e.g. {"every":25,"horizon":25}.
-    #[arg(long)]
-    oracle: Option<String>,
-    /// DAgger: record the scripted expert's action at every state (a privileged label).
-    #[arg(long)]
-    labels: bool,
-    /// DAgger (with --labels): a move onto lava is replaced by the expert's label.
-    #[arg(long)]
-    guard_lava: bool,
-    /// Draw frames with Crafter's own render (numpy, Pillow) instead of Rust's; the frames are
-    /// the same, only slower (for comparison).
-    #[arg(long)]
-    crafter_render: bool,
+    config: String,
     /// Benchmark only: step Crafter N times in-process (no IPC, no recording), print steps/s
     /// as JSON and exit.
     #[arg(long)]
@@ -67,35 +32,11 @@ fn main() -> ExitCode {
 
 fn run() -> anyhow::Result<()> {
     let args = Args::parse();
-    let rules: Rules = serde_json::from_str(&args.rules).context("parsing --rules")?;
-    let pacing: Pacing = serde_json::from_str(&args.pacing).context("parsing --pacing")?;
-    let config = BridgeConfig {
-        seed: args.seed,
-        episodes: args.episodes,
-        first_episode: args.first_episode,
-        rules,
-        pacing,
-        record_dir: args.record_dir,
-        chunk_steps: args.chunk_steps,
-        await_supervisor: args.await_supervisor,
-        oracle: args
-            .oracle
-            .as_deref()
-            .map(serde_json::from_str)
-            .transpose()
-            .context("parsing --oracle")?,
-        labels: args.labels,
-        guard_lava: args.guard_lava,
-    };
-    let render = if args.crafter_render {
-        Render::Crafter
-    } else {
-        Render::Rust
-    };
+    let config: EnvBridgeConfig = serde_json::from_str(&args.config).context("parsing --config")?;
     let python = PythonEnv::locate().map_err(|detail| CrafterError::Missing { detail })?;
     if let Some(steps) = args.bench_steps {
-        let crafter =
-            Crafter::open_with(&python, &config.rules, render).context("starting Crafter")?;
+        let crafter = Crafter::open_with(&python, &config.rules, config.render)
+            .context("starting Crafter")?;
         return bench_steps(&crafter, config.seed, steps);
     }
     let deployment = Deployment::from_env().context("opening the deployment")?;
@@ -109,7 +50,7 @@ fn run() -> anyhow::Result<()> {
     let crafter = ports
         .heartbeat()
         .while_starting("importing Crafter", || {
-            Crafter::open_with(&python, &config.rules, render)
+            Crafter::open_with(&python, &config.rules, config.render)
         })
         .context("reporting the start")?
         .context("starting Crafter")?;

@@ -9,9 +9,13 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use coi_protocol::clock::monotonic_ns;
+use coi_protocol::config::{
+    DEFAULT_GUIDANCE, EnvBridgeConfig, PolicyPlugin, PolicyProcConfig, Render,
+};
 use coi_protocol::iceoryx2::prelude::*;
 use coi_protocol::iceoryx2::waitset::WaitSetRunResult;
 use coi_protocol::{Deployment, Role};
+use coi_world::Rules;
 
 use crate::eval::{EvalConfig, EvalTask, Method};
 use coi_dataset::EVALUATION_SEEDS;
@@ -50,21 +54,22 @@ pub fn bench(config: BenchConfig, bin_dir: &Path) -> anyhow::Result<()> {
 fn raw_run(
     bin_dir: &Path,
     steps: u64,
-    rules: &str,
+    rules: &Rules,
     crafter_render: bool,
 ) -> anyhow::Result<serde_json::Value> {
+    let config = EnvBridgeConfig {
+        seed: 1,
+        rules: rules.clone(),
+        render: if crafter_render {
+            Render::Crafter
+        } else {
+            Render::Rust
+        },
+        ..EnvBridgeConfig::default()
+    };
     let mut command = Command::new(bin_dir.join("env-bridge"));
-    command.args([
-        "--bench-steps",
-        &steps.to_string(),
-        "--seed",
-        "1",
-        "--rules",
-        rules,
-    ]);
-    if crafter_render {
-        command.arg("--crafter-render");
-    }
+    command.args(["--bench-steps", &steps.to_string()]);
+    command.args(["--config", &serde_json::to_string(&config)?]);
     figures(command, "env-bridge")
 }
 
@@ -82,7 +87,12 @@ fn figures(mut command: Command, name: &str) -> anyhow::Result<serde_json::Value
 }
 
 /// Steps per second of one in-process run.
-fn raw_steps(bin_dir: &Path, steps: u64, rules: &str, crafter_render: bool) -> anyhow::Result<f64> {
+fn raw_steps(
+    bin_dir: &Path,
+    steps: u64,
+    rules: &Rules,
+    crafter_render: bool,
+) -> anyhow::Result<f64> {
     raw_run(bin_dir, steps, rules, crafter_render)?["steps_per_s"]
         .as_f64()
         .context("env-bridge printed no steps_per_s")
@@ -94,11 +104,11 @@ fn raw_crafter(config: BenchConfig, bin_dir: &Path) -> anyhow::Result<()> {
         "| rules | Crafter render, steps/s | Rust render, steps/s | Rust/Crafter | share of a Crafter-rendered step saved |"
     );
     println!("|---|---|---|---|---|");
-    let evaluation = serde_json::to_string(&coi_world::Rules::evaluation())?;
-    let stock = serde_json::to_string(&coi_world::Rules {
+    let evaluation = Rules::evaluation();
+    let stock = Rules {
         episode_length: 0,
-        ..coi_world::Rules::default()
-    })?;
+        ..Rules::default()
+    };
     for (name, rules) in [("evaluation", evaluation), ("stock (day and night)", stock)] {
         let crafter = raw_steps(bin_dir, config.raw_steps, &rules, true)?;
         let rust = raw_steps(bin_dir, config.raw_steps, &rules, false)?;
@@ -125,11 +135,20 @@ struct Alone {
 }
 
 impl Alone {
-    fn measure(config: BenchConfig, bin_dir: &Path, rules: &str) -> anyhow::Result<Self> {
+    fn measure(config: BenchConfig, bin_dir: &Path, rules: &Rules) -> anyhow::Result<Self> {
         let env = raw_run(bin_dir, config.raw_steps, rules, false)?;
         let steps = env["steps"].as_f64().unwrap_or(1.0).max(1.0);
+        let policy = PolicyProcConfig {
+            policy: PolicyPlugin::PolicyNet {
+                weights: "models/weights/policy_net.safetensors".into(),
+                guidance: DEFAULT_GUIDANCE,
+                greedy: false,
+            },
+            ..PolicyProcConfig::default()
+        };
         let mut command = Command::new(bin_dir.join("policy-proc"));
-        command.args(["--policy", "policy-net", "--bench-frames", "1000"]);
+        command.args(["--bench-frames", "1000"]);
+        command.args(["--config", &serde_json::to_string(&policy)?]);
         let policy = figures(command, "policy-proc")?;
         let ms = |v: &serde_json::Value, key: &str| v[key].as_f64().unwrap_or(0.0);
         Ok(Self {
@@ -166,7 +185,7 @@ impl Alone {
 /// minutes, so a limit measured once for all rows would be compared with runs at other speeds.
 fn learned_agent(config: BenchConfig, bin_dir: &Path) -> anyhow::Result<()> {
     let task = EvalTask::Wood;
-    let rules = serde_json::to_string(&task.rules(config.pipeline_steps))?;
+    let rules = task.rules(config.pipeline_steps);
     println!(
         "\n## Learned agent: PolicyNet + goal producer, lockstep, \"{}\" ({} steps, no recording)",
         task.instruction(),

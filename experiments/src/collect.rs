@@ -17,13 +17,15 @@ use coi_dataset::index::{SplitsFile, read_json, write_json};
 use coi_dataset::seeds::{collection_seed, mix, split_of};
 use coi_dataset::{DataDir, EVALUATION_SEEDS, SplitShares};
 use coi_recording::{Episode, list_episodes};
-use coi_world::Rules;
+use coi_world::{Pacing, Rules};
 use rand::{Rng, SeedableRng, rngs::SmallRng};
 use serde::{Deserialize, Serialize};
 
 use crate::workers;
 use coi_runtime::session::{self, RunOptions};
-use coi_runtime::task::TaskFile;
+use coi_runtime::task::{
+    ExpertConfig, ImaginatorSpec, PolicyKind, PolicySpec, RandomSchedule, TaskFile,
+};
 
 /// What to collect. The defaults are the documented dataset (`docs/data.md`).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -307,22 +309,31 @@ fn block_task(cfg: &CollectConfig, block: &Block) -> anyhow::Result<TaskFile> {
         episode_length: cfg.episode_length,
         ..kind.rules.clone()
     };
-    let task = serde_json::json!({
-        "name": format!("block-{:05}", block.index),
-        "seed": block.first_seed,
-        "episodes": cfg.block_episodes,
-        "rules": rules,
-        "pacing": {"mode": "lockstep", "deadline_ms": cfg.deadline_ms},
-        "policy": {"kind": "expert", "survival": true, "perturb": cfg.perturb},
-        "imaginator": {"enabled": false},
-        "random_schedule": {
-            "timeout": cfg.instruction_timeout,
-            "seed": mix(cfg.master_seed ^ 0x5ced, block.index as u64),
-        },
-        "sync_schedule": true,
-        "strip_every": 1_000_000,
+    let mut task = TaskFile::with_defaults(format!("block-{:05}", block.index))?;
+    task.seed = block.first_seed;
+    task.episodes = cfg.block_episodes;
+    task.rules = rules;
+    task.pacing = Pacing::Lockstep {
+        deadline_ms: cfg.deadline_ms,
+    };
+    task.policy = PolicySpec {
+        kind: PolicyKind::Expert,
+        expert: ExpertConfig { survival: true },
+        perturb: cfg.perturb,
+        ..PolicySpec::default()
+    };
+    task.imaginator = ImaginatorSpec {
+        enabled: false,
+        ..ImaginatorSpec::default()
+    };
+    task.random_schedule = Some(RandomSchedule {
+        timeout: cfg.instruction_timeout,
+        seed: mix(cfg.master_seed ^ 0x5ced, block.index as u64),
+        ..RandomSchedule::default()
     });
-    serde_json::from_value(task).context("building a block's task")
+    task.sync_schedule = true;
+    task.strip_every = 1_000_000;
+    Ok(task)
 }
 
 fn read_done(data: &DataDir, index: usize) -> Option<BlockDone> {

@@ -24,7 +24,9 @@ use serde::{Deserialize, Serialize};
 
 use crate::workers;
 use coi_runtime::session::{self, RunOptions};
-use coi_runtime::task::TaskFile;
+use coi_runtime::task::{
+    ExpertConfig, ImaginatorSpec, InstructionSpec, PolicyKind, PolicySpec, TaskFile,
+};
 
 /// An evaluation task.
 #[derive(
@@ -454,51 +456,64 @@ pub(crate) fn task_file(
     method: Method,
     weights_dir: &Path,
 ) -> anyhow::Result<TaskFile> {
-    let policy = match method {
-        Method::Expert => serde_json::json!({"kind": "expert", "survival": true}),
-        Method::Random => serde_json::json!({"kind": "random"}),
-        _ => serde_json::json!({"kind": "policy-net", "guidance": cfg.guidance}),
+    let mut t = TaskFile::with_defaults(format!("eval-{}-{}", task.slug(), method.slug()))?;
+    t.seed = cfg.first_seed;
+    t.episodes = cfg.seeds;
+    t.rules = task.rules(cfg.steps);
+    t.policy = match method {
+        Method::Expert => PolicySpec {
+            kind: PolicyKind::Expert,
+            expert: ExpertConfig { survival: true },
+            ..PolicySpec::default()
+        },
+        Method::Random => PolicySpec {
+            kind: PolicyKind::Random,
+            ..PolicySpec::default()
+        },
+        _ => PolicySpec {
+            kind: PolicyKind::PolicyNet,
+            guidance: Some(cfg.guidance),
+            ..PolicySpec::default()
+        },
     };
-    let imaginator = match method.producer() {
-        Some(p) => {
-            let mut spec =
-                serde_json::json!({"enabled": true, "producer": p, "every": cfg.every_of(method)});
-            let forced = match method {
+    t.imaginator = match method.producer() {
+        Some(producer) => ImaginatorSpec {
+            enabled: true,
+            producer,
+            every: cfg.every_of(method),
+            goal_generator: match method {
                 Method::CoiIdentity => Some(GoalPath::Identity),
                 Method::CoiGoalGenerator => Some(GoalPath::Cvae),
                 _ => None,
-            };
-            if let Some(path) = forced {
-                spec["goal_generator"] = serde_json::json!(path);
-            }
-            spec
-        }
-        None => serde_json::json!({"enabled": false}),
+            },
+            ..ImaginatorSpec::default()
+        },
+        None => ImaginatorSpec {
+            enabled: false,
+            ..ImaginatorSpec::default()
+        },
     };
     // DAgger rollouts without a goal still record the oracle's look-aheads: every state they
     // visit is paired with the goal the oracle would have shown there.
-    let oracle = (method == Method::Oracle || (cfg.labels && method == Method::Unconditional))
+    t.oracle = (method == Method::Oracle || (cfg.labels && method == Method::Unconditional))
         .then_some(OracleConfig {
             every: cfg.every_of(method),
             horizon: cfg.every_of(method),
         });
-    let task = serde_json::json!({
-        "name": format!("eval-{}-{}", task.slug(), method.slug()),
-        "seed": cfg.first_seed,
-        "episodes": cfg.seeds,
-        "rules": task.rules(cfg.steps),
-        "policy": policy,
-        "imaginator": imaginator,
-        "oracle": oracle,
-        "labels": cfg.labels,
-        "guard_lava": cfg.guard_lava,
-        // Labels need the instruction in force from the first frame on, and repeatable runs.
-        "sync_schedule": cfg.labels,
-        "weights_dir": weights_dir,
-        "instructions": [{"text": task.instruction()}],
-        "strip_every": 25,
-    });
-    serde_json::from_value(task).context("building an evaluation task")
+    t.labels = cfg.labels;
+    t.guard_lava = cfg.guard_lava;
+    // Labels need the instruction in force from the first frame on, and repeatable runs.
+    t.sync_schedule = cfg.labels;
+    t.weights_dir = weights_dir.to_path_buf();
+    t.instructions = vec![InstructionSpec {
+        text: task.instruction().into(),
+        frames: None,
+        achievement: None,
+        count: None,
+        until_success: false,
+    }];
+    t.strip_every = 25;
+    Ok(t)
 }
 
 /// Student t quantile (two-sided 95%) for `n − 1` degrees of freedom.

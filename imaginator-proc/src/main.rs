@@ -13,75 +13,38 @@ use coi_imaginator::delay::Delay;
 use coi_imaginator::latent_diffusion::{LatentDiffusionProducer, card_sampling};
 use coi_imaginator::proc::{ImaginatorPorts, Schedule};
 use coi_models::{Decoding, Sampling, TextEncoder, WeightsError};
-use coi_protocol::config::GoalPath;
+use coi_protocol::config::ImaginatorProcConfig;
 use coi_protocol::payload::GoalProducer;
 use coi_protocol::{Deployment, exit};
 
 /// Produces goals for a coi deployment (`COI_DEPLOYMENT` names it).
 #[derive(Debug, Parser)]
 struct Args {
-    /// Goal producer plugin: coi, latent-diffusion, text-prior, memory, noise, oracle, or
-    /// delay (the stand-in for tests and benchmarks).
-    #[arg(long, default_value = "delay")]
-    producer: GoalProducer,
-    /// Delay: CPU time burnt per imagination, milliseconds.
-    #[arg(long, default_value_t = 100)]
-    delay_ms: u64,
-    /// Imagine at most every k frames.
-    #[arg(long, default_value_t = 25)]
-    every: u64,
-    /// Imagine back to back instead of every k frames.
-    #[arg(long)]
-    continuous: bool,
-    /// Folder of the learned weights (policy_net, text_prior, memory).
-    #[arg(long, default_value = "models/weights")]
-    weights_dir: PathBuf,
-    /// Folder of all-MiniLM-L6-v2 (default: from the project venv).
-    #[arg(long)]
-    minilm: Option<PathBuf>,
-    /// Seed of the noise producer and of latent-diffusion's starting noise.
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
-    /// coi: unmasking rounds; latent-diffusion: DDIM steps (default: the card's `decoding` /
-    /// `sampling`, chosen on validation).
-    #[arg(long)]
-    imagine_steps: Option<usize>,
-    /// coi, latent-diffusion: classifier-free guidance on the instruction.
-    #[arg(long)]
-    text_scale: Option<f32>,
-    /// coi, latent-diffusion: classifier-free guidance on the current frame.
-    #[arg(long)]
-    image_scale: Option<f32>,
-    /// Threads of candle's CPU kernels (the PolicyNet, the Imaginator).
-    #[arg(long, default_value_t = coi_models::DEFAULT_THREADS)]
-    threads: usize,
-    /// coi: least probability of a changed inventory count for the imagination to change it.
-    #[arg(long)]
-    change_threshold: Option<f32>,
-    /// coi: how an imagination becomes the goal (default: what `goal_generator.json` chose on
-    /// the validation split; identity where the weights folder has no Goal Generator).
-    #[arg(long)]
-    goal_generator: Option<GoalPath>,
+    /// The whole configuration as JSON: the fields of
+    /// `coi_protocol::config::ImaginatorProcConfig` (what `coi` hands over; a missing field keeps
+    /// its default).
+    #[arg(long, default_value = "{}")]
+    config: String,
 }
 
-/// The card's decoding with any flag given on the command line.
-fn decoding(args: &Args) -> anyhow::Result<Decoding> {
-    let card = card_decoding(&args.weights_dir.join("imaginator.json"))?;
+/// The card's decoding with any override the config gives.
+fn decoding(config: &ImaginatorProcConfig) -> anyhow::Result<Decoding> {
+    let card = card_decoding(&config.weights_dir.join("imaginator.json"))?;
     Ok(Decoding {
-        steps: args.imagine_steps.unwrap_or(card.steps),
-        text_scale: args.text_scale.unwrap_or(card.text_scale),
-        image_scale: args.image_scale.unwrap_or(card.image_scale),
-        change_threshold: args.change_threshold.or(card.change_threshold),
+        steps: config.imagine_steps.unwrap_or(card.steps),
+        text_scale: config.text_scale.unwrap_or(card.text_scale),
+        image_scale: config.image_scale.unwrap_or(card.image_scale),
+        change_threshold: config.change_threshold.or(card.change_threshold),
     })
 }
 
-/// latent-diffusion: the card's sampling with any flag given on the command line.
-fn sampling(args: &Args) -> anyhow::Result<Sampling> {
-    let card = card_sampling(&args.weights_dir.join("latent_diffusion.json"))?;
+/// latent-diffusion: the card's sampling with any override the config gives.
+fn sampling(config: &ImaginatorProcConfig) -> anyhow::Result<Sampling> {
+    let card = card_sampling(&config.weights_dir.join("latent_diffusion.json"))?;
     Ok(Sampling {
-        steps: args.imagine_steps.unwrap_or(card.steps),
-        text_scale: args.text_scale.unwrap_or(card.text_scale),
-        image_scale: args.image_scale.unwrap_or(card.image_scale),
+        steps: config.imagine_steps.unwrap_or(card.steps),
+        text_scale: config.text_scale.unwrap_or(card.text_scale),
+        image_scale: config.image_scale.unwrap_or(card.image_scale),
     })
 }
 
@@ -94,11 +57,11 @@ fn main() -> ExitCode {
     })
 }
 
-fn minilm_dir(args: &Args) -> anyhow::Result<PathBuf> {
-    match &args.minilm {
+fn minilm_dir(config: &ImaginatorProcConfig) -> anyhow::Result<PathBuf> {
+    match &config.minilm {
         Some(dir) => Ok(dir.clone()),
         None => TextEncoder::default_dir().context(
-            "all-MiniLM-L6-v2 not found in the project venv (./setup.sh), or pass --minilm",
+            "all-MiniLM-L6-v2 not found in the project venv (./setup.sh), or set `minilm`",
         ),
     }
 }
@@ -118,28 +81,30 @@ fn noise_std(card: &Path) -> anyhow::Result<(usize, f32)> {
 
 fn run() -> anyhow::Result<()> {
     let args = Args::parse();
+    let config: ImaginatorProcConfig =
+        serde_json::from_str(&args.config).context("parsing --config")?;
     // SAFETY: nothing but this thread runs yet.
-    unsafe { coi_models::set_cpu_threads(args.threads) };
+    unsafe { coi_models::set_cpu_threads(config.threads) };
     let deployment = Deployment::from_env().context("opening the deployment")?;
     let ports = ImaginatorPorts::open(&deployment).context("opening the imaginator's ports")?;
     ports
         .heartbeat()
         .starting("loading the goal producer")
         .context("reporting the start")?;
-    let w = &args.weights_dir;
+    let w = &config.weights_dir;
     let policy_net = w.join("policy_net.safetensors");
-    let mut producer: Box<dyn Producer> = match args.producer {
-        GoalProducer::Delay => Box::new(Delay::new(Duration::from_millis(args.delay_ms))),
+    let mut producer: Box<dyn Producer> = match config.producer {
+        GoalProducer::Delay => Box::new(Delay::new(Duration::from_millis(config.delay_ms))),
         GoalProducer::Noise => {
             let (dim, std) = noise_std(&policy_net.with_extension("json"))?;
-            Box::new(Noise::new(dim, std, args.seed))
+            Box::new(Noise::new(dim, std, config.seed))
         }
         GoalProducer::TextPrior => Box::new(TextPriorProducer::open(
-            &minilm_dir(&args)?,
+            &minilm_dir(&config)?,
             &w.join("text_prior.safetensors"),
         )?),
         GoalProducer::Memory => Box::new(MemoryProducer::open(
-            &minilm_dir(&args)?,
+            &minilm_dir(&config)?,
             &policy_net,
             &w.join("memory.safetensors"),
         )?),
@@ -150,27 +115,27 @@ fn run() -> anyhow::Result<()> {
             Box::new(OracleProducer::open(&policy_net, frames)?)
         }
         GoalProducer::Imaginator => Box::new(CoiProducer::open(
-            &minilm_dir(&args)?,
+            &minilm_dir(&config)?,
             w,
-            Some(decoding(&args)?),
-            args.every,
-            match args.goal_generator {
+            Some(decoding(&config)?),
+            config.every,
+            match config.goal_generator {
                 Some(path) => path,
                 None => chosen_goal_path(w)?,
             },
         )?),
         GoalProducer::LatentDiffusion => Box::new(LatentDiffusionProducer::open(
-            &minilm_dir(&args)?,
+            &minilm_dir(&config)?,
             w,
-            Some(sampling(&args)?),
-            args.every,
-            args.seed,
+            Some(sampling(&config)?),
+            config.every,
+            config.seed,
         )?),
     };
-    let schedule = if args.continuous {
+    let schedule = if config.continuous {
         Schedule::Continuous
     } else {
-        Schedule::Every(args.every.max(1))
+        Schedule::Every(config.every.max(1))
     };
     let produced =
         coi_imaginator::proc::run(&ports, producer.as_mut(), schedule).context("imagining")?;

@@ -25,10 +25,7 @@ pub use text_prior::{TextPrior, TextPriorConfig};
 pub use tiles::{Lighting, Tokenizer};
 pub use weights::{Checkpoint, WeightsError};
 
-/// Threads candle's CPU kernels use, by default, in a coi process: one. At batch 1 these
-/// networks run slower on two threads than on one (PolicyNet act p50 2.33 vs 1.77 ms, `coi
-/// bench`'s figures), and the second core belongs to the other process of the pair.
-pub const DEFAULT_THREADS: usize = 1;
+pub use coi_protocol::config::DEFAULT_THREADS;
 
 /// Sets the threads candle's CPU kernels use in this process (candle reads `RAYON_NUM_THREADS`
 /// at every call).

@@ -1,64 +1,27 @@
 //! policy-proc binary: build the policy plugin and the ports, then run.
 
-use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
 use anyhow::Context;
-use clap::{Parser, ValueEnum};
+use clap::Parser;
 use coi_expert::{Expert, ExpertConfig};
 use coi_models::WeightsError;
 use coi_policy::policies::{Learned, LearnedConfig, Perturbed, RandomPolicy};
 use coi_policy::proc::{PolicyConfig, PolicyPorts};
 use coi_policy::{Observation, Policy};
+use coi_protocol::config::{PolicyPlugin, PolicyProcConfig};
 use coi_protocol::{Deployment, exit};
-
-/// Which policy plugin acts.
-#[derive(Debug, Clone, Copy, ValueEnum)]
-enum Kind {
-    /// Scripted expert on the privileged world state.
-    Expert,
-    /// Uniformly random actions.
-    Random,
-    /// The learned PolicyNet on frame + newest goal embedding (candle).
-    PolicyNet,
-}
 
 /// Acts on every frame of a coi deployment (`COI_DEPLOYMENT` names it).
 #[derive(Debug, Parser)]
 struct Args {
-    /// Policy plugin.
-    #[arg(long, value_enum, default_value = "expert")]
-    policy: Kind,
-    /// Expert: fight, drink, eat and sleep when needed.
-    #[arg(long)]
-    survival: bool,
-    /// Random: seed.
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
-    /// Share of steps (0..1) replaced by bursts of random actions, recorded as perturbed.
-    #[arg(long, default_value_t = 0.0)]
-    perturb: f64,
-    /// Synchronous baseline: every k frames wait for the goal imagined from that frame.
-    #[arg(long)]
-    sync_every: Option<u64>,
-    /// Longest synchronous wait in milliseconds.
-    #[arg(long, default_value_t = 5000)]
-    sync_timeout_ms: u64,
-    /// PolicyNet: the weights (`.safetensors` with its `.json` card beside it).
-    #[arg(long, default_value = "models/weights/policy_net.safetensors")]
-    weights: PathBuf,
-    /// PolicyNet: classifier-free guidance scale (1: the plain conditional policy).
-    #[arg(long, default_value_t = coi_protocol::config::DEFAULT_GUIDANCE)]
-    guidance: f64,
-    /// PolicyNet: take the most likely action instead of sampling.
-    #[arg(long)]
-    greedy: bool,
-    /// Threads of candle's CPU kernels (the PolicyNet, the Imaginator).
-    #[arg(long, default_value_t = coi_models::DEFAULT_THREADS)]
-    threads: usize,
+    /// The whole configuration as JSON: the fields of `coi_protocol::config::PolicyProcConfig`
+    /// (what `coi` hands over; a missing field keeps its default).
+    #[arg(long, default_value = "{}")]
+    config: String,
     /// Benchmark only: time the PolicyNet's `act` on N frames in this process (no IPC),
-    /// print p50/p99/mean as JSON and exit.
+    /// print p50/p99/mean as JSON and exit (the config's plugin must be `policy-net`).
     #[arg(long)]
     bench_frames: Option<usize>,
 }
@@ -74,10 +37,12 @@ fn main() -> ExitCode {
 
 fn run() -> anyhow::Result<()> {
     let args = Args::parse();
+    let config: PolicyProcConfig =
+        serde_json::from_str(&args.config).context("parsing --config")?;
     // SAFETY: nothing but this thread runs yet.
-    unsafe { coi_models::set_cpu_threads(args.threads) };
+    unsafe { coi_models::set_cpu_threads(config.threads) };
     if let Some(frames) = args.bench_frames {
-        return bench_frames(&args, frames);
+        return bench_frames(&config, frames);
     }
     let deployment = Deployment::from_env().context("opening the deployment")?;
     let ports = PolicyPorts::open(&deployment).context("opening the policy's ports")?;
@@ -85,28 +50,21 @@ fn run() -> anyhow::Result<()> {
         .heartbeat()
         .starting("loading the policy")
         .context("reporting the start")?;
-    let mut policy: Box<dyn Policy> = match args.policy {
-        Kind::Expert => Box::new(Expert::new(ExpertConfig {
-            survival: args.survival,
+    let mut policy: Box<dyn Policy> = match &config.policy {
+        PolicyPlugin::Expert { survival } => Box::new(Expert::new(ExpertConfig {
+            survival: *survival,
         })),
-        Kind::Random => Box::new(RandomPolicy::new(args.seed)),
-        Kind::PolicyNet => {
-            let cfg = LearnedConfig {
-                guidance: args.guidance,
-                greedy: args.greedy,
-                seed: args.seed,
-            };
-            Box::new(Learned::open(&args.weights, cfg).context("refusing to start")?)
-        }
+        PolicyPlugin::Random {} => Box::new(RandomPolicy::new(config.seed)),
+        PolicyPlugin::PolicyNet { .. } => Box::new(learned(&config)?),
     };
-    if args.perturb > 0.0 {
-        policy = Box::new(Perturbed::new(policy, args.perturb, args.seed));
+    if config.perturb > 0.0 {
+        policy = Box::new(Perturbed::new(policy, config.perturb, config.seed));
     }
-    let config = PolicyConfig {
-        sync_every: args.sync_every,
-        sync_timeout: Duration::from_millis(args.sync_timeout_ms),
+    let waits = PolicyConfig {
+        sync_every: config.sync_every,
+        sync_timeout: Duration::from_millis(config.sync_timeout_ms),
     };
-    let summary = coi_policy::proc::run(&ports, policy.as_mut(), config).context("acting")?;
+    let summary = coi_policy::proc::run(&ports, policy.as_mut(), waits).context("acting")?;
     eprintln!(
         "policy-proc: {} actions, {} frames skipped without world state",
         summary.actions, summary.skipped
@@ -114,16 +72,29 @@ fn run() -> anyhow::Result<()> {
     Ok(())
 }
 
+/// The PolicyNet plugin the config names.
+fn learned(config: &PolicyProcConfig) -> anyhow::Result<Learned> {
+    let PolicyPlugin::PolicyNet {
+        weights,
+        guidance,
+        greedy,
+    } = &config.policy
+    else {
+        anyhow::bail!("the config's policy is not the PolicyNet");
+    };
+    let cfg = LearnedConfig {
+        guidance: *guidance,
+        greedy: *greedy,
+        seed: config.seed,
+    };
+    Learned::open(weights, cfg).context("refusing to start")
+}
+
 /// The PolicyNet's time per frame in this process (the plugin's `act`: frame and goal to
 /// tensors, one pass, sampling), on a fixed frame and goal; prints the figures as JSON.
-fn bench_frames(args: &Args, frames: usize) -> anyhow::Result<()> {
+fn bench_frames(config: &PolicyProcConfig, frames: usize) -> anyhow::Result<()> {
     use coi_protocol::payload::{Frame, GOAL_MAX_DIM, Goal};
-    let cfg = LearnedConfig {
-        guidance: args.guidance,
-        greedy: args.greedy,
-        seed: args.seed,
-    };
-    let mut policy = Learned::open(&args.weights, cfg).context("refusing to start")?;
+    let mut policy = learned(config)?;
     // SAFETY: Frame and Goal are plain old data: all-zero bytes are valid.
     let (mut frame, mut goal): (Box<Frame>, Box<Goal>) =
         unsafe { (Box::new(std::mem::zeroed()), Box::new(std::mem::zeroed())) };

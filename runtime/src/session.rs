@@ -11,6 +11,9 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use coi_protocol::clock::monotonic_ns;
+use coi_protocol::config::{
+    DEFAULT_GUIDANCE, EnvBridgeConfig, ImaginatorProcConfig, PolicyPlugin, PolicyProcConfig,
+};
 use coi_protocol::iceoryx2::prelude::*;
 use coi_protocol::iceoryx2::waitset::{WaitSetAttachmentError, WaitSetRunResult};
 use coi_protocol::payload::{
@@ -296,111 +299,72 @@ fn absolute(path: &Path) -> PathBuf {
     std::path::absolute(path).unwrap_or_else(|_| path.to_path_buf())
 }
 
+/// The one argument a process gets: its typed config (`coi_protocol::config`) as JSON.
 fn proc_args(
     task: &TaskFile,
     kind: ProcessKind,
     first_episode: u64,
     run_dir: &Path,
 ) -> anyhow::Result<Vec<OsString>> {
-    let mut args: Vec<OsString> = Vec::new();
-    fn push(args: &mut Vec<OsString>, a: &str, v: String) {
-        args.push(a.into());
-        args.push(v.into());
-    }
-    match kind {
-        ProcessKind::EnvBridge => {
-            push(&mut args, "--seed", task.seed.to_string());
-            push(&mut args, "--episodes", task.episodes.to_string());
-            push(
-                &mut args,
-                "--first-episode",
-                first_episode.max(task.first_episode).to_string(),
-            );
-            push(&mut args, "--rules", serde_json::to_string(&task.rules)?);
-            push(&mut args, "--pacing", serde_json::to_string(&task.pacing)?);
-            if task.record {
-                push(
-                    &mut args,
-                    "--record-dir",
-                    run_dir.join("episodes").display().to_string(),
-                );
+    let config =
+        match kind {
+            ProcessKind::EnvBridge => serde_json::to_string(&EnvBridgeConfig {
+                seed: task.seed,
+                episodes: task.episodes,
+                first_episode: first_episode.max(task.first_episode),
+                rules: task.rules.clone(),
+                pacing: task.pacing,
+                record_dir: task.record.then(|| absolute(&run_dir.join("episodes"))),
+                await_supervisor: task.sync_schedule,
+                oracle: task.oracle,
+                labels: task.labels,
+                guard_lava: task.guard_lava,
+                render: task.render,
+                ..EnvBridgeConfig::default()
+            })?,
+            ProcessKind::Policy => {
+                let spec = &task.policy;
+                let policy =
+                    match spec.kind {
+                        PolicyKind::Expert => PolicyPlugin::Expert {
+                            survival: spec.expert.survival,
+                        },
+                        PolicyKind::Random => PolicyPlugin::Random {},
+                        PolicyKind::PolicyNet => PolicyPlugin::PolicyNet {
+                            weights: absolute(&spec.weights.clone().unwrap_or_else(|| {
+                                task.weights_dir.join("policy_net.safetensors")
+                            })),
+                            guidance: spec.guidance.unwrap_or(DEFAULT_GUIDANCE),
+                            greedy: spec.greedy,
+                        },
+                    };
+                let defaults = PolicyProcConfig::default();
+                serde_json::to_string(&PolicyProcConfig {
+                    policy,
+                    seed: task.seed,
+                    perturb: spec.perturb,
+                    sync_every: spec.sync_every,
+                    threads: spec.threads.unwrap_or(defaults.threads),
+                    ..defaults
+                })?
             }
-            if task.sync_schedule {
-                args.push("--await-supervisor".into());
+            ProcessKind::Imaginator => {
+                let spec = &task.imaginator;
+                let defaults = ImaginatorProcConfig::default();
+                serde_json::to_string(&ImaginatorProcConfig {
+                    producer: spec.producer,
+                    delay_ms: spec.delay_ms,
+                    every: spec.every,
+                    continuous: spec.continuous,
+                    weights_dir: absolute(&task.weights_dir),
+                    seed: task.seed,
+                    threads: spec.threads.unwrap_or(defaults.threads),
+                    goal_generator: spec.goal_generator,
+                    ..defaults
+                })?
             }
-            if let Some(oracle) = &task.oracle {
-                push(&mut args, "--oracle", serde_json::to_string(oracle)?);
-            }
-            if task.labels {
-                args.push("--labels".into());
-            }
-            if task.guard_lava {
-                args.push("--guard-lava".into());
-            }
-            if task.render == coi_protocol::config::Render::Crafter {
-                args.push("--crafter-render".into());
-            }
-        }
-        ProcessKind::Policy => {
-            let kind = match task.policy.kind {
-                PolicyKind::Expert => "expert",
-                PolicyKind::Random => "random",
-                PolicyKind::PolicyNet => "policy-net",
-            };
-            push(&mut args, "--policy", kind.to_string());
-            push(&mut args, "--seed", task.seed.to_string());
-            if let Some(k) = task.policy.sync_every {
-                push(&mut args, "--sync-every", k.to_string());
-            }
-            if task.policy.perturb > 0.0 {
-                push(&mut args, "--perturb", task.policy.perturb.to_string());
-            }
-            if task.policy.expert.survival {
-                args.push("--survival".into());
-            }
-            let weights = task
-                .policy
-                .weights
-                .clone()
-                .unwrap_or_else(|| task.weights_dir.join("policy_net.safetensors"));
-            push(
-                &mut args,
-                "--weights",
-                absolute(&weights).display().to_string(),
-            );
-            if let Some(g) = task.policy.guidance {
-                push(&mut args, "--guidance", g.to_string());
-            }
-            if task.policy.greedy {
-                args.push("--greedy".into());
-            }
-            if let Some(n) = task.policy.threads {
-                push(&mut args, "--threads", n.to_string());
-            }
-        }
-        ProcessKind::Imaginator => {
-            let spec = &task.imaginator;
-            push(&mut args, "--producer", spec.producer.name().to_string());
-            push(&mut args, "--delay-ms", spec.delay_ms.to_string());
-            push(&mut args, "--every", spec.every.to_string());
-            push(
-                &mut args,
-                "--weights-dir",
-                absolute(&task.weights_dir).display().to_string(),
-            );
-            push(&mut args, "--seed", task.seed.to_string());
-            if spec.continuous {
-                args.push("--continuous".into());
-            }
-            if let Some(n) = spec.threads {
-                push(&mut args, "--threads", n.to_string());
-            }
-            if let Some(path) = spec.goal_generator {
-                push(&mut args, "--goal-generator", path.name().to_string());
-            }
-        }
-    }
-    Ok(args)
+        };
+    Ok(vec!["--config".into(), config.into()])
 }
 
 impl Session<'_> {
@@ -996,5 +960,112 @@ mod tests {
         goal.dim = 32;
         count_goal(&mut result, &goal);
         assert_eq!((result.goals, result.empty_goals), (1, 1));
+    }
+
+    /// The config a process reads back from the one argument the supervisor gives it.
+    fn handed<T: serde::de::DeserializeOwned>(task: &TaskFile, kind: ProcessKind, first: u64) -> T {
+        let args = proc_args(task, kind, first, Path::new("run")).expect("args");
+        assert_eq!(args.len(), 2, "one --config and its value: {args:?}");
+        assert_eq!(args[0], "--config");
+        serde_json::from_str(args[1].to_str().expect("utf-8")).expect("the process parses it")
+    }
+
+    #[test]
+    fn every_task_file_setting_reaches_its_process_config() {
+        let task: TaskFile = toml::from_str(
+            r#"
+name = "t"
+seed = 7
+episodes = 3
+record = true
+sync_schedule = true
+render = "crafter"
+labels = true
+weights_dir = "w"
+[[instructions]]
+text = "chop a tree"
+[rules]
+world_size = [80, 80]
+[pacing]
+mode = "real-time"
+fps = 30.0
+[oracle]
+every = 2
+horizon = 2
+[policy]
+kind = "policy-net"
+guidance = 2.0
+greedy = true
+perturb = 0.25
+sync_every = 5
+threads = 2
+[imaginator]
+enabled = true
+producer = "coi"
+every = 4
+continuous = true
+threads = 2
+goal_generator = "cvae"
+"#,
+        )
+        .expect("task");
+        let env: EnvBridgeConfig = handed(&task, ProcessKind::EnvBridge, 2);
+        assert_eq!((env.seed, env.episodes, env.first_episode), (7, 3, 2));
+        assert_eq!(env.rules.world_size, [80, 80]);
+        assert_eq!(env.pacing, task.pacing);
+        assert!(
+            env.record_dir
+                .is_some_and(|d| d.is_absolute() && d.ends_with("run/episodes"))
+        );
+        assert!(env.await_supervisor && env.labels && !env.guard_lava);
+        assert_eq!(env.oracle, task.oracle);
+        assert_eq!(env.render, coi_protocol::config::Render::Crafter);
+        let policy: PolicyProcConfig = handed(&task, ProcessKind::Policy, 0);
+        let PolicyPlugin::PolicyNet {
+            weights,
+            guidance,
+            greedy,
+        } = &policy.policy
+        else {
+            panic!("not the PolicyNet: {:?}", policy.policy);
+        };
+        assert!(weights.is_absolute() && weights.ends_with("w/policy_net.safetensors"));
+        assert_eq!((*guidance, *greedy), (2.0, true));
+        assert_eq!(
+            (
+                policy.seed,
+                policy.perturb,
+                policy.sync_every,
+                policy.threads
+            ),
+            (7, 0.25, Some(5), 2)
+        );
+        let imaginator: ImaginatorProcConfig = handed(&task, ProcessKind::Imaginator, 0);
+        assert_eq!(imaginator.producer, GoalProducer::Imaginator);
+        assert_eq!((imaginator.every, imaginator.continuous), (4, true));
+        assert_eq!((imaginator.seed, imaginator.threads), (7, 2));
+        assert!(imaginator.weights_dir.is_absolute() && imaginator.weights_dir.ends_with("w"));
+        assert_eq!(
+            imaginator.goal_generator,
+            Some(coi_protocol::config::GoalPath::Cvae)
+        );
+    }
+
+    #[test]
+    fn unset_settings_hand_over_the_process_defaults() {
+        let task: TaskFile =
+            toml::from_str("name = \"t\"\n[[instructions]]\ntext = \"a\"\n").expect("task");
+        let env: EnvBridgeConfig = handed(&task, ProcessKind::EnvBridge, 0);
+        assert!(
+            env.record_dir.is_some(),
+            "a task records unless told not to"
+        );
+        assert_eq!(env.chunk_steps, EnvBridgeConfig::default().chunk_steps);
+        let policy: PolicyProcConfig = handed(&task, ProcessKind::Policy, 0);
+        assert_eq!(policy.threads, coi_protocol::config::DEFAULT_THREADS);
+        assert_eq!(
+            policy.sync_timeout_ms,
+            PolicyProcConfig::default().sync_timeout_ms
+        );
     }
 }

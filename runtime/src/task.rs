@@ -3,7 +3,7 @@
 use std::path::Path;
 
 use anyhow::Context;
-use coi_expert::ExpertConfig;
+pub use coi_expert::ExpertConfig;
 use coi_protocol::payload::GoalProducer;
 use coi_world::{Pacing, Rules, Task};
 
@@ -120,7 +120,7 @@ pub struct PolicySpec {
     /// PolicyNet: most likely action instead of sampling.
     #[serde(default)]
     pub greedy: bool,
-    /// Threads of candle's kernels in policy-proc (default: `coi_models::DEFAULT_THREADS`).
+    /// Threads of candle's kernels in policy-proc (default: `coi_protocol::config::DEFAULT_THREADS`).
     #[serde(default)]
     pub threads: Option<usize>,
 }
@@ -157,7 +157,7 @@ pub struct ImaginatorSpec {
     /// Imagine back to back.
     #[serde(default)]
     pub continuous: bool,
-    /// Threads of candle's kernels in imaginator-proc (default: `coi_models::DEFAULT_THREADS`).
+    /// Threads of candle's kernels in imaginator-proc (default: `coi_protocol::config::DEFAULT_THREADS`).
     #[serde(default)]
     pub threads: Option<usize>,
     /// `coi`: `"identity"` or `"cvae"` (default: what `goal_generator.json` chose).
@@ -222,6 +222,16 @@ pub struct RandomSchedule {
     pub seed: u64,
 }
 
+impl Default for RandomSchedule {
+    fn default() -> Self {
+        Self {
+            events: expert_events(),
+            timeout: timeout(),
+            seed: 0,
+        }
+    }
+}
+
 fn weights_dir() -> std::path::PathBuf {
     "models/weights".into()
 }
@@ -244,6 +254,14 @@ pub struct Fault {
 }
 
 impl TaskFile {
+    /// A task named `name` with every other key at its default (the same defaults a task file
+    /// gets), for experiments that build their tasks as typed values; it has no instructions
+    /// yet, so `check` refuses it until it gets some (or a random schedule).
+    pub fn with_defaults(name: impl Into<String>) -> anyhow::Result<Self> {
+        serde_json::from_value(serde_json::json!({"name": name.into(), "instructions": []}))
+            .context("the task file's defaults")
+    }
+
     /// Reads and checks a task file.
     pub fn load(path: &Path) -> anyhow::Result<Self> {
         let text =

@@ -258,7 +258,7 @@ def model_card(card: dict, out: dict) -> str:
     chosen = card["chosen"]
     verdict = ("the `coi` producer gives the policy the generated goal" if chosen != "identity" else
                "the `coi` producer keeps the identity path; the generated goal is there for comparison "
-               "(`--goal-generator cvae`)")
+               "(`coi eval --methods coi-goal-generator`; `goal_generator = \"cvae\"` under a task file's `[imaginator]`)")
     return f"""# Goal Generator (`goal_generator.safetensors`)
 
 The paper's CVAE from (imagination, current frame, instruction) to the PolicyNet's goal, on the

@@ -214,7 +214,7 @@ unmasking rounds. Architecture: `training/coi_training/imaginator.py` = `models/
 ({card['params']:,} parameters: width {c['dim']}, {c['motion_layers']} + {c['painter_layers']} blocks,
 {c['heads']} heads; stored as float16 values). Its imagined frame becomes the goal through the Goal Generator
 or the identity path (the PolicyNet's φ of the imagined frame), whichever `goal_generator.md`
-chose on validation (`imaginator-proc --producer coi`). The figures below are the imaginations'.
+chose on validation (imaginator-proc's `coi` producer). The figures below are the imaginations'.
 
 - **Data**: `{card['data']}`, {card['train_triplets']:,} Goal Drift triplets of the train split (k ∈
   {card['horizons']}), balanced by event; text, image and both dropped 5% each (guidance). Only

@@ -189,8 +189,8 @@ The paper's own Imaginator design at this machine's scale, the reference row for
 {c['timesteps']}-step scaled-linear schedule, DDIM, dual classifier-free guidance (text, image,
 both dropped 5% each in training). Parameters: VAE {card['params']['vae']:,}, UNet
 {card['params']['unet']:,} (stored as float16 values). The Goal Generator is the identity path
-(the PolicyNet's φ of the imagined frame, lit as the current one: `imaginator-proc --producer
-latent-diffusion`).
+(the PolicyNet's φ of the imagined frame, lit as the current one: imaginator-proc's
+`latent-diffusion` producer).
 
 - **Data**: `{card['data']}`, the same {card['train_triplets']:,} Goal Drift train triplets as
   `coi` (k ∈ {card['horizons']}), balanced by event.
