@@ -18,7 +18,7 @@ use coi_dataset::{DAGGER_SEEDS, EVALUATION_SEEDS};
 use coi_protocol::config::{GoalPath, OracleConfig};
 use coi_protocol::payload::GoalProducer;
 use coi_recording::{Episode, list_episodes};
-use coi_world::Rules;
+use coi_world::{Rules, Task, WorldView};
 use ndarray::ArrayView2;
 use serde::{Deserialize, Serialize};
 
@@ -28,7 +28,8 @@ use coi_runtime::task::{
     ExpertConfig, ImaginatorSpec, InstructionSpec, PolicyKind, PolicySpec, TaskFile,
 };
 
-/// An evaluation task.
+/// An evaluation task: a preset over a `coi_world::Task` (its metric), with the instruction
+/// given and the rules it runs under.
 #[derive(
     Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize, clap::ValueEnum,
 )]
@@ -88,14 +89,14 @@ impl EvalTask {
         }
     }
 
-    /// The achievement counted, or None for explore (distance).
-    fn achievement(self) -> Option<&'static str> {
+    /// The task it presets: its metric, its achievement.
+    pub fn task(self) -> Task {
         match self {
-            Self::Explore => None,
-            Self::Sapling => Some("collect_sapling"),
-            Self::Wood => Some("collect_wood"),
-            Self::Drink => Some("collect_drink"),
-            Self::Stone => Some("collect_stone"),
+            Self::Explore => Task::Explore,
+            Self::Sapling => Task::CollectSapling,
+            Self::Wood => Task::CollectWood,
+            Self::Drink => Task::CollectDrink,
+            Self::Stone => Task::CollectStone,
         }
     }
 
@@ -118,22 +119,9 @@ impl EvalTask {
         rules
     }
 
-    /// Units gained in a recorded episode: the achievement's counter, or the largest
-    /// straight-line distance from spawn in tiles.
+    /// Units gained in a recorded episode, by the task's one metric (`Task::units`).
     fn units(self, e: &Episode) -> f64 {
-        match self.achievement() {
-            Some(name) => {
-                let Some(col) = coi_protocol::payload::ACHIEVEMENTS
-                    .iter()
-                    .position(|a| *a == name)
-                else {
-                    return 0.0;
-                };
-                let n = e.len() - 1;
-                f64::from(e.achievements[[n, col]].saturating_sub(e.achievements[[0, col]]))
-            }
-            None => largest_distance(e.player_pos.view()),
-        }
+        self.task().units(e.world_views())
     }
 }
 
@@ -151,16 +139,24 @@ pub fn explore_world_side(steps: u32) -> u32 {
     steps.saturating_add(EXPLORE_MARGIN).saturating_mul(2)
 }
 
-/// The largest straight-line distance from the first of `positions` (one `[x, y]` a row).
+/// A player tile, as the task metric reads a world.
+#[derive(Debug, Clone, Copy)]
+struct Tile(i32, i32);
+
+impl WorldView for Tile {
+    fn achievement(&self, _: &str) -> u32 {
+        0
+    }
+
+    fn player(&self) -> (i32, i32) {
+        (self.0, self.1)
+    }
+}
+
+/// The largest straight-line distance from the first of `positions` (one `[x, y]` a row):
+/// explore's units.
 fn largest_distance(positions: ArrayView2<'_, i32>) -> f64 {
-    let Some(first) = positions.outer_iter().next() else {
-        return 0.0;
-    };
-    let (x0, y0) = (first[0], first[1]);
-    positions
-        .outer_iter()
-        .map(|p| f64::from(p[0] - x0).hypot(f64::from(p[1] - y0)))
-        .fold(0.0, f64::max)
+    Task::Explore.units(positions.outer_iter().map(|p| Tile(p[0], p[1])))
 }
 
 /// How far one explore episode went, and how near it came to the edge of its world.

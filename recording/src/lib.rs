@@ -17,6 +17,7 @@ pub mod chunk;
 pub mod events;
 mod meta;
 mod reader;
+mod world_view;
 mod writer;
 
 pub use events::{
@@ -24,4 +25,5 @@ pub use events::{
 };
 pub use meta::{EpisodeMeta, META_FILE};
 pub use reader::{Episode, ReadError, list_episodes};
-pub use writer::{EpisodeWriter, StepRow, WriteError};
+pub use world_view::RecordedStep;
+pub use writer::{CHUNKS_IN_FLIGHT, EpisodeWriter, QUEUED_CHUNKS, StepRow, WriteError};

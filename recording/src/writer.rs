@@ -11,6 +11,15 @@ use crossbeam_channel::{Receiver, Sender, bounded};
 use ndarray::{Array1, Array2, Array3, Array4};
 use ndarray_npy::NpzWriter;
 
+/// Full chunks that may wait for the recorder thread while it writes another: the env never
+/// waits for the disk unless it is this far behind. A killed env-bridge therefore loses at
+/// most `QUEUED_CHUNKS + 1` full chunks besides the partial one (see `CHUNKS_IN_FLIGHT`).
+pub const QUEUED_CHUNKS: usize = 2;
+
+/// Full chunks not yet on disk at worst when the process dies: the queued ones and the one
+/// being written.
+pub const CHUNKS_IN_FLIGHT: usize = QUEUED_CHUNKS + 1;
+
 use crate::chunk;
 use crate::events::{EVENT_NAMES, detect_events};
 use crate::meta::{EpisodeMeta, META_FILE};
@@ -124,7 +133,7 @@ impl EpisodeWriter {
         meta.complete = false;
         meta.event_names = EVENT_NAMES.clone();
         write_meta(dir, &meta)?;
-        let (jobs, queue) = bounded::<Job>(2);
+        let (jobs, queue) = bounded::<Job>(QUEUED_CHUNKS);
         let thread_dir = dir.to_path_buf();
         let thread = std::thread::Builder::new()
             .name("recorder".into())

@@ -637,7 +637,7 @@ impl Session<'_> {
             seg.success_step = Some(state.step - seg.start.step);
         }
         if let Some(t) = task {
-            seg.units = seg.units.max(t.progress(&seg.start, state));
+            seg.units = t.more_units(seg.units, &seg.start, state);
         }
         let elapsed = state.step - seg.start.step;
         let switch = spec.frames.is_some_and(|n| elapsed >= n)
@@ -858,7 +858,7 @@ impl Session<'_> {
             start_step: seg.start.step,
             end_step: last.step,
             steps_to_success: seg.success_step,
-            units: task.map_or(0.0, |t| seg.units.max(t.progress(&seg.start, last))),
+            units: task.map_or(0.0, |t| t.more_units(seg.units, &seg.start, last)),
         });
     }
 

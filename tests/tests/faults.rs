@@ -128,8 +128,14 @@ fn killing_the_env_bridge_leaves_a_readable_recording() {
     );
     let killed = Episode::load(&episodes[0]).expect("the killed episode is readable");
     assert!(!killed.meta.complete);
+    // Whole chunks only, and at most the writer's chunks in flight lost: killed at step 300
+    // with 64-step chunks, 4 whole chunks were due; a busy disk may hold back 3 of them.
+    let chunk = killed.meta.chunk_steps;
+    let due = 301 / chunk;
     assert!(
-        killed.len() >= 256 && killed.len() <= 301,
+        killed.len().is_multiple_of(chunk)
+            && killed.len() >= (due - coi_recording::CHUNKS_IN_FLIGHT) * chunk
+            && killed.len() <= due * chunk,
         "{} steps",
         killed.len()
     );

@@ -154,6 +154,24 @@ impl Task {
         }
     }
 
+    /// The task's units over a run of world states, from its first: the most
+    /// [`progress`](Self::progress) any state shows (counts only grow; explore counts its
+    /// farthest point, though the player may walk back). The one metric of every episode
+    /// result, evaluation cell and report.
+    pub fn units<W: WorldView>(self, states: impl IntoIterator<Item = W>) -> f64 {
+        let mut states = states.into_iter();
+        let Some(start) = states.next() else {
+            return 0.0;
+        };
+        states.fold(0.0, |most, now| self.more_units(most, &start, &now))
+    }
+
+    /// [`units`](Self::units) one state at a time, for a run watched live: `so_far` after
+    /// `now`, in a run that started at `start`.
+    pub fn more_units(self, so_far: f64, start: &impl WorldView, now: &impl WorldView) -> f64 {
+        so_far.max(self.progress(start, now))
+    }
+
     /// Whether the task is done since `start` (one unit, or [`EXPLORE_DISTANCE`] tiles).
     pub fn succeeded(self, start: &impl WorldView, now: &impl WorldView) -> bool {
         match self {
@@ -174,6 +192,37 @@ pub fn distance(a: &impl WorldView, b: &impl WorldView) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A world with only a player tile and one achievement counter.
+    #[derive(Debug, Clone, Copy)]
+    struct At(i32, i32, u32);
+
+    impl WorldView for At {
+        fn achievement(&self, name: &str) -> u32 {
+            if name == "collect_wood" { self.2 } else { 0 }
+        }
+
+        fn player(&self) -> (i32, i32) {
+            (self.0, self.1)
+        }
+    }
+
+    #[test]
+    fn units_are_the_most_progress_of_the_run() {
+        let run = [At(0, 0, 2), At(3, 4, 2), At(1, 0, 5), At(0, 0, 5)];
+        assert_eq!(
+            Task::Explore.units(run),
+            5.0,
+            "the farthest point, not the last"
+        );
+        assert_eq!(Task::CollectWood.units(run), 3.0);
+        assert_eq!(Task::CollectSapling.units(run), 0.0);
+        assert_eq!(Task::Explore.units(std::iter::empty::<At>()), 0.0);
+        let live = run[1..].iter().fold(0.0, |most, now| {
+            Task::Explore.more_units(most, &run[0], now)
+        });
+        assert_eq!(live, Task::Explore.units(run), "live and recorded agree");
+    }
 
     #[test]
     fn canonical_instructions_map_back() {
