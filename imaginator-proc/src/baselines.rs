@@ -204,6 +204,9 @@ impl Producer for OracleProducer {
         };
         let e = embed_frame(&self.net, &oracle.pixels)?;
         out.pixels.copy_from_slice(&oracle.pixels);
+        // Under load the frame handed over may be newer than the step the look-ahead was
+        // made at: the goal says which step it comes from.
+        *out.source_step = oracle.source_step;
         Ok(write(&mut out, &e))
     }
 }

@@ -184,12 +184,14 @@ impl State<'_> {
         let started_ns = monotonic_ns();
         let mut imagination = self.ports.imaginations.loan()?;
         let mut goal = self.ports.goals.loan()?;
+        let mut source_step = frame.step;
         let dim = producer.produce(
             frame,
             &text,
             Output {
                 pixels: &mut imagination.payload_mut().pixels,
                 embedding: &mut goal.payload_mut().embedding,
+                source_step: &mut source_step,
             },
         )?;
         if dim == 0 && producer.kind() != GoalProducer::Delay {
@@ -205,7 +207,7 @@ impl State<'_> {
         let im = imagination.payload_mut();
         im.seq = seq;
         im.source_episode = frame.episode;
-        im.source_step = frame.step;
+        im.source_step = source_step;
         im.started_ns = started_ns;
         im.finished_ns = finished_ns;
         im.instruction_id = instruction_id;
@@ -213,7 +215,7 @@ impl State<'_> {
         let g = goal.payload_mut();
         g.seq = seq;
         g.source_episode = frame.episode;
-        g.source_step = frame.step;
+        g.source_step = source_step;
         g.instruction_id = instruction_id;
         g.producer = kind;
         g.dim = dim.min(GOAL_MAX_DIM) as u32;
@@ -243,6 +245,21 @@ mod tests {
         fn produce(&mut self, _: &Frame, _: &str, out: Output<'_>) -> Result<usize, ProduceError> {
             out.embedding[..self.1].fill(1.0);
             Ok(self.1)
+        }
+    }
+
+    /// Makes its goal from step `.0` of the episode, as the oracle does under load.
+    struct FromEarlier(u64);
+
+    impl Producer for FromEarlier {
+        fn kind(&self) -> GoalProducer {
+            GoalProducer::Oracle
+        }
+
+        fn produce(&mut self, _: &Frame, _: &str, out: Output<'_>) -> Result<usize, ProduceError> {
+            out.embedding[..4].fill(1.0);
+            *out.source_step = self.0;
+            Ok(4)
         }
     }
 
@@ -288,6 +305,16 @@ mod tests {
         assert_eq!((goal.dim, goal.source_step), (8, 20));
         drop(goal);
         assert_eq!(st.last_source, Some((0, 20)));
+
+        // A goal made from an earlier frame (the oracle's newest look-ahead) says so.
+        frame.step = 21;
+        st.imagine(&frame, &mut FromEarlier(20)).expect("imagine");
+        let goal = goals
+            .receive()
+            .expect("receive")
+            .expect("the earlier frame's goal");
+        assert_eq!(goal.source_step, 20, "stamped with the frame it came from");
+        drop(goal);
 
         st.imagine(&frame, &mut Fixed(GoalProducer::Delay, 0))
             .expect("imagine");

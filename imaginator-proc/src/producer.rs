@@ -10,6 +10,10 @@ pub struct Output<'a> {
     pub pixels: &'a mut [u8; FRAME_BYTES],
     /// Goal embedding buffer; the producer returns how many entries it wrote.
     pub embedding: &'a mut [f32; GOAL_MAX_DIM],
+    /// Step of the frame the goal was made from: set to the frame's own step; a producer that
+    /// made it from an earlier frame of the episode (the oracle's newest look-ahead) says so,
+    /// and the goal and imagination carry that step.
+    pub source_step: &'a mut u64,
 }
 
 /// Why a producer failed.
