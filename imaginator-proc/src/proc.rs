@@ -2,13 +2,12 @@
 
 use coi_protocol::clock::monotonic_ns;
 use coi_protocol::iceoryx2::prelude::*;
-use coi_protocol::iceoryx2::waitset::WaitSetRunResult;
 use coi_protocol::payload::{
     Frame, GOAL_MAX_DIM, Goal, GoalProducer, Imagination, ProcessKind, ProcessState,
 };
 use coi_protocol::{
     Counters, Deployment, DeploymentError, Heartbeat, InstructionInbox, PortError, Receiver, Role,
-    Sender,
+    Sender, WaitError, Worker,
 };
 
 use crate::producer::{Output, ProduceError, Producer};
@@ -73,9 +72,9 @@ pub enum ProcError {
     /// The producer failed.
     #[error(transparent)]
     Produce(#[from] ProduceError),
-    /// The WaitSet failed.
-    #[error("waitset: {0}")]
-    WaitSet(String),
+    /// The wake-up loop failed.
+    #[error(transparent)]
+    Wait(#[from] WaitError),
 }
 
 struct State<'a> {
@@ -91,10 +90,6 @@ pub fn run(
     producer: &mut dyn Producer,
     schedule: Schedule,
 ) -> Result<u64, ProcError> {
-    let ws_err = |e: &dyn core::fmt::Debug| ProcError::WaitSet(format!("{e:?}"));
-    let waitset = WaitSetBuilder::new()
-        .create::<ipc::Service>()
-        .map_err(|e| ws_err(&e))?;
     let mut st = State {
         ports,
         last_source: None,
@@ -103,49 +98,44 @@ pub fn run(
         next_seq: monotonic_ns(),
         counters: Counters::default(),
     };
-    let _frames = waitset
-        .attach_notification(&ports.frames)
-        .map_err(|e| ws_err(&e))?;
-    let _instructions = waitset
-        .attach_notification(ports.instructions.receiver())
-        .map_err(|e| ws_err(&e))?;
-    let _tick = waitset
-        .attach_interval(Heartbeat::PERIOD)
-        .map_err(|e| ws_err(&e))?;
     st.report(ProcessState::Running, "")?;
-    loop {
-        let result = waitset
-            .wait_and_process_once(|_| CallbackProgression::Continue)
-            .map_err(|e| ws_err(&e))?;
-        if matches!(
-            result,
-            WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
-        ) {
-            st.report(ProcessState::Finished, "stopped by signal")?;
-            return Ok(st.counters.outputs);
-        }
-        st.receive_instructions()?;
-        st.ports.frames.drain_events()?;
-        if let Some(frame) = st.ports.frames.latest()? {
-            st.counters.frames += 1;
-            (st.counters.episode, st.counters.step) = (frame.episode, frame.step);
-            if st.due(&frame, schedule) {
-                st.imagine(&frame, producer)?;
+    Worker::new()?.serve(&[&ports.frames, ports.instructions.receiver()], |_, _| {
+        st.on_wake(producer, schedule)
+    })?;
+    st.report(ProcessState::Finished, "stopped by signal")?;
+    Ok(st.counters.outputs)
+}
+
+impl State<'_> {
+    /// One wake-up: take instructions, imagine from the newest frame when due, beat.
+    fn on_wake(
+        &mut self,
+        producer: &mut dyn Producer,
+        schedule: Schedule,
+    ) -> Result<(), ProcError> {
+        self.receive_instructions()?;
+        self.ports.frames.drain_events()?;
+        if let Some(frame) = self.ports.frames.latest()? {
+            self.counters.frames += 1;
+            (self.counters.episode, self.counters.step) = (frame.episode, frame.step);
+            if self.due(&frame, schedule) {
+                self.imagine(&frame, producer)?;
                 if schedule == Schedule::Continuous {
                     // Go on at once with the newest frame instead of waiting for the next one.
-                    st.ports.frames.drain_events()?;
-                    while let Some(next) = st.ports.frames.latest()? {
-                        (st.counters.episode, st.counters.step) = (next.episode, next.step);
-                        st.receive_instructions()?;
-                        st.imagine(&next, producer)?;
+                    self.ports.frames.drain_events()?;
+                    while let Some(next) = self.ports.frames.latest()? {
+                        (self.counters.episode, self.counters.step) = (next.episode, next.step);
+                        self.receive_instructions()?;
+                        self.imagine(&next, producer)?;
                     }
                 }
             }
         }
-        st.ports.goals.update_connections()?;
-        if st.ports.heartbeat.due() {
-            st.report(ProcessState::Running, "")?;
+        self.ports.goals.update_connections()?;
+        if self.ports.heartbeat.due() {
+            self.report(ProcessState::Running, "")?;
         }
+        Ok(())
     }
 }
 

@@ -6,11 +6,10 @@ use std::time::{Duration, Instant};
 
 use coi_protocol::iceoryx2::prelude::*;
 use coi_protocol::iceoryx2::sample::Sample;
-use coi_protocol::iceoryx2::waitset::WaitSetRunResult;
 use coi_protocol::payload::{Action, Frame, Goal, NO_GOAL, ProcessKind, ProcessState, WorldState};
 use coi_protocol::{
     Counters, Deployment, DeploymentError, Heartbeat, InstructionInbox, PortError, Receiver, Role,
-    Sender,
+    Sender, WaitError, Wake, Worker,
 };
 
 use crate::policy::{Observation, Policy, PolicyError};
@@ -73,9 +72,9 @@ pub enum ProcError {
     /// The policy failed.
     #[error(transparent)]
     Policy(#[from] PolicyError),
-    /// The WaitSet failed.
-    #[error("waitset: {0}")]
-    WaitSet(String),
+    /// The wake-up loop failed.
+    #[error(transparent)]
+    Wait(#[from] WaitError),
 }
 
 /// What the loop did.
@@ -145,22 +144,6 @@ pub fn run(
     policy: &mut dyn Policy,
     config: PolicyConfig,
 ) -> Result<ProcSummary, ProcError> {
-    let ws_err = |e: &dyn core::fmt::Debug| ProcError::WaitSet(format!("{e:?}"));
-    let waitset = WaitSetBuilder::new()
-        .create::<ipc::Service>()
-        .map_err(|e| ws_err(&e))?;
-    let _frames = waitset
-        .attach_notification(&ports.frames)
-        .map_err(|e| ws_err(&e))?;
-    let _goals = waitset
-        .attach_notification(&ports.goals)
-        .map_err(|e| ws_err(&e))?;
-    let _instructions = waitset
-        .attach_notification(ports.instructions.receiver())
-        .map_err(|e| ws_err(&e))?;
-    let _tick = waitset
-        .attach_interval(Heartbeat::PERIOD)
-        .map_err(|e| ws_err(&e))?;
     let mut st = State {
         ports,
         goal: GoalInForce::new(),
@@ -169,29 +152,27 @@ pub fn run(
         counters: Counters::default(),
     };
     st.heartbeat(ProcessState::Running, "")?;
-    st.await_goal_in_force(&waitset)?;
-    loop {
-        let result = waitset
-            .wait_and_process_once(|_| CallbackProgression::Continue)
-            .map_err(|e| ws_err(&e))?;
-        if matches!(
-            result,
-            WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
-        ) {
-            st.heartbeat(ProcessState::Finished, "stopped by signal")?;
-            return Ok(st.summary);
-        }
-        ports.frames.drain_events()?;
-        let frame = ports.frames.latest()?;
-        // After taking the frame: the instruction it was rendered under is in the queue now.
-        st.receive_side_inputs()?;
-        if let Some(frame) = frame {
-            st.act(&frame, policy, config, &waitset)?;
-        }
-        if ports.heartbeat.due() {
-            st.heartbeat(ProcessState::Running, "")?;
-        }
-    }
+    Worker::new()?.serve(
+        &[&ports.frames, &ports.goals, ports.instructions.receiver()],
+        |worker, wake| {
+            if wake == Wake::Started {
+                return st.await_goal_in_force(worker);
+            }
+            ports.frames.drain_events()?;
+            let frame = ports.frames.latest()?;
+            // After taking the frame: the instruction it was rendered under is in the queue now.
+            st.receive_side_inputs()?;
+            if let Some(frame) = frame {
+                st.act(&frame, policy, config, worker)?;
+            }
+            if ports.heartbeat.due() {
+                st.heartbeat(ProcessState::Running, "")?;
+            }
+            Ok(())
+        },
+    )?;
+    st.heartbeat(ProcessState::Finished, "stopped by signal")?;
+    Ok(st.summary)
 }
 
 impl State<'_> {
@@ -200,7 +181,7 @@ impl State<'_> {
     /// as it sees the new subscriber (on its next frame or tick). Bounded by
     /// [`GOAL_HISTORY_WAIT`] for an imaginator busy imagining; without a goal publisher (a
     /// first start, a dead imaginator) there is nothing to wait for.
-    fn await_goal_in_force(&mut self, waitset: &WaitSet<ipc::Service>) -> Result<(), ProcError> {
+    fn await_goal_in_force(&mut self, worker: &Worker) -> Result<(), ProcError> {
         if self.ports.goals.publishers() == 0 {
             return Ok(());
         }
@@ -211,13 +192,7 @@ impl State<'_> {
                 self.goal.receive(goal);
                 return Ok(());
             }
-            let result = waitset
-                .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, left)
-                .map_err(|e| ProcError::WaitSet(format!("{e:?}")))?;
-            if matches!(
-                result,
-                WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
-            ) {
+            if worker.wait_for(left)? == Wake::Stop {
                 return Ok(());
             }
         }
@@ -243,7 +218,7 @@ impl State<'_> {
         frame: &Frame,
         policy: &mut dyn Policy,
         config: PolicyConfig,
-        waitset: &WaitSet<ipc::Service>,
+        worker: &Worker,
     ) -> Result<(), ProcError> {
         let received = Instant::now();
         self.counters.frames += 1;
@@ -259,7 +234,7 @@ impl State<'_> {
             && k > 0
             && frame.step.is_multiple_of(k)
         {
-            self.await_goal_from(frame, config.sync_timeout, waitset)?;
+            self.await_goal_from(frame, config.sync_timeout, worker)?;
         }
         if policy.needs_world_state() {
             while let Some(state) = self.ports.states.receive()? {
@@ -322,7 +297,7 @@ impl State<'_> {
         &mut self,
         frame: &Frame,
         timeout: Duration,
-        waitset: &WaitSet<ipc::Service>,
+        worker: &Worker,
     ) -> Result<(), ProcError> {
         let deadline = Instant::now() + timeout;
         loop {
@@ -338,16 +313,7 @@ impl State<'_> {
             if now >= deadline {
                 return Ok(());
             }
-            let result = waitset
-                .wait_and_process_once_with_timeout(
-                    |_| CallbackProgression::Continue,
-                    deadline - now,
-                )
-                .map_err(|e| ProcError::WaitSet(format!("{e:?}")))?;
-            if matches!(
-                result,
-                WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
-            ) {
+            if worker.wait_for(deadline - now)? == Wake::Stop {
                 return Ok(());
             }
         }

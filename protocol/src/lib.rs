@@ -17,6 +17,7 @@ mod ports;
 pub mod python_env;
 mod registry;
 mod topic;
+mod worker;
 
 pub use deployment::{DEPLOYMENT_ENV, Deployment, DeploymentError, Role};
 pub use heartbeat::{Counters, Heartbeat};
@@ -25,6 +26,7 @@ pub use ports::{PortError, Receiver, Sender};
 pub use python_env::{PythonEnv, SETUP_COMMAND, VENV_ENV};
 pub use registry::{Registration, StillAlive, Swept, sweep_stale_deployments};
 pub use topic::Topic;
+pub use worker::{WaitError, Wake, Wakes, Worker};
 
 /// Re-exported so that processes use the same iceoryx2 as the contract.
 pub use iceoryx2;
