@@ -9,9 +9,7 @@ use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use coi_protocol::clock::monotonic_ns;
-use coi_protocol::config::{
-    DEFAULT_GUIDANCE, EnvBridgeConfig, PolicyPlugin, PolicyProcConfig, Render,
-};
+use coi_protocol::config::{EnvBridgeConfig, PolicyPlugin, PolicyProcConfig, Render};
 use coi_protocol::iceoryx2::prelude::*;
 use coi_protocol::iceoryx2::waitset::WaitSetRunResult;
 use coi_protocol::{Deployment, Role};
@@ -139,11 +137,7 @@ impl Alone {
         let env = raw_run(bin_dir, config.raw_steps, rules, false)?;
         let steps = env["steps"].as_f64().unwrap_or(1.0).max(1.0);
         let policy = PolicyProcConfig {
-            policy: PolicyPlugin::PolicyNet {
-                weights: "models/weights/policy_net.safetensors".into(),
-                guidance: DEFAULT_GUIDANCE,
-                greedy: false,
-            },
+            policy: PolicyPlugin::policy_net(),
             ..PolicyProcConfig::default()
         };
         let mut command = Command::new(bin_dir.join("policy-proc"));

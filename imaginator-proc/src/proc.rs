@@ -137,9 +137,7 @@ impl State<'_> {
         }
         Ok(())
     }
-}
 
-impl State<'_> {
     fn due(&self, frame: &Frame, schedule: Schedule) -> bool {
         if self.ports.instructions.current_id().is_none() || frame.is_end() {
             return false;

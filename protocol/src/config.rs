@@ -159,6 +159,18 @@ pub enum PolicyPlugin {
     },
 }
 
+impl PolicyPlugin {
+    /// The committed PolicyNet with its defaults (`models/weights`, the default guidance,
+    /// sampling).
+    pub fn policy_net() -> Self {
+        Self::PolicyNet {
+            weights: policy_net_weights(),
+            guidance: DEFAULT_GUIDANCE,
+            greedy: false,
+        }
+    }
+}
+
 fn policy_net_weights() -> PathBuf {
     "models/weights/policy_net.safetensors".into()
 }
@@ -266,14 +278,7 @@ mod tests {
         assert!(refusal.contains("chunk_step"), "{refusal}");
         let policy: PolicyProcConfig =
             serde_json::from_str(r#"{"policy": {"kind": "policy-net"}}"#).expect("policy-net");
-        assert_eq!(
-            policy.policy,
-            PolicyPlugin::PolicyNet {
-                weights: policy_net_weights(),
-                guidance: DEFAULT_GUIDANCE,
-                greedy: false
-            }
-        );
+        assert_eq!(policy.policy, PolicyPlugin::policy_net());
         let refused = serde_json::from_str::<PolicyProcConfig>(
             r#"{"policy": {"kind": "random", "guidance": 2}}"#,
         );

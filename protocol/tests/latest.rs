@@ -4,24 +4,17 @@
 //! holding both the kept sample and the older pending one exceeds iceoryx2's two borrowed
 //! samples per subscriber (policy-proc died of `ExceedsMaxBorrows` at a goal every 2 frames).
 
-use coi_protocol::payload::{Goal, ProcessKind};
-use coi_protocol::{Deployment, Role, Topic};
+mod common;
+
+use coi_protocol::payload::Goal;
+use coi_protocol::{Deployment, Topic};
 
 #[test]
 fn the_newest_of_several_pending_samples_arrives_while_one_is_held() {
     let deployment = Deployment::new(&format!("t{}-latest", std::process::id())).expect("name");
     {
-        let sender_node = deployment
-            .node(Role::Process(ProcessKind::Imaginator))
-            .expect("publisher node");
-        let sender = deployment.sender::<Goal>(&sender_node).expect("sender");
-        let node = deployment
-            .node(Role::Process(ProcessKind::Policy))
-            .expect("subscriber node");
-        let goals = deployment
-            .receiver::<Goal>(&node, Goal::MAX_BUFFER)
-            .expect("receiver");
-        sender.update_connections().expect("connect");
+        let common::GoalLink { sender, goals, .. } =
+            &common::GoalLink::open(&deployment, Goal::MAX_BUFFER);
 
         sender.send_with(|g| g.seq = 1).expect("send");
         let held = goals.latest().expect("latest").expect("the first goal");

@@ -3,8 +3,9 @@
 
 use std::time::{Duration, Instant};
 
-use coi_protocol::payload::{Goal, ProcessKind};
-use coi_protocol::{Deployment, Role, WaitError, Wake, Worker};
+mod common;
+
+use coi_protocol::{Deployment, WaitError, Wake, Worker};
 
 /// Ends the loop from the handler.
 #[derive(Debug)]
@@ -29,19 +30,11 @@ impl From<coi_protocol::PortError> for Ended {
 fn the_handler_starts_before_any_wait_then_wakes_for_each_notification() {
     let deployment = Deployment::new(&format!("t{}-worker", std::process::id())).expect("name");
     {
-        let sender_node = deployment
-            .node(Role::Process(ProcessKind::Imaginator))
-            .expect("publisher node");
-        let sender = deployment.sender::<Goal>(&sender_node).expect("sender");
-        let node = deployment
-            .node(Role::Process(ProcessKind::Policy))
-            .expect("subscriber node");
-        let goals = deployment.receiver::<Goal>(&node, 2).expect("receiver");
-        sender.update_connections().expect("connect");
+        let common::GoalLink { sender, goals, .. } = &common::GoalLink::open(&deployment, 2);
         let worker = Worker::new().expect("worker");
         let mut seen = Vec::new();
         let started = Instant::now();
-        let ended = worker.serve(&[&goals], |worker, wake| {
+        let ended = worker.serve(&[goals], |worker, wake| {
             goals.drain_events()?;
             let goal = goals.latest()?.map(|g| g.seq);
             seen.push((wake, goal));

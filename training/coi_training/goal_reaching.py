@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import re
 import sys
 import time
 import zlib
@@ -94,23 +93,22 @@ def rollout(net, bridge, obs, goal_emb, budget, target_pos, target_inv, scale, r
 
 def goal_kind(arrays, t: int, dl: int) -> tuple[bool, bool, str]:
     """(the non-vital inventory differs at t+Δ, the player's position at t+Δ lies inside the
-    current frame's 9×7 world view, centred on the player, which non-vital items change:
-    "+3" for item 3 rising, "-2+5" for a craft, "" for none)."""
+    current frame's 9×7 world view, centred on the player, the change in words: `change_name`)."""
     inv = arrays["inventory"]
     dx, dy = (np.asarray(arrays["player_pos"][t + dl], np.int64) - np.asarray(arrays["player_pos"][t], np.int64))
     in_view = abs(dx) <= GRID // 2 and abs(dy) <= WORLD_ROWS // 2
-    diff = np.asarray(inv[t + dl][VITALS:], np.int64) - np.asarray(inv[t][VITALS:], np.int64)
-    change = "".join(f"{'+' if d > 0 else '-'}{i + VITALS}" for i, d in enumerate(diff) if d)
+    change = change_name(np.asarray(inv[t + dl][VITALS:], np.int64) - np.asarray(inv[t][VITALS:], np.int64))
     return (bool(change), bool(in_view), change)
 
 
-def change_name(change: str) -> str:
-    """"+5" → "wood +1"; "-5-6+10" → "wood, stone → wood_pickaxe" (names from ``ITEMS``)."""
-    parts = [(sign, ITEMS[int(i)]) for sign, i in re.findall(r"([+-])(\d+)", change)]
-    lost = [name for sign, name in parts if sign == "-"]
-    got = [name for sign, name in parts if sign == "+"]
-    return f"{', '.join(lost)} → {', '.join(got)}" if lost and got else \
-        ", ".join(got) + " +" if got else ", ".join(lost) + " −"
+def change_name(diff: np.ndarray) -> str:
+    """The non-vital inventory change ``diff`` (counts at t+Δ minus at t, from the first
+    non-vital item) in words: "wood +", "stone −", "wood, stone → wood_pickaxe"; "" for none."""
+    got = [ITEMS[VITALS + i] for i in np.flatnonzero(diff > 0)]
+    lost = [ITEMS[VITALS + i] for i in np.flatnonzero(diff < 0)]
+    if got and lost:
+        return f"{', '.join(lost)} → {', '.join(got)}"
+    return f"{', '.join(got)} +" if got else f"{', '.join(lost)} −" if lost else ""
 
 
 def breakdown(kinds, deltas) -> dict:
@@ -125,12 +123,11 @@ def breakdown(kinds, deltas) -> dict:
                             ("goal in view", lambda k: k[2]), ("goal out of view", lambda k: not k[2])):
             hits = [k[4] for k in rows if pick(k)]
             per[label] = {"n": len(hits), "reached": float(np.mean(hits)) if hits else float("nan")}
-        changes = {}
-        for change in sorted({k[3] for k in rows if k[1]}):
-            hits = [k[4] for k in rows if k[3] == change]
-            name = change_name(change)
-            changes[name] = {"n": changes.get(name, {}).get("n", 0) + len(hits),
-                             "reached": int(sum(hits)) + changes.get(name, {}).get("reached", 0)}
+        changes = {name: {"n": 0, "reached": 0} for name in sorted({k[3] for k in rows if k[1]})}
+        for k in rows:
+            if k[1]:
+                changes[k[3]]["n"] += 1
+                changes[k[3]]["reached"] += int(k[4])
         misses = [k[5] for k in rows if k[1] and not k[4]]
         out[str(dl)] = {"kinds": per, "changes": changes,
                         "misses of inventory changes": {
