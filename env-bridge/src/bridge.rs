@@ -5,7 +5,6 @@ use std::time::{Duration, Instant};
 use coi_protocol::clock::monotonic_ns;
 use coi_protocol::iceoryx2::prelude::*;
 use coi_protocol::iceoryx2::sample_mut::SampleMut;
-use coi_protocol::iceoryx2::waitset::WaitSetRunResult;
 use coi_protocol::payload::actions::{MOVES, NOOP};
 use coi_protocol::payload::{
     Action, FRAME_BYTES, Frame, NO_GOAL, NUM_ACTIONS, OracleFrame, ProcessKind, ProcessState, Tick,
@@ -13,6 +12,7 @@ use coi_protocol::payload::{
 };
 use coi_protocol::{
     Counters, Deployment, Heartbeat, InstructionInbox, PortError, Receiver, Role, Sender,
+    WaitError, Wake, Worker,
 };
 use coi_recording::{EpisodeMeta, EpisodeWriter, StepRow, WriteError};
 use serde::{Deserialize, Serialize};
@@ -47,9 +47,9 @@ pub enum BridgeError {
     /// The recorder failed.
     #[error(transparent)]
     Record(#[from] WriteError),
-    /// The WaitSet failed.
-    #[error("waitset: {0}")]
-    WaitSet(String),
+    /// The wake-up loop failed.
+    #[error(transparent)]
+    Wait(#[from] WaitError),
     /// `await_supervisor` and no instruction came.
     #[error("no instruction from the supervisor within {0:?}")]
     NoInstruction(Duration),
@@ -146,9 +146,10 @@ impl Answer {
     }
 }
 
-enum Wake {
-    Continue,
-    Stop,
+/// How an episode ended.
+enum EpisodeEnd {
+    Done,
+    Stopped,
 }
 
 /// Runs `config.episodes` episodes through `crafter` on `ports`.
@@ -183,28 +184,21 @@ pub fn run(
 
 impl Loop<'_> {
     fn run_all(&mut self) -> Result<(), BridgeError> {
-        let actions = &self.ports.actions;
-        let instructions = self.ports.instructions.receiver();
-        let waitset = WaitSetBuilder::new()
-            .create::<ipc::Service>()
-            .map_err(|e| BridgeError::WaitSet(format!("{e:?}")))?;
-        let _actions_guard = waitset
-            .attach_notification(actions)
-            .map_err(|e| BridgeError::WaitSet(format!("{e:?}")))?;
-        let _ticks_guard = waitset
-            .attach_notification(&self.ports.ticks)
-            .map_err(|e| BridgeError::WaitSet(format!("{e:?}")))?;
-        let _instructions_guard = waitset
-            .attach_notification(instructions)
-            .map_err(|e| BridgeError::WaitSet(format!("{e:?}")))?;
+        let ports = self.ports;
+        let inputs: [&dyn coi_protocol::Wakes; 3] =
+            [&ports.actions, &ports.ticks, ports.instructions.receiver()];
+        Worker::new()?.drive(&inputs, |worker| self.run_episodes(worker))
+    }
+
+    fn run_episodes(&mut self, worker: &Worker) -> Result<(), BridgeError> {
         self.receive_instructions()?;
-        if self.config.await_supervisor && !self.await_first_instruction(&waitset)? {
+        if self.config.await_supervisor && !self.await_first_instruction(worker)? {
             self.summary.interrupted = true;
             return Ok(());
         }
         for episode in self.config.first_episode..self.config.episodes {
             self.episode = episode;
-            if let Wake::Stop = self.run_episode(&waitset)? {
+            if let EpisodeEnd::Stopped = self.run_episode(worker)? {
                 self.summary.interrupted = true;
                 return Ok(());
             }
@@ -213,7 +207,7 @@ impl Loop<'_> {
         Ok(())
     }
 
-    fn run_episode(&mut self, waitset: &WaitSet<ipc::Service>) -> Result<Wake, BridgeError> {
+    fn run_episode(&mut self, worker: &Worker) -> Result<EpisodeEnd, BridgeError> {
         let seed = self.config.seed + self.episode;
         self.oracle_expert.begin_episode();
         let mut writer = match &self.config.record_dir {
@@ -295,21 +289,21 @@ impl Loop<'_> {
                 {
                     // The next episode's first instruction comes before this tick.
                     let deadline = Instant::now() + Duration::from_millis(deadline_ms);
-                    if self.await_answer(waitset, deadline, false)?.is_none() {
-                        return Ok(Wake::Stop);
+                    if self.await_answer(worker, deadline, false)?.is_none() {
+                        return Ok(EpisodeEnd::Stopped);
                     }
                 }
-                return Ok(Wake::Continue);
+                return Ok(EpisodeEnd::Done);
             }
             self.send_frame(frame, world, flags)?;
             let answer = match self.config.pacing {
                 Pacing::Lockstep { deadline_ms } => {
                     let deadline = Instant::now() + Duration::from_millis(deadline_ms);
-                    self.await_answer(waitset, deadline, true)?
+                    self.await_answer(worker, deadline, true)?
                 }
                 Pacing::RealTime { .. } => {
                     next_tick += self.config.pacing.period().unwrap_or_default();
-                    self.await_tick(waitset, next_tick)?
+                    self.await_tick(worker, next_tick)?
                 }
             };
             let (answer, missed) = match answer {
@@ -322,7 +316,7 @@ impl Loop<'_> {
                     },
                     true,
                 ),
-                None => return Ok(Wake::Stop),
+                None => return Ok(EpisodeEnd::Stopped),
             };
             self.summary.misses += u64::from(missed);
             let mut answer = answer;
@@ -446,7 +440,7 @@ impl Loop<'_> {
     /// requested.
     fn await_answer(
         &mut self,
-        waitset: &WaitSet<ipc::Service>,
+        worker: &Worker,
         deadline: Instant,
         need_action: bool,
     ) -> Result<Option<Option<Answer>>, BridgeError> {
@@ -473,7 +467,7 @@ impl Loop<'_> {
                 self.summary.missed_ticks += u64::from(!ticked);
                 return Ok(Some(action));
             }
-            if !self.wait(waitset, deadline - now)? {
+            if !self.wait(worker, deadline - now)? {
                 return Ok(None);
             }
         }
@@ -482,7 +476,7 @@ impl Loop<'_> {
     /// Waits until `tick`, returning the newest action that arrived for this episode.
     fn await_tick(
         &mut self,
-        waitset: &WaitSet<ipc::Service>,
+        worker: &Worker,
         tick: Instant,
     ) -> Result<Option<Option<Answer>>, BridgeError> {
         let mut newest = None;
@@ -497,37 +491,25 @@ impl Loop<'_> {
             if now >= tick {
                 return Ok(Some(newest));
             }
-            if !self.wait(waitset, tick - now)? {
+            if !self.wait(worker, tick - now)? {
                 return Ok(None);
             }
         }
     }
 
-    /// Sleeps in the WaitSet up to `timeout`; false on a termination request.
-    fn wait(
-        &mut self,
-        waitset: &WaitSet<ipc::Service>,
-        timeout: Duration,
-    ) -> Result<bool, BridgeError> {
-        let result = waitset
-            .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, timeout)
-            .map_err(|e| BridgeError::WaitSet(format!("{e:?}")))?;
+    /// Sleeps up to `timeout`; false on a termination request.
+    fn wait(&mut self, worker: &Worker, timeout: Duration) -> Result<bool, BridgeError> {
+        let wake = worker.wait_for(timeout)?;
         self.receive_instructions()?;
         if self.ports.heartbeat.due() {
             self.heartbeat(ProcessState::Running, "")?;
         }
-        Ok(!matches!(
-            result,
-            WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
-        ))
+        Ok(wake != Wake::Stop)
     }
 
     /// Waits until the supervisor's first instruction is in, so that the first frame is
     /// rendered under it in every run. False: termination requested.
-    fn await_first_instruction(
-        &mut self,
-        waitset: &WaitSet<ipc::Service>,
-    ) -> Result<bool, BridgeError> {
+    fn await_first_instruction(&mut self, worker: &Worker) -> Result<bool, BridgeError> {
         let deadline = Instant::now() + FIRST_INSTRUCTION_TIMEOUT;
         while self.ports.instructions.current_id().is_none() {
             let now = Instant::now();
@@ -535,7 +517,7 @@ impl Loop<'_> {
                 return Err(BridgeError::NoInstruction(FIRST_INSTRUCTION_TIMEOUT));
             }
             // History reaches a new subscriber without an event: poll, don't just wait.
-            if !self.wait(waitset, (deadline - now).min(FIRST_INSTRUCTION_POLL))? {
+            if !self.wait(worker, (deadline - now).min(FIRST_INSTRUCTION_POLL))? {
                 return Ok(false);
             }
         }
@@ -543,12 +525,9 @@ impl Loop<'_> {
     }
 
     fn receive_instructions(&mut self) -> Result<(), BridgeError> {
-        for refusal in self.ports.instructions.poll()? {
-            let counters = self.counters();
-            self.ports
-                .heartbeat
-                .refusal(ProcessState::Running, &counters, &refusal)?;
-        }
+        self.ports
+            .instructions
+            .receive(&self.ports.heartbeat, self.counters())?;
         self.instruction_id = self.ports.instructions.current_id().unwrap_or(0);
         Ok(())
     }

@@ -151,13 +151,9 @@ impl State<'_> {
     }
 
     fn receive_instructions(&mut self) -> Result<(), PortError> {
-        for refusal in self.ports.instructions.poll()? {
-            self.counters.refused = self.ports.instructions.refused();
-            self.ports
-                .heartbeat
-                .refusal(ProcessState::Running, &self.counters, &refusal)?;
-        }
-        Ok(())
+        self.ports
+            .instructions
+            .receive(&self.ports.heartbeat, self.counters)
     }
 
     fn report(&mut self, state: ProcessState, message: &str) -> Result<(), PortError> {

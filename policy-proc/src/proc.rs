@@ -204,12 +204,10 @@ impl State<'_> {
         if let Some(goal) = self.ports.goals.latest()? {
             self.goal.receive(goal);
         }
-        for refusal in self.ports.instructions.poll()? {
-            self.count();
-            self.ports
-                .heartbeat
-                .refusal(ProcessState::Running, &self.counters, &refusal)?;
-        }
+        self.count();
+        self.ports
+            .instructions
+            .receive(&self.ports.heartbeat, self.counters)?;
         Ok(())
     }
 

@@ -3,7 +3,8 @@
 use std::cell::{Cell, RefCell};
 use std::collections::VecDeque;
 
-use crate::payload::Instruction;
+use crate::heartbeat::{Counters, Heartbeat};
+use crate::payload::{Instruction, ProcessState};
 use crate::ports::{PortError, Receiver};
 
 /// Instructions kept for lookup by id, so that a frame can be paired with the instruction it
@@ -34,9 +35,20 @@ impl InstructionInbox {
         &self.receiver
     }
 
-    /// Takes every pending instruction. Returns one message per refused sample ("instruction
-    /// <id>: <why>"), which the caller reports as a refusal in its status.
-    pub fn poll(&self) -> Result<Vec<String>, PortError> {
+    /// Takes every pending instruction and reports each refused sample on `heartbeat` as a
+    /// refusal ("instruction <id>: <why>"), with `counters` and the inbox's refusal count.
+    pub fn receive(&self, heartbeat: &Heartbeat, counters: Counters) -> Result<(), PortError> {
+        for refusal in self.poll()? {
+            let counters = Counters {
+                refused: self.refused(),
+                ..counters
+            };
+            heartbeat.refusal(ProcessState::Running, &counters, &refusal)?;
+        }
+        Ok(())
+    }
+
+    fn poll(&self) -> Result<Vec<String>, PortError> {
         self.receiver.drain_events()?;
         let mut refusals = Vec::new();
         while let Some(ins) = self.receiver.receive()? {

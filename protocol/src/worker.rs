@@ -1,6 +1,8 @@
-//! The wake-up loop every worker process runs: one WaitSet that wakes on the notifications of
-//! its inputs and on the heartbeat period, and ends on SIGINT or SIGTERM. Nothing spins: a
-//! process sleeps until one of those comes.
+//! The wake-up loop every process runs: one WaitSet that wakes on the notifications of its
+//! inputs and on the heartbeat period, and ends on SIGINT or SIGTERM. Nothing spins: a process
+//! sleeps until one of those comes. A reacting process (policy, imaginator) hands its handler
+//! to [`Worker::serve`]; the process that keeps the clock (env-bridge) runs its own schedule in
+//! [`Worker::drive`] and sleeps through [`Worker::wait_for`].
 
 use std::fmt::Debug;
 use std::time::Duration;
@@ -61,6 +63,24 @@ impl Worker {
         inputs: &[&dyn Wakes],
         mut on_wake: impl FnMut(&Self, Wake) -> Result<(), E>,
     ) -> Result<(), E> {
+        self.drive(inputs, |worker| {
+            on_wake(worker, Wake::Started)?;
+            loop {
+                match worker.wait(None)? {
+                    Wake::Stop => return Ok(()),
+                    wake => on_wake(worker, wake)?,
+                }
+            }
+        })
+    }
+
+    /// Runs `body` once with `inputs` and the heartbeat period attached: a process that keeps
+    /// its own schedule sleeps in [`Worker::wait_for`] and ends when that says [`Wake::Stop`].
+    pub fn drive<T, E: From<WaitError>>(
+        &self,
+        inputs: &[&dyn Wakes],
+        body: impl FnOnce(&Self) -> Result<T, E>,
+    ) -> Result<T, E> {
         let _guards = inputs
             .iter()
             .map(|input| self.waitset.attach_notification(*input))
@@ -70,17 +90,11 @@ impl Worker {
             .waitset
             .attach_interval(Heartbeat::PERIOD)
             .map_err(failed)?;
-        on_wake(self, Wake::Started)?;
-        loop {
-            match self.wait(None)? {
-                Wake::Stop => return Ok(()),
-                wake => on_wake(self, wake)?,
-            }
-        }
+        body(self)
     }
 
-    /// One wait of at most `timeout`, inside `serve`'s `on_wake` (its inputs and tick are
-    /// attached then).
+    /// One wait of at most `timeout`, inside `serve`'s `on_wake` or `drive`'s body (the inputs
+    /// and tick are attached then).
     pub fn wait_for(&self, timeout: Duration) -> Result<Wake, WaitError> {
         self.wait(Some(timeout))
     }
