@@ -42,15 +42,23 @@ pub enum Wake {
 #[derive(Debug)]
 pub struct Worker {
     waitset: WaitSet<ipc::Service>,
+    tick: Duration,
 }
 
 impl Worker {
-    /// A worker that has attached nothing yet.
+    /// A worker that wakes on the heartbeat period besides its inputs.
     pub fn new() -> Result<Self, WaitError> {
+        Self::ticking(Heartbeat::PERIOD)
+    }
+
+    /// A worker that wakes every `tick` besides its inputs (the supervisor, whose tick also
+    /// reaps dead processes and draws progress).
+    pub fn ticking(tick: Duration) -> Result<Self, WaitError> {
         Ok(Self {
             waitset: WaitSetBuilder::new()
                 .create::<ipc::Service>()
                 .map_err(failed)?,
+            tick,
         })
     }
 
@@ -66,7 +74,7 @@ impl Worker {
         self.drive(inputs, |worker| {
             on_wake(worker, Wake::Started)?;
             loop {
-                match worker.wait(None)? {
+                match worker.wait_next()? {
                     Wake::Stop => return Ok(()),
                     wake => on_wake(worker, wake)?,
                 }
@@ -74,7 +82,7 @@ impl Worker {
         })
     }
 
-    /// Runs `body` once with `inputs` and the heartbeat period attached: a process that keeps
+    /// Runs `body` once with `inputs` and the tick attached: a process that keeps
     /// its own schedule sleeps in [`Worker::wait_for`] and ends when that says [`Wake::Stop`].
     pub fn drive<T, E: From<WaitError>>(
         &self,
@@ -86,10 +94,7 @@ impl Worker {
             .map(|input| self.waitset.attach_notification(*input))
             .collect::<Result<Vec<_>, _>>()
             .map_err(failed)?;
-        let _tick = self
-            .waitset
-            .attach_interval(Heartbeat::PERIOD)
-            .map_err(failed)?;
+        let _tick = self.waitset.attach_interval(self.tick).map_err(failed)?;
         body(self)
     }
 
@@ -97,6 +102,11 @@ impl Worker {
     /// and tick are attached then).
     pub fn wait_for(&self, timeout: Duration) -> Result<Wake, WaitError> {
         self.wait(Some(timeout))
+    }
+
+    /// One wait until an input notifies or the tick comes, inside `serve` or `drive`.
+    pub fn wait_next(&self) -> Result<Wake, WaitError> {
+        self.wait(None)
     }
 
     fn wait(&self, timeout: Option<Duration>) -> Result<Wake, WaitError> {

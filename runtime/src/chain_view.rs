@@ -8,9 +8,10 @@
 use std::collections::VecDeque;
 use std::path::Path;
 
-use anyhow::Context;
 use coi_protocol::payload::{FRAME_BYTES, FRAME_HEIGHT, FRAME_WIDTH};
 use image::{Delay, Frame as GifFrame, Rgb, RgbImage, Rgba, RgbaImage};
+
+use crate::error::RunError;
 
 type Pixels = Box<[u8; FRAME_BYTES]>;
 
@@ -133,20 +134,20 @@ impl ChainView {
     }
 
     /// Writes the strip to `png` and, when asked for, the GIF to `gif`.
-    pub fn save(mut self, png: &Path, gif: &Path) -> anyhow::Result<()> {
+    pub fn save(mut self, png: &Path, gif: &Path) -> Result<(), RunError> {
         for p in std::mem::take(&mut self.pending) {
             self.add_column(p.column); // the episode ended first: no later frame
         }
         self.strip()
             .save(png)
-            .with_context(|| format!("writing {}", png.display()))?;
+            .map_err(|e| RunError::Picture(png.to_path_buf(), e))?;
         if !self.gif.is_empty() {
-            let file = std::fs::File::create(gif)
-                .with_context(|| format!("creating {}", gif.display()))?;
+            let file = std::fs::File::create(gif).map_err(RunError::io("creating", gif))?;
+            let gif_error = |e| RunError::Picture(gif.to_path_buf(), e);
             let mut encoder = image::codecs::gif::GifEncoder::new_with_speed(file, 10);
             encoder
                 .set_repeat(image::codecs::gif::Repeat::Infinite)
-                .context("gif")?;
+                .map_err(gif_error)?;
             let delay = Delay::from_numer_denom_ms(100, 1);
             encoder
                 .encode_frames(
@@ -154,7 +155,7 @@ impl ChainView {
                         .into_iter()
                         .map(|f| GifFrame::from_parts(f, 0, 0, delay)),
                 )
-                .with_context(|| format!("writing {}", gif.display()))?;
+                .map_err(gif_error)?;
         }
         Ok(())
     }

@@ -8,11 +8,13 @@
 
 pub mod chain_view;
 pub mod draw;
+pub mod error;
 pub mod results;
 pub mod schedule;
 pub mod session;
 pub mod supervisor;
 pub mod task;
 
+pub use error::{RunError, TaskError};
 pub use session::{RunOptions, RunReport, run};
 pub use task::TaskFile;

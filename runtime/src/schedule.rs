@@ -6,6 +6,7 @@ use rand::rngs::SmallRng;
 use rand::seq::IndexedRandom;
 use rand::{Rng, SeedableRng};
 
+use crate::error::TaskError;
 use crate::task::{InstructionSpec, RandomSchedule, TaskFile};
 
 /// The schedule of one run.
@@ -29,7 +30,7 @@ impl Schedule {
 
     /// The first instruction of `episode` (a random schedule is reseeded per episode, so a
     /// resumed collection repeats it exactly).
-    pub fn first(&mut self, episode: u64) -> anyhow::Result<(usize, InstructionSpec)> {
+    pub fn first(&mut self, episode: u64) -> Result<(usize, InstructionSpec), TaskError> {
         match &mut self.random {
             Some((spec, rng)) => {
                 *rng = SmallRng::seed_from_u64(
@@ -42,7 +43,7 @@ impl Schedule {
                 .first()
                 .cloned()
                 .map(|s| (0, s))
-                .ok_or_else(|| anyhow::anyhow!("the task has no instructions")),
+                .ok_or(TaskError::NoInstructions),
         }
     }
 
@@ -51,7 +52,7 @@ impl Schedule {
         &mut self,
         index: usize,
         current: &InstructionSpec,
-    ) -> anyhow::Result<Option<(usize, InstructionSpec)>> {
+    ) -> Result<Option<(usize, InstructionSpec)>, TaskError> {
         match &mut self.random {
             Some((spec, rng)) => Ok(Some((index + 1, pick(spec, rng, Some(&current.text))?))),
             None => Ok(self.fixed.get(index + 1).cloned().map(|s| (index + 1, s))),
@@ -64,7 +65,7 @@ fn pick(
     spec: &RandomSchedule,
     rng: &mut SmallRng,
     current: Option<&str>,
-) -> anyhow::Result<InstructionSpec> {
+) -> Result<InstructionSpec, TaskError> {
     let phrasings = Phrasings::builtin()?;
     let current_event = current.and_then(|t| phrasings.event_of(t));
     let events: Vec<&String> = spec
@@ -72,16 +73,12 @@ fn pick(
         .iter()
         .filter(|e| Some(e.as_str()) != current_event || spec.events.len() == 1)
         .collect();
-    let event = events
-        .choose(rng)
-        .ok_or_else(|| anyhow::anyhow!("the random schedule names no event"))?;
-    let train = &phrasings
-        .of(event)
-        .ok_or_else(|| anyhow::anyhow!("event {event:?} has no phrasings"))?
-        .train;
+    let event = events.choose(rng).ok_or(TaskError::NoEvent)?;
+    let no_phrasing = || TaskError::NoPhrasing(event.to_string());
+    let train = &phrasings.of(event).ok_or_else(no_phrasing)?.train;
     let text = train
         .get(rng.random_range(0..train.len().max(1)))
-        .ok_or_else(|| anyhow::anyhow!("event {event:?} has no train phrasing"))?;
+        .ok_or_else(no_phrasing)?;
     Ok(InstructionSpec {
         text: text.clone(),
         frames: Some(spec.timeout),

@@ -9,23 +9,22 @@ use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, AtomicU64, Ordering};
 use std::time::{Duration, Instant};
 
-use anyhow::Context;
 use coi_protocol::clock::monotonic_ns;
 use coi_protocol::config::{
     DEFAULT_GUIDANCE, EnvBridgeConfig, ImaginatorProcConfig, PolicyPlugin, PolicyProcConfig,
 };
 use coi_protocol::iceoryx2::prelude::*;
-use coi_protocol::iceoryx2::waitset::{WaitSetAttachmentError, WaitSetRunResult};
 use coi_protocol::payload::{
     Action, Frame, Goal, GoalProducer, Imagination, Instruction, MessageKind, NO_GOAL, ProcessKind,
     ProcessState, Status, Tick, WorldState,
 };
-use coi_protocol::{Deployment, Receiver, Role, Sender};
+use coi_protocol::{Deployment, Receiver, Role, Sender, Wake, Wakes, Worker};
 use coi_world::Task;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 
 use crate::chain_view::ChainView;
+use crate::error::RunError;
 use crate::results::{EpisodeResult, Restart, Segment};
 use crate::schedule::Schedule;
 use crate::supervisor::{Event, Supervisor};
@@ -39,12 +38,9 @@ const SHUTDOWN_GRACE: Duration = Duration::from_secs(3);
 /// `coi collect`), so they all shut their processes down instead of finishing their work.
 static INTERRUPTED: AtomicBool = AtomicBool::new(false);
 
-/// Whether `r` or an earlier wake-up of another session was a termination request.
-fn interrupted(r: WaitSetRunResult) -> bool {
-    if matches!(
-        r,
-        WaitSetRunResult::TerminationRequest | WaitSetRunResult::Interrupt
-    ) {
+/// Whether `wake` or an earlier wake-up of another session was a termination request.
+fn interrupted(wake: Wake) -> bool {
+    if wake == Wake::Stop {
         INTERRUPTED.store(true, Ordering::Relaxed);
     }
     INTERRUPTED.load(Ordering::Relaxed)
@@ -113,7 +109,7 @@ struct Ports {
 }
 
 impl Ports {
-    fn open(deployment: &Deployment) -> anyhow::Result<Self> {
+    fn open(deployment: &Deployment) -> Result<Self, RunError> {
         let node = deployment.node(Role::Supervisor)?;
         Ok(Self {
             instructions: deployment.sender(&node)?,
@@ -184,7 +180,7 @@ struct Session<'a> {
 }
 
 /// Runs a task to the end (all episodes) and returns the report.
-pub fn run(opts: &RunOptions) -> anyhow::Result<RunReport> {
+pub fn run(opts: &RunOptions) -> Result<RunReport, RunError> {
     let started = Instant::now();
     let task = &opts.task;
     let stamp = std::time::SystemTime::now()
@@ -195,14 +191,16 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunReport> {
         .clone()
         .unwrap_or_else(|| opts.out_dir.join(format!("{}-{stamp}", task.name)));
     for sub in ["logs", "results", "episodes"] {
-        std::fs::create_dir_all(run_dir.join(sub))
-            .with_context(|| format!("creating {}", run_dir.display()))?;
+        let dir = run_dir.join(sub);
+        std::fs::create_dir_all(&dir).map_err(RunError::io("creating", &dir))?;
     }
-    std::fs::write(run_dir.join("task.json"), serde_json::to_vec_pretty(task)?)?;
+    let task_json = run_dir.join("task.json");
+    std::fs::write(&task_json, serde_json::to_vec_pretty(task)?)
+        .map_err(RunError::io("writing", &task_json))?;
     let deployment = Deployment::new(&opts.deployment)?;
     // Dropped last: if this run dies on an error path, the next `coi` finds its leftovers.
     let _registration = deployment.register()?;
-    let ports = Ports::open(&deployment).context("opening the supervisor's ports")?;
+    let ports = Ports::open(&deployment)?;
     let mut session = Session {
         task,
         schedule: Schedule::new(task),
@@ -263,10 +261,9 @@ pub fn run(opts: &RunOptions) -> anyhow::Result<RunReport> {
         wall_s,
         frames_per_s: frames_seen as f64 / wall_s.max(1e-9),
     };
-    std::fs::write(
-        run_dir.join("summary.json"),
-        serde_json::to_vec_pretty(&report)?,
-    )?;
+    let summary = run_dir.join("summary.json");
+    std::fs::write(&summary, serde_json::to_vec_pretty(&report)?)
+        .map_err(RunError::io("writing", &summary))?;
     Ok(report)
 }
 
@@ -305,7 +302,7 @@ fn proc_args(
     kind: ProcessKind,
     first_episode: u64,
     run_dir: &Path,
-) -> anyhow::Result<Vec<OsString>> {
+) -> Result<Vec<OsString>, RunError> {
     let config =
         match kind {
             ProcessKind::EnvBridge => serde_json::to_string(&EnvBridgeConfig {
@@ -373,7 +370,7 @@ impl Session<'_> {
         supervisor: &mut Supervisor,
         opts: &RunOptions,
         deployment: &Deployment,
-    ) -> anyhow::Result<Option<String>> {
+    ) -> Result<Option<String>, RunError> {
         let logs = self.run_dir.join("logs");
         let mut kinds = vec![ProcessKind::Policy];
         if self.task.imaginator.enabled {
@@ -383,29 +380,37 @@ impl Session<'_> {
             let args = proc_args(self.task, kind, 0, &self.run_dir)?;
             supervisor.start(kind, opts.bin_dir.join(kind.name()), args, &logs)?;
         }
-        let waitset = WaitSetBuilder::new()
-            .create::<ipc::Service>()
-            .map_err(|e| anyhow::anyhow!("creating the waitset: {e:?}"))?;
-        let ws = |e: WaitSetAttachmentError| anyhow::anyhow!("attaching to the waitset: {e:?}");
         let ports = self.ports;
-        let _status = waitset.attach_notification(&ports.status).map_err(ws)?;
-        let _frames = waitset.attach_notification(&ports.frames).map_err(ws)?;
         // States are not attached: a state always comes just before its frame, and every wake
         // handles states first, so waking for them too would only cost a wake-up per frame.
-        let _goals = waitset.attach_notification(&ports.goals).map_err(ws)?;
-        let _imaginations = waitset
-            .attach_notification(&ports.imaginations)
-            .map_err(ws)?;
-        let _actions = waitset.attach_notification(&ports.actions).map_err(ws)?;
-        let _tick = waitset.attach_interval(TICK).map_err(ws)?;
+        let inputs: [&dyn Wakes; 5] = [
+            &ports.status,
+            &ports.frames,
+            &ports.goals,
+            &ports.imaginations,
+            &ports.actions,
+        ];
+        Worker::ticking(TICK)?.drive(&inputs, |worker| {
+            self.supervise_started(worker, supervisor, opts, deployment, kinds.len(), &logs)
+        })
+    }
+
+    /// [`Self::supervise`] once the policy and the imaginator are started: waits for them to
+    /// run, starts the env, then supervises until the end.
+    fn supervise_started(
+        &mut self,
+        worker: &Worker,
+        supervisor: &mut Supervisor,
+        opts: &RunOptions,
+        deployment: &Deployment,
+        workers: usize,
+        logs: &Path,
+    ) -> Result<Option<String>, RunError> {
         // The env starts once the workers said they run, so its first frames find a policy.
         let ready_by = Instant::now() + Duration::from_millis(self.task.restart.startup_timeout_ms);
         let mut ready = BTreeSet::new();
-        while ready.len() < kinds.len() && Instant::now() < ready_by {
-            let r = waitset
-                .wait_and_process_once_with_timeout(|_| CallbackProgression::Continue, TICK)
-                .map_err(|e| anyhow::anyhow!("waiting: {e:?}"))?;
-            if interrupted(r) {
+        while ready.len() < workers && Instant::now() < ready_by {
+            if interrupted(worker.wait_for(TICK)?) {
                 return Ok(Some("interrupted".into()));
             }
             self.ports.status.drain_events()?;
@@ -432,14 +437,11 @@ impl Session<'_> {
             ProcessKind::EnvBridge,
             opts.bin_dir.join("env-bridge"),
             args,
-            &logs,
+            logs,
         )?;
         let mut last_reap = Instant::now();
         loop {
-            let r = waitset
-                .wait_and_process_once(|_| CallbackProgression::Continue)
-                .map_err(|e| anyhow::anyhow!("waiting: {e:?}"))?;
-            if interrupted(r) {
+            if interrupted(worker.wait_next()?) {
                 return Ok(Some("interrupted".into()));
             }
             self.drain(supervisor)?;
@@ -493,7 +495,7 @@ impl Session<'_> {
         }
     }
 
-    fn drain(&mut self, supervisor: &mut Supervisor) -> anyhow::Result<()> {
+    fn drain(&mut self, supervisor: &mut Supervisor) -> Result<(), RunError> {
         let p = &self.ports;
         p.status.drain_events()?;
         p.states.drain_events()?;
@@ -611,7 +613,7 @@ impl Session<'_> {
         }
     }
 
-    fn on_state(&mut self, state: &WorldState) -> anyhow::Result<()> {
+    fn on_state(&mut self, state: &WorldState) -> Result<(), RunError> {
         // A new episode, or the same one again from its start (env-bridge was restarted).
         if self
             .episode
@@ -688,7 +690,7 @@ impl Session<'_> {
         }
     }
 
-    fn on_frame(&mut self, frame: &Frame) -> anyhow::Result<()> {
+    fn on_frame(&mut self, frame: &Frame) -> Result<(), RunError> {
         self.frames_seen += 1;
         if let Some(counter) = &self.frame_counter {
             counter.fetch_add(1, Ordering::Relaxed);
@@ -703,7 +705,7 @@ impl Session<'_> {
         Ok(())
     }
 
-    fn record_frame(&mut self, frame: &Frame) -> anyhow::Result<()> {
+    fn record_frame(&mut self, frame: &Frame) -> Result<(), RunError> {
         self.follow_outside_instruction(frame);
         let Some(ep) = self
             .episode
@@ -735,7 +737,7 @@ impl Session<'_> {
         Ok(())
     }
 
-    fn start_episode(&mut self, state: &WorldState) -> anyhow::Result<()> {
+    fn start_episode(&mut self, state: &WorldState) -> Result<(), RunError> {
         let (index, spec) = self.schedule.first(state.episode)?;
         self.resume_from = state.episode;
         self.episode = Some(EpisodeState {
@@ -862,7 +864,7 @@ impl Session<'_> {
         });
     }
 
-    fn finish_episode(&mut self) -> anyhow::Result<()> {
+    fn finish_episode(&mut self) -> Result<(), RunError> {
         if self.episode.is_none() {
             return Ok(());
         }
@@ -878,7 +880,7 @@ impl Session<'_> {
         ep.result.strip = Some(format!("{name}.png"));
         let json = self.run_dir.join("results").join(format!("{name}.json"));
         std::fs::write(&json, serde_json::to_vec_pretty(&ep.result)?)
-            .with_context(|| format!("writing {}", json.display()))?;
+            .map_err(RunError::io("writing", &json))?;
         let r = &ep.result;
         let segs: Vec<String> = r
             .segments
@@ -907,14 +909,14 @@ impl Session<'_> {
         Ok(())
     }
 
-    fn publish_instruction(&mut self, text: &str) -> anyhow::Result<()> {
+    fn publish_instruction(&mut self, text: &str) -> Result<(), RunError> {
         let id = self.next_instruction_id;
         self.next_instruction_id += 1;
         let mut sample = self.ports.instructions.loan()?;
         sample
             .payload_mut()
             .fill(id, text.as_bytes(), monotonic_ns())
-            .with_context(|| format!("instruction {text:?}"))?;
+            .map_err(|e| RunError::Instruction(text.to_string(), e))?;
         self.ports.instructions.send(sample)?;
         Ok(())
     }

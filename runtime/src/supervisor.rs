@@ -12,11 +12,11 @@ use std::path::{Path, PathBuf};
 use std::process::{Child, Command, ExitStatus, Stdio};
 use std::time::{Duration, Instant};
 
-use anyhow::Context;
 use coi_protocol::exit::EXIT_SETUP;
 use coi_protocol::payload::{ProcessKind, ProcessState};
-
 use serde::{Deserialize, Serialize};
+
+use crate::error::RunError;
 
 /// Restart policy of a supervised process (as dora's `restart_policy`).
 #[derive(Debug, Clone, Copy, Serialize, Deserialize)]
@@ -141,7 +141,7 @@ impl Supervisor {
         program: PathBuf,
         args: Vec<OsString>,
         log_dir: &Path,
-    ) -> anyhow::Result<()> {
+    ) -> Result<(), RunError> {
         let mut p = Supervised {
             kind,
             program,
@@ -225,7 +225,7 @@ impl Supervisor {
     }
 
     /// Checks every process: reaps exits, schedules and performs restarts.
-    pub fn poll(&mut self) -> anyhow::Result<Vec<Event>> {
+    pub fn poll(&mut self) -> Result<Vec<Event>, RunError> {
         let mut events = Vec::new();
         let now = Instant::now();
         for p in &mut self.procs {
@@ -233,7 +233,9 @@ impl Supervisor {
                 continue;
             }
             if let Some(child) = p.child.as_mut()
-                && let Some(status) = child.try_wait().context("waiting for a child")?
+                && let Some(status) = child
+                    .try_wait()
+                    .map_err(|e| RunError::Spawn(p.program.clone(), e))?
             {
                 p.child = None;
                 events.push(exited(p, status, &self.policy, now));
@@ -335,13 +337,15 @@ fn describe(status: ExitStatus) -> String {
     }
 }
 
-fn spawn(deployment: &str, p: &Supervised) -> anyhow::Result<Child> {
+fn spawn(deployment: &str, p: &Supervised) -> Result<Child, RunError> {
     let log = OpenOptions::new()
         .create(true)
         .append(true)
         .open(&p.log)
-        .with_context(|| format!("opening log {}", p.log.display()))?;
-    let err: File = log.try_clone().context("duplicating a log handle")?;
+        .map_err(RunError::io("opening the log", &p.log))?;
+    let err: File = log
+        .try_clone()
+        .map_err(RunError::io("duplicating the log handle", &p.log))?;
     let mut command = Command::new(&p.program);
     // SAFETY: prctl(2) only, async-signal-safe, between fork and exec. A child must not
     // outlive the thread that supervises it (a killed `coi` would leave it acting).
@@ -361,7 +365,7 @@ fn spawn(deployment: &str, p: &Supervised) -> anyhow::Result<Child> {
         .stdout(log)
         .stderr(err)
         .spawn()
-        .with_context(|| format!("starting {}", p.program.display()))
+        .map_err(|e| RunError::Spawn(p.program.clone(), e))
 }
 
 /// The last lines of a log file.

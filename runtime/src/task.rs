@@ -2,11 +2,11 @@
 
 use std::path::Path;
 
-use anyhow::Context;
 pub use coi_expert::ExpertConfig;
 use coi_protocol::payload::GoalProducer;
 use coi_world::{Pacing, Rules, Task};
 
+use crate::error::TaskError;
 use crate::supervisor::RestartPolicy;
 use serde::{Deserialize, Serialize};
 
@@ -257,47 +257,52 @@ impl TaskFile {
     /// A task named `name` with every other key at its default (the same defaults a task file
     /// gets), for experiments that build their tasks as typed values; it has no instructions
     /// yet, so `check` refuses it until it gets some (or a random schedule).
-    pub fn with_defaults(name: impl Into<String>) -> anyhow::Result<Self> {
+    pub fn with_defaults(name: impl Into<String>) -> Result<Self, TaskError> {
         serde_json::from_value(serde_json::json!({"name": name.into(), "instructions": []}))
-            .context("the task file's defaults")
+            .map_err(TaskError::Defaults)
     }
 
     /// Reads and checks a task file.
-    pub fn load(path: &Path) -> anyhow::Result<Self> {
+    pub fn load(path: &Path) -> Result<Self, TaskError> {
         let text =
-            std::fs::read_to_string(path).with_context(|| format!("reading {}", path.display()))?;
+            std::fs::read_to_string(path).map_err(|e| TaskError::Read(path.to_path_buf(), e))?;
         let task: TaskFile =
-            toml::from_str(&text).with_context(|| format!("parsing {}", path.display()))?;
+            toml::from_str(&text).map_err(|e| TaskError::Parse(path.to_path_buf(), e))?;
         task.check()
-            .with_context(|| format!("checking {}", path.display()))?;
+            .map_err(|e| TaskError::Check(path.to_path_buf(), Box::new(e)))?;
         Ok(task)
     }
 
     /// Refuses what cannot run: invalid instructions, unknown processes.
-    pub fn check(&self) -> anyhow::Result<()> {
-        anyhow::ensure!(
-            !self.instructions.is_empty() || self.random_schedule.is_some(),
-            "the task has no instructions (and no random_schedule)"
-        );
+    pub fn check(&self) -> Result<(), TaskError> {
+        if self.instructions.is_empty() && self.random_schedule.is_none() {
+            return Err(TaskError::NoInstructions);
+        }
         if let Some(random) = &self.random_schedule {
             let phrasings = coi_world::Phrasings::builtin()?;
-            for event in &random.events {
-                anyhow::ensure!(
-                    phrasings.of(event).is_some(),
-                    "random_schedule: event {event:?} has no phrasings"
-                );
+            if let Some(event) = random
+                .events
+                .iter()
+                .find(|e| phrasings.of(e).is_none_or(|p| p.train.is_empty()))
+            {
+                return Err(TaskError::NoPhrasing(event.clone()));
             }
         }
         for (i, ins) in self.instructions.iter().enumerate() {
-            coi_protocol::payload::Instruction::validate(ins.text.as_bytes())
-                .with_context(|| format!("instruction {} ({:?})", i + 1, ins.text))?;
+            coi_protocol::payload::Instruction::validate(ins.text.as_bytes()).map_err(
+                |source| TaskError::Instruction {
+                    index: i + 1,
+                    text: ins.text.clone(),
+                    source,
+                },
+            )?;
         }
-        for fault in &self.faults {
-            anyhow::ensure!(
-                coi_protocol::payload::ProcessKind::from_name(&fault.process).is_some(),
-                "fault names unknown process {:?}",
-                fault.process
-            );
+        if let Some(fault) = self
+            .faults
+            .iter()
+            .find(|f| coi_protocol::payload::ProcessKind::from_name(&f.process).is_none())
+        {
+            return Err(TaskError::UnknownProcess(fault.process.clone()));
         }
         Ok(())
     }
@@ -386,6 +391,25 @@ step = 0
         let task: TaskFile = toml::from_str(&text)?;
         task.check()?;
         Ok(task)
+    }
+
+    #[test]
+    fn loading_says_which_step_refused_the_file() {
+        let dir = tempfile::tempdir().expect("tempdir");
+        let missing = dir.path().join("missing.toml");
+        assert!(matches!(TaskFile::load(&missing), Err(TaskError::Read(p, _)) if p == missing));
+        let garbled = dir.path().join("garbled.toml");
+        std::fs::write(&garbled, "name = ").expect("write");
+        assert!(matches!(TaskFile::load(&garbled), Err(TaskError::Parse(p, _)) if p == garbled));
+        let empty = dir.path().join("empty.toml");
+        std::fs::write(&empty, "name = \"t\"\n").expect("write");
+        match TaskFile::load(&empty) {
+            Err(TaskError::Check(p, inner)) => {
+                assert_eq!(p, empty);
+                assert!(matches!(*inner, TaskError::NoInstructions), "{inner}");
+            }
+            other => panic!("a task without instructions loaded: {other:?}"),
+        }
     }
 
     #[test]
