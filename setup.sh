@@ -34,7 +34,7 @@ if [ ! -x .venv/bin/python ]; then
   "$python" -m venv .venv
 fi
 # (grep without -q: under pipefail, a grep that quits at the first match fails pip's write)
-if ! .venv/bin/python -c 'import crafter, numba' 2>/dev/null \
+if ! .venv/bin/python -c 'import crafter, numba, iceoryx2' 2>/dev/null \
    || ! .venv/bin/pip freeze 2>/dev/null | grep -x 'crafter==1.8.3' >/dev/null; then
   say "installing Python packages into .venv"
   .venv/bin/pip install --quiet --disable-pip-version-check -r requirements.txt
@@ -59,6 +59,8 @@ fi
 # step: a .pth file puts its folder on the venv's path.
 site=$(.venv/bin/python -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')
 echo "$PWD/training" > "$site/coi_training.pth"
+# The same for the Python plugins (python/coi_plugins), which a task file can name.
+echo "$PWD/python" > "$site/coi_plugins.pth"
 
 say "building coi (release)"
 cargo build --release --bins --quiet

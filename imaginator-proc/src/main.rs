@@ -52,10 +52,16 @@ fn main() -> ExitCode {
     exit::init_logging();
     // Bad weights: refuse to start, and say it is not worth a restart.
     exit::exit_code("imaginator-proc", run(), |e: &anyhow::Error| {
-        e.chain()
-            .any(|c| c.downcast_ref::<WeightsError>().is_some())
+        e.chain().any(|c| {
+            c.downcast_ref::<WeightsError>().is_some() || c.downcast_ref::<NotHere>().is_some()
+        })
     })
 }
+
+/// A producer this program does not run (a restart won't change that).
+#[derive(Debug, thiserror::Error)]
+#[error("the {0} producer runs in `python -m coi_plugins.worker`, not in imaginator-proc")]
+struct NotHere(&'static str);
 
 fn minilm_dir(config: &ImaginatorProcConfig) -> anyhow::Result<PathBuf> {
     match &config.minilm {
@@ -131,6 +137,7 @@ fn run() -> anyhow::Result<()> {
             config.every,
             config.seed,
         )?),
+        GoalProducer::Python => return Err(NotHere(GoalProducer::Python.name()).into()),
     };
     let schedule = if config.continuous {
         Schedule::Continuous

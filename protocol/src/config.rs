@@ -242,6 +242,8 @@ pub struct ImaginatorProcConfig {
     /// `coi`: least probability of a changed inventory count for the imagination to change
     /// it (`None`: the card's).
     pub change_threshold: Option<f32>,
+    /// `python`: the plugin class, `module:Class` (importable from the venv).
+    pub plugin: Option<String>,
 }
 
 impl Default for ImaginatorProcConfig {
@@ -260,6 +262,7 @@ impl Default for ImaginatorProcConfig {
             text_scale: None,
             image_scale: None,
             change_threshold: None,
+            plugin: None,
         }
     }
 }

@@ -39,6 +39,11 @@ pub enum TaskError {
         #[source]
         source: InstructionError,
     },
+    /// `producer = "python"` without a `plugin`, or a `plugin` for another producer.
+    #[error(
+        "imaginator: `plugin = \"module:Class\"` goes with `producer = \"python\"`, and only with it"
+    )]
+    Plugin,
     /// A fault names a process that does not exist.
     #[error("fault names unknown process {0:?}")]
     UnknownProcess(String),
@@ -67,6 +72,9 @@ pub enum RunError {
         #[source]
         source: std::io::Error,
     },
+    /// A Python process was asked for and no venv was found.
+    #[error("{0}")]
+    NoPython(String),
     /// A process could not be started, or its exit could not be read.
     #[error("starting {}", .0.display())]
     Spawn(PathBuf, #[source] std::io::Error),

@@ -357,11 +357,31 @@ fn proc_args(
                     seed: task.seed,
                     threads: spec.threads.unwrap_or(defaults.threads),
                     goal_generator: spec.goal_generator,
+                    plugin: spec.plugin.clone(),
                     ..defaults
                 })?
             }
         };
     Ok(vec!["--config".into(), config.into()])
+}
+
+/// The program that plays `kind`, with its arguments: the process's binary in `bin_dir`, or for a
+/// Python goal producer the venv's interpreter running `coi_plugins.worker` in its place.
+fn program(
+    task: &TaskFile,
+    kind: ProcessKind,
+    bin_dir: &Path,
+    args: Vec<OsString>,
+) -> Result<(PathBuf, Vec<OsString>), RunError> {
+    if kind == ProcessKind::Imaginator && task.imaginator.producer == GoalProducer::Python {
+        let venv = coi_protocol::PythonEnv::locate().map_err(RunError::NoPython)?;
+        let module = ["-m", "coi_plugins.worker"].map(OsString::from);
+        return Ok((
+            venv.root.join("bin/python"),
+            module.into_iter().chain(args).collect(),
+        ));
+    }
+    Ok((bin_dir.join(kind.name()), args))
 }
 
 impl Session<'_> {
@@ -378,7 +398,8 @@ impl Session<'_> {
         }
         for &kind in &kinds {
             let args = proc_args(self.task, kind, 0, &self.run_dir)?;
-            supervisor.start(kind, opts.bin_dir.join(kind.name()), args, &logs)?;
+            let (program, args) = program(self.task, kind, &opts.bin_dir, args)?;
+            supervisor.start(kind, program, args, &logs)?;
         }
         let ports = self.ports;
         // States are not attached: a state always comes just before its frame, and every wake

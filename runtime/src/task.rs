@@ -163,6 +163,10 @@ pub struct ImaginatorSpec {
     /// `coi`: `"identity"` or `"cvae"` (default: what `goal_generator.json` chose).
     #[serde(default)]
     pub goal_generator: Option<coi_protocol::config::GoalPath>,
+    /// `python`: the plugin class as `module:Class`, run by `python -m coi_plugins.worker` in
+    /// imaginator-proc's place (see `python/coi_plugins`).
+    #[serde(default)]
+    pub plugin: Option<String>,
 }
 
 fn delay_ms() -> u64 {
@@ -182,6 +186,7 @@ impl Default for ImaginatorSpec {
             continuous: false,
             threads: None,
             goal_generator: None,
+            plugin: None,
         }
     }
 }
@@ -296,6 +301,10 @@ impl TaskFile {
                     source,
                 },
             )?;
+        }
+        let python = self.imaginator.producer == GoalProducer::Python;
+        if python != self.imaginator.plugin.is_some() {
+            return Err(TaskError::Plugin);
         }
         if let Some(fault) = self
             .faults
@@ -439,6 +448,10 @@ step = 0
         let unknown_process =
             "[[instructions]]\ntext = \"a\"\n[[faults]]\nprocess = \"env-brigde\"\nstep = 3\n";
         assert!(refusal(unknown_process).contains("unknown process \"env-brigde\""));
+        let python = "[[instructions]]\ntext = \"a\"\n[imaginator]\nproducer = \"python\"\n";
+        assert!(refusal(python).contains("plugin"));
+        let plugin = "[[instructions]]\ntext = \"a\"\n[imaginator]\nplugin = \"m:C\"\n";
+        assert!(refusal(plugin).contains("plugin"));
         // A misspelt key is refused by the parser, not ignored.
         assert!(refusal("[[instructions]]\ntext = \"a\"\nframs = 3\n").contains("frams"));
     }

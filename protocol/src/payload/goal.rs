@@ -27,11 +27,14 @@ pub enum GoalProducer {
     /// The paper's Imaginator design (VAE + latent UNet, InstructPix2Pix conditioning), the
     /// reference for `coi`.
     LatentDiffusion = 7,
+    /// A Python plugin (`coi_plugins.worker`, which takes imaginator-proc's place; the task file
+    /// names its class).
+    Python = 8,
 }
 
 impl GoalProducer {
     /// Every producer.
-    pub const ALL: [GoalProducer; 7] = [
+    pub const ALL: [GoalProducer; 8] = [
         Self::Imaginator,
         Self::LatentDiffusion,
         Self::Delay,
@@ -39,6 +42,7 @@ impl GoalProducer {
         Self::Memory,
         Self::Noise,
         Self::Oracle,
+        Self::Python,
     ];
 
     /// The name task files and `--producer` use.
@@ -51,6 +55,7 @@ impl GoalProducer {
             Self::Noise => "noise",
             Self::Oracle => "oracle",
             Self::LatentDiffusion => "latent-diffusion",
+            Self::Python => "python",
         }
     }
 
@@ -64,6 +69,7 @@ impl GoalProducer {
             5 => Self::Noise,
             6 => Self::Oracle,
             7 => Self::LatentDiffusion,
+            8 => Self::Python,
             _ => return None,
         })
     }
