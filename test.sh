@@ -4,6 +4,14 @@
 set -euo pipefail
 cd "$(dirname "$0")"
 ./setup.sh --no-run
+# The live view's test looks at its page in a real headless browser (the system's Chromium).
+if ! command -v chromium >/dev/null; then
+  echo "test.sh: installing chromium (for tests/tests/live_view.rs)"
+  sudo_cmd=""
+  [ "$(id -u)" -ne 0 ] && sudo_cmd="sudo"
+  $sudo_cmd apt-get update -qq
+  DEBIAN_FRONTEND=noninteractive $sudo_cmd apt-get install -y -qq chromium >/dev/null
+fi
 cargo fmt --all -- --check
 cargo clippy --all-targets --quiet -- -D warnings
 # Every deployment the tests open must be gone afterwards: nothing new in /dev/shm, in

@@ -49,6 +49,8 @@ pub enum Role {
     Supervisor,
     /// A test or benchmark probe.
     Probe,
+    /// A read-only outside observer (`coi watch`).
+    Observer,
 }
 
 impl Role {
@@ -57,6 +59,7 @@ impl Role {
             Role::Process(kind) => kind.name(),
             Role::Supervisor => "coi",
             Role::Probe => "probe",
+            Role::Observer => "observer",
         }
     }
 }
@@ -125,8 +128,8 @@ impl Deployment {
     /// Opens (or creates) `T`'s service and a sender on it.
     pub fn sender<T: Topic>(&self, node: &Node<ipc::Service>) -> Result<Sender<T>, PortError> {
         let name = service_name::<T>()?;
-        let pubsub = open_pubsub::<T>(node, &name)?;
-        let event = open_event::<T>(node, &name)?;
+        let pubsub = open_pubsub::<T>(node, &name, Open::OrCreate)?;
+        let event = open_event::<T>(node, &name, Open::OrCreate)?;
         let publisher = pubsub
             .publisher_builder()
             .create()
@@ -145,9 +148,28 @@ impl Deployment {
         node: &Node<ipc::Service>,
         buffer: usize,
     ) -> Result<Receiver<T>, PortError> {
+        self.open_receiver(node, buffer, Open::OrCreate)
+    }
+
+    /// A receiver on `T`'s service only if the deployment has created it already: an outside
+    /// observer (`coi watch`) must not create the services of a deployment not yet started.
+    pub fn observer<T: Topic>(
+        &self,
+        node: &Node<ipc::Service>,
+        buffer: usize,
+    ) -> Result<Receiver<T>, PortError> {
+        self.open_receiver(node, buffer, Open::Existing)
+    }
+
+    fn open_receiver<T: Topic>(
+        &self,
+        node: &Node<ipc::Service>,
+        buffer: usize,
+        open: Open,
+    ) -> Result<Receiver<T>, PortError> {
         let name = service_name::<T>()?;
-        let pubsub = open_pubsub::<T>(node, &name)?;
-        let event = open_event::<T>(node, &name)?;
+        let pubsub = open_pubsub::<T>(node, &name, open)?;
+        let event = open_event::<T>(node, &name, open)?;
         let subscriber = pubsub
             .subscriber_builder()
             .buffer_size(buffer.clamp(1, T::MAX_BUFFER))
@@ -252,33 +274,58 @@ fn service_name<T: Topic>() -> Result<ServiceName, PortError> {
 /// more for probes and outside observers (each observer is a node of its own).
 const MAX_NODES: usize = 12;
 
+/// Whether opening a service may create it.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Open {
+    OrCreate,
+    Existing,
+}
+
 fn open_pubsub<T: Topic>(
     node: &Node<ipc::Service>,
     name: &ServiceName,
+    open: Open,
 ) -> Result<
     iceoryx2::service::port_factory::publish_subscribe::PortFactory<ipc::Service, T, ()>,
     PortError,
 > {
-    node.service_builder(name)
+    let builder = node
+        .service_builder(name)
         .publish_subscribe::<T>()
         .history_size(T::HISTORY)
         .subscriber_max_buffer_size(T::MAX_BUFFER)
         .max_publishers(T::MAX_PUBLISHERS)
         .max_subscribers(T::MAX_SUBSCRIBERS)
-        .max_nodes(MAX_NODES)
-        .open_or_create()
-        .map_err(|e| PortError::new("open publish-subscribe service", T::SERVICE, e))
+        .max_nodes(MAX_NODES);
+    let what = "open publish-subscribe service";
+    match open {
+        Open::OrCreate => builder
+            .open_or_create()
+            .map_err(|e| PortError::new(what, T::SERVICE, e)),
+        Open::Existing => builder
+            .open()
+            .map_err(|e| PortError::new(what, T::SERVICE, e)),
+    }
 }
 
 fn open_event<T: Topic>(
     node: &Node<ipc::Service>,
     name: &ServiceName,
+    open: Open,
 ) -> Result<iceoryx2::service::port_factory::event::PortFactory<ipc::Service>, PortError> {
-    node.service_builder(name)
+    let builder = node
+        .service_builder(name)
         .event()
         .max_notifiers(T::MAX_PUBLISHERS)
         .max_listeners(T::MAX_SUBSCRIBERS)
-        .max_nodes(MAX_NODES)
-        .open_or_create()
-        .map_err(|e| PortError::new("open event service", T::SERVICE, e))
+        .max_nodes(MAX_NODES);
+    let what = "open event service";
+    match open {
+        Open::OrCreate => builder
+            .open_or_create()
+            .map_err(|e| PortError::new(what, T::SERVICE, e)),
+        Open::Existing => builder
+            .open()
+            .map_err(|e| PortError::new(what, T::SERVICE, e)),
+    }
 }

@@ -242,6 +242,15 @@ enum Command {
         /// The text (1..=256 bytes of UTF-8).
         text: OsString,
     },
+    /// A live view of a running deployment in the browser (frames, the imagination in force and
+    /// its source frame, instruction, goal age, rates, restarts); read-only.
+    Watch {
+        /// Deployment name (`coi run --deployment`, or the one a run prints).
+        deployment: String,
+        /// Address to serve the page on.
+        #[arg(long, default_value = "127.0.0.1:8088")]
+        addr: std::net::SocketAddr,
+    },
 }
 
 #[derive(Debug, Subcommand)]
@@ -582,6 +591,10 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 eprintln!("coi: run failed: {failure}");
                 return Ok(ExitCode::FAILURE);
             }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Watch { deployment, addr } => {
+            coi_runtime::live_view::watch(&deployment, addr).context("coi watch")?;
             Ok(ExitCode::SUCCESS)
         }
         Command::Instruct {

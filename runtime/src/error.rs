@@ -93,6 +93,9 @@ pub enum RunError {
     /// A picture (strip, GIF) could not be written.
     #[error("writing {}", .0.display())]
     Picture(PathBuf, #[source] image::ImageError),
+    /// The live view could not listen on its address.
+    #[error("serving on {0}: {1}")]
+    Serve(std::net::SocketAddr, String),
     /// An instruction of the schedule could not be published.
     #[error("instruction {0:?}")]
     Instruction(String, #[source] InstructionError),

@@ -9,6 +9,7 @@
 pub mod chain_view;
 pub mod draw;
 pub mod error;
+pub mod live_view;
 pub mod results;
 pub mod schedule;
 pub mod session;

@@ -60,6 +60,16 @@ impl ProcessState {
             .into_iter()
             .find(|s| *s as u32 == value)
     }
+
+    /// Its name in reports.
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Starting => "starting",
+            Self::Running => "running",
+            Self::Finished => "finished",
+            Self::Failed => "failed",
+        }
+    }
 }
 
 /// What [`Status::message`] is.
