@@ -44,8 +44,132 @@ pub fn bench(config: BenchConfig, bin_dir: &Path) -> anyhow::Result<()> {
     raw_crafter(config, bin_dir)?;
     learned_agent(config, bin_dir)?;
     acting_rate(config, bin_dir)?;
+    live_view_cost(config, bin_dir)?;
     transport(config, bin_dir)?;
     Ok(())
+}
+
+/// Pairs of runs with and without the live view, alternating.
+const LIVE_VIEW_PAIRS: usize = 3;
+
+/// The learned agent's steady rate with and without `coi watch` attached and a browser-like
+/// client fetching its page's state and three images every 250 ms.
+fn live_view_cost(config: BenchConfig, bin_dir: &Path) -> anyhow::Result<()> {
+    let task = EvalTask::Wood;
+    println!(
+        "\n## The live view's cost: PolicyNet + text prior, lockstep, \"{}\", steady frames/s ({LIVE_VIEW_PAIRS} alternating pairs of {LEARNED_EPISODES}-episode runs)",
+        task.instruction()
+    );
+    println!(
+        "| pair | without coi watch | with coi watch and a page polling it 4×/s | with/without |"
+    );
+    println!("|---|---|---|---|");
+    let out_dir = std::env::temp_dir().join(format!("coi-bench-watch-{}", std::process::id()));
+    let (mut without, mut with) = (Vec::new(), Vec::new());
+    for pair in 0..LIVE_VIEW_PAIRS {
+        let mut row = [0.0; 2];
+        for (i, watched) in [false, true].into_iter().enumerate() {
+            let task_file = learned_task(config, task, Method::TextPrior)?;
+            let deployment = format!("benchw{}-{pair}-{watched}", std::process::id());
+            let viewer = watched
+                .then(|| LiveViewer::start(bin_dir, &deployment))
+                .transpose()?;
+            let episodes = run_episodes(task_file, &out_dir, deployment, bin_dir)?;
+            if let Some(viewer) = viewer {
+                viewer.finish()?;
+            }
+            let steady = episodes.get(1..).unwrap_or_default();
+            let steps: f64 = steady.iter().map(|e| e.steps as f64).sum();
+            let seconds: f64 = steady.iter().map(|e| e.env_seconds).sum();
+            row[i] = steps / seconds.max(1e-9);
+        }
+        println!(
+            "| {} | {:.0} | {:.0} | {:.3} |",
+            pair + 1,
+            row[0],
+            row[1],
+            row[1] / row[0].max(1e-9)
+        );
+        without.push(row[0]);
+        with.push(row[1]);
+    }
+    let mean = |v: &[f64]| v.iter().sum::<f64>() / v.len().max(1) as f64;
+    println!(
+        "| mean | {:.0} | {:.0} | {:.3} |",
+        mean(&without),
+        mean(&with),
+        mean(&with) / mean(&without).max(1e-9)
+    );
+    let _ = std::fs::remove_dir_all(&out_dir);
+    Ok(())
+}
+
+/// `coi watch` on a deployment and a client polling its page as the page itself does.
+struct LiveViewer {
+    watch: std::process::Child,
+    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
+    client: std::thread::JoinHandle<()>,
+}
+
+impl LiveViewer {
+    fn start(bin_dir: &Path, deployment: &str) -> anyhow::Result<Self> {
+        let mut watch = Command::new(bin_dir.join("coi"))
+            .args(["watch", deployment, "--addr", "127.0.0.1:0"])
+            .stderr(Stdio::piped())
+            .spawn()
+            .context("starting coi watch")?;
+        let stderr = watch.stderr.take().context("coi watch's stderr")?;
+        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
+        let stopped = std::sync::Arc::clone(&stop);
+        // The URL comes once the deployment exists, i.e. after the run below has started.
+        let client = std::thread::spawn(move || {
+            let mut lines = BufReader::new(stderr).lines();
+            let Some(addr) = lines.next().and_then(Result::ok).and_then(|line| {
+                let rest = line.split("http://").nth(1)?;
+                Some(rest.split('/').next()?.to_string())
+            }) else {
+                return;
+            };
+            while !stopped.load(std::sync::atomic::Ordering::Relaxed) {
+                for path in [
+                    "/state.json",
+                    "/frame.png",
+                    "/source.png",
+                    "/imagination.png",
+                ] {
+                    let _ = http_get(&addr, path);
+                }
+                std::thread::sleep(Duration::from_millis(250));
+            }
+        });
+        Ok(Self {
+            watch,
+            stop,
+            client,
+        })
+    }
+
+    /// Waits for `coi watch` to leave with its deployment (it does within a few seconds).
+    fn finish(mut self) -> anyhow::Result<()> {
+        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
+        let deadline = Instant::now() + Duration::from_secs(10);
+        while self.watch.try_wait()?.is_none() {
+            if Instant::now() >= deadline {
+                self.watch.kill()?;
+                anyhow::bail!("coi watch outlived its deployment");
+            }
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let _ = self.client.join();
+        Ok(())
+    }
+}
+
+fn http_get(addr: &str, path: &str) -> std::io::Result<usize> {
+    let mut stream = std::net::TcpStream::connect(addr)?;
+    write!(stream, "GET {path} HTTP/1.0\r\nHost: {addr}\r\n\r\n")?;
+    let mut body = Vec::new();
+    stream.read_to_end(&mut body)
 }
 
 /// One in-process run of env-bridge's `--bench-steps`: its JSON figures.
@@ -177,6 +301,27 @@ impl Alone {
 /// 1 / (t_env + t_policy). The parts are measured alone just before and just after each
 /// pipeline run, and their mean makes that row's limit: the machine's speed drifts within
 /// minutes, so a limit measured once for all rows would be compared with runs at other speeds.
+/// The learned agent's bench run: `method` on `task` as `coi eval` runs it, for
+/// [`LEARNED_EPISODES`] episodes on the first evaluation seed, not recorded.
+fn learned_task(config: BenchConfig, task: EvalTask, method: Method) -> anyhow::Result<TaskFile> {
+    let cfg = EvalConfig {
+        tasks: vec![task],
+        methods: vec![method],
+        seeds: 1,
+        first_seed: EVALUATION_SEEDS.start,
+        steps: config.pipeline_steps,
+        every: crate::eval::EVERY,
+        oracle_every: None,
+        guidance: coi_protocol::config::DEFAULT_GUIDANCE,
+        labels: false,
+        guard_lava: false,
+    };
+    let mut task_file = crate::eval::task_file(&cfg, task, method, Path::new("models/weights"))?;
+    task_file.record = false;
+    task_file.episodes = LEARNED_EPISODES;
+    Ok(task_file)
+}
+
 fn learned_agent(config: BenchConfig, bin_dir: &Path) -> anyhow::Result<()> {
     let task = EvalTask::Wood;
     let rules = task.rules(config.pipeline_steps);
@@ -194,22 +339,7 @@ fn learned_agent(config: BenchConfig, bin_dir: &Path) -> anyhow::Result<()> {
     println!("|---|---|---|---|---|---|---|---|---|---|---|");
     let out_dir = std::env::temp_dir().join(format!("coi-bench-learned-{}", std::process::id()));
     for method in [Method::Unconditional, Method::TextPrior, Method::Coi] {
-        let cfg = EvalConfig {
-            tasks: vec![task],
-            methods: vec![method],
-            seeds: 1,
-            first_seed: EVALUATION_SEEDS.start,
-            steps: config.pipeline_steps,
-            every: crate::eval::EVERY,
-            oracle_every: None,
-            guidance: coi_protocol::config::DEFAULT_GUIDANCE,
-            labels: false,
-            guard_lava: false,
-        };
-        let mut task_file =
-            crate::eval::task_file(&cfg, task, method, Path::new("models/weights"))?;
-        task_file.record = false;
-        task_file.episodes = LEARNED_EPISODES;
+        let task_file = learned_task(config, task, method)?;
         let deployment = format!("benchl{}-{}", std::process::id(), method.slug());
         let before = Alone::measure(config, bin_dir, &rules)?;
         let episodes = run_episodes(task_file, &out_dir, deployment, bin_dir)?;

@@ -2,7 +2,9 @@
 //!
 //! It joins the deployment as a read-only observer (receivers only, on services the deployment
 //! created: it never creates one, never publishes and never holds a sample, so the pipeline does
-//! not wait for it; a slow observer only loses the oldest samples of its own buffers) and serves
+//! not wait for it; a slow observer only loses the oldest samples of its own buffers). It wakes
+//! on a tick and on statuses, not on every frame, so it takes no CPU from the acting path at the
+//! pipeline's rate: rates come from the processes' own counters. It serves
 //! one local page: the current frame, the imagination in force and the frame it was imagined
 //! from, the instruction, the goal's age in frames, acting and imagination rates, and each
 //! process's state and restarts (a new pid under the same role).
@@ -14,8 +16,8 @@ use std::sync::Arc;
 use std::time::{Duration, Instant};
 
 use coi_protocol::payload::{
-    Action, FRAME_BYTES, FRAME_HEIGHT, FRAME_WIDTH, Frame, Goal, GoalProducer, Imagination,
-    Instruction, ProcessKind, ProcessState, Status,
+    FRAME_BYTES, FRAME_HEIGHT, FRAME_WIDTH, Frame, Goal, GoalProducer, Imagination, Instruction,
+    ProcessKind, ProcessState, Status,
 };
 use coi_protocol::{Deployment, PortError, Receiver, Role, Wake, Worker};
 use parking_lot::Mutex;
@@ -23,12 +25,12 @@ use serde::Serialize;
 
 use crate::error::RunError;
 
-/// How often the observer wakes besides its inputs (to notice a deployment that ended).
-const TICK: Duration = Duration::from_millis(100);
+/// How often the observer takes the newest samples: up to a frame buffer (4) per tick keeps every
+/// frame of a deployment paced up to 130 frames/s, so the frame an imagination was made from is
+/// at hand; faster (lockstep) it keeps every few.
+const TICK: Duration = Duration::from_millis(30);
 /// Frames kept to find the one an imagination was made from.
 const RECENT_FRAMES: usize = 64;
-/// Window of the rates.
-const RATE_WINDOW: Duration = Duration::from_secs(2);
 /// How long to wait for the deployment's services to exist.
 const OPEN_TIMEOUT: Duration = Duration::from_secs(30);
 /// How long the frames may have no publisher before the deployment counts as gone (env-bridge
@@ -84,7 +86,6 @@ struct Ports {
     goals: Receiver<Goal>,
     instructions: Receiver<Instruction>,
     statuses: Receiver<Status>,
-    actions: Receiver<Action>,
 }
 
 impl Ports {
@@ -96,7 +97,6 @@ impl Ports {
             goals: deployment.observer(&node, 2)?,
             instructions: deployment.observer(&node, 4)?,
             statuses: deployment.observer(&node, 16)?,
-            actions: deployment.observer(&node, 8)?,
             _node: node,
         })
     }
@@ -138,13 +138,7 @@ pub fn watch(deployment: &str, addr: SocketAddr) -> Result<(), RunError> {
     let ports = Ports::open_when_there(&dep)?;
     eprintln!("coi watch: http://{url}/ shows deployment {deployment:?} (Ctrl-C ends)");
     let mut observer = Observer::default();
-    let inputs: [&dyn coi_protocol::Wakes; 5] = [
-        &ports.frames,
-        &ports.imaginations,
-        &ports.goals,
-        &ports.instructions,
-        &ports.statuses,
-    ];
+    let inputs: [&dyn coi_protocol::Wakes; 1] = [&ports.statuses];
     // Until env-bridge has published, a deployment still starting is not one that ended.
     let (mut published, mut unpublished_since) = (false, None);
     Worker::ticking(TICK)?.drive(&inputs, |worker| {
@@ -173,8 +167,8 @@ pub fn watch(deployment: &str, addr: SocketAddr) -> Result<(), RunError> {
 struct Observer {
     recent: VecDeque<(u64, u64, Pixels)>,
     instructions: BTreeMap<u32, String>,
-    actions: VecDeque<Instant>,
-    goals: VecDeque<Instant>,
+    /// Per process, its newest (outputs, sent_ns): the rates are what its counters moved.
+    counted: BTreeMap<&'static str, (u64, u64)>,
     goal_source: Option<(u64, u64)>,
     /// env-bridge said its episodes are done.
     ended: bool,
@@ -206,7 +200,6 @@ impl Observer {
         }
         ports.goals.drain_events()?;
         while let Some(goal) = ports.goals.receive()? {
-            self.goals.push_back(now);
             self.goal_source = Some((goal.source_episode, goal.source_step));
             view.goal_producer = GoalProducer::from_u32(goal.producer).map(GoalProducer::name);
             view.goal_dim = goal.dim;
@@ -221,9 +214,6 @@ impl Observer {
                 .iter()
                 .find(|(e, s, _)| (*e, *s) == (im.source_episode, im.source_step))
                 .map(|(_, _, p)| p.clone());
-        }
-        while let Some(_action) = ports.actions.receive()? {
-            self.actions.push_back(now);
         }
         ports.statuses.drain_events()?;
         while let Some(status) = ports.statuses.receive()? {
@@ -250,6 +240,18 @@ impl Observer {
             (entry.frames, entry.outputs) = (status.frames, status.outputs);
             entry.message = status.message();
             entry.seen = Some(now);
+            let (outputs, sent) = (status.outputs, status.sent_ns);
+            if let Some((before, then)) = self.counted.insert(kind.name(), (outputs, sent))
+                && sent > then
+                && outputs >= before
+            {
+                let per_s = (outputs - before) as f64 / ((sent - then) as f64 / 1e9);
+                match kind {
+                    ProcessKind::Policy => view.actions_per_s = per_s,
+                    ProcessKind::Imaginator => view.goals_per_s = per_s,
+                    ProcessKind::EnvBridge => {}
+                }
+            }
         }
         for p in view.processes.values_mut() {
             p.seconds_since_status = p.seen.map_or(0.0, |t| now.duration_since(t).as_secs_f64());
@@ -258,26 +260,7 @@ impl Observer {
             .goal_source
             .filter(|(episode, _)| *episode == view.episode)
             .map(|(_, step)| view.step.saturating_sub(step));
-        view.actions_per_s = rate(&mut self.actions, now);
-        view.goals_per_s = rate(&mut self.goals, now);
         Ok(())
-    }
-}
-
-/// Events per second over the last [`RATE_WINDOW`] (dropping older ones): the intervals between
-/// the first and the last event in it.
-fn rate(times: &mut VecDeque<Instant>, now: Instant) -> f64 {
-    while times
-        .front()
-        .is_some_and(|t| now.duration_since(*t) > RATE_WINDOW)
-    {
-        times.pop_front();
-    }
-    match (times.front(), times.back()) {
-        (Some(first), Some(last)) if last > first => {
-            (times.len() - 1) as f64 / last.duration_since(*first).as_secs_f64()
-        }
-        _ => 0.0,
     }
 }
 
