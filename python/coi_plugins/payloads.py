@@ -69,14 +69,14 @@ class Instruction(Payload):
                 ("text", u8 * INSTRUCTION_MAX_BYTES)]
 
     def decoded(self):
-        """The text, or None when a receiver must refuse it (as the Rust side does)."""
+        """(text, None), or (None, why) when a receiver must refuse it (as the Rust side does)."""
         if not 1 <= self.len <= INSTRUCTION_MAX_BYTES:
-            return None
+            return None, f"length {self.len} outside 1..={INSTRUCTION_MAX_BYTES}"
         try:
             text = bytes(self.text[:self.len]).decode("utf-8")
-        except UnicodeDecodeError:
-            return None
-        return text if text.strip() else None
+        except UnicodeDecodeError as e:
+            return None, f"not valid UTF-8 at byte {e.start}"
+        return (text, None) if text.strip() else (None, "only whitespace")
 
 
 class Imagination(Payload):

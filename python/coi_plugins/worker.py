@@ -28,14 +28,21 @@ import sys
 import time
 from collections import deque
 
-import iceoryx2 as iox2
-import numpy as np
+EXIT_SETUP = 78
+# One core, as imaginator-proc's candle (`DEFAULT_THREADS`): the other belongs to the policy.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+try:
+    import iceoryx2 as iox2
+    import numpy as np
 
-from . import payloads as p
-from .deployment import Deployment
+    from . import payloads as p
+    from .deployment import Deployment
+except ImportError as _missing:  # a missing package: a restart won't help (run ./setup.sh)
+    print(f"coi_plugins.worker: {_missing}; run ./setup.sh", file=sys.stderr)
+    sys.exit(EXIT_SETUP)
 
 HEARTBEAT_S = 0.25
-EXIT_SETUP = 78
 RECENT_INSTRUCTIONS = 16
 
 
@@ -87,10 +94,10 @@ class Producer:
     def receive_instructions(self):
         self.instructions.drain_events()
         while (ins := self.instructions.receive()) is not None:
-            text = ins.decoded()
+            text, why = ins.decoded()
             if text is None:
                 self.heartbeat.counters["refused"] += 1
-                self.heartbeat.send(p.STATE_RUNNING, f"instruction {ins.id}: not valid text",
+                self.heartbeat.send(p.STATE_RUNNING, f"instruction {ins.id}: {why}",
                                     p.MESSAGE_REFUSAL)
             else:
                 self.recent.append((ins.id, text))
@@ -109,7 +116,9 @@ class Producer:
             c = self.heartbeat.counters
             c["frames"] += 1
             c["episode"], c["step"] = frame.episode, frame.step
-            if self.due(frame) and self.recent:
+            # No action follows an episode's end frame: nothing to imagine for.
+            ended = frame.flags & p.Frame.EPISODE_END
+            if self.recent and not ended and self.due(frame):
                 self.imagine(frame, plugin)
         self.goals.update_connections()
         if self.heartbeat.due():
@@ -122,7 +131,7 @@ class Producer:
         out = plugin.produce(pixels, text)
         if out is None:
             return  # no goal from this frame; the next frame tries again
-        goal_values, image = out if isinstance(out, tuple) else (out, None)
+        goal_values, image = out if isinstance(out, tuple) and len(out) == 2 else (out, None)
         values = np.asarray(goal_values, np.float32).ravel()
         if not 0 < values.size <= p.GOAL_MAX_DIM or not np.isfinite(values).all():
             raise ValueError(f"a goal must be 1..{p.GOAL_MAX_DIM} finite values, got {values.size}")
@@ -133,8 +142,9 @@ class Producer:
                                     instruction_id=instruction_id, producer=p.PRODUCER_PYTHON)
         if image is not None:
             data = np.asarray(image, np.uint8).reshape(-1)
-            ctypes_pixels = np.frombuffer(imagination.pixels, np.uint8)
-            ctypes_pixels[:] = data[:p.FRAME_BYTES]
+            if data.size != p.FRAME_BYTES:
+                raise ValueError(f"an imagination must be 64x64 RGB, got {data.size} values")
+            np.frombuffer(imagination.pixels, np.uint8)[:] = data
         goal = p.Goal(seq=seq, source_episode=frame.episode, source_step=frame.step,
                       instruction_id=instruction_id, producer=p.PRODUCER_PYTHON,
                       dim=values.size)
@@ -147,6 +157,9 @@ class Producer:
 
 
 def run(config):
+    if config.get("continuous"):
+        print("coi_plugins.worker: `continuous` is not supported; use `every`", file=sys.stderr)
+        return EXIT_SETUP
     producer = Producer(Deployment(), config)
     producer.heartbeat.send(p.STATE_STARTING, f"loading {config.get('plugin')}")
     try:
@@ -160,8 +173,8 @@ def run(config):
     guards = [waitset.attach_notification(producer.frames.listener),
               waitset.attach_notification(producer.instructions.listener),
               waitset.attach_interval(iox2.Duration.from_millis(int(HEARTBEAT_S * 1000)))]
-    producer.on_wake(plugin)  # what is already there (a restarted process)
     try:
+        producer.on_wake(plugin)  # what is already there (a restarted process)
         while True:
             _, result = waitset.wait_and_process()
             if result in (iox2.WaitSetRunResult.TerminationRequest,
@@ -169,7 +182,7 @@ def run(config):
                 break
             producer.on_wake(plugin)
     except Exception as e:
-        producer.heartbeat.send(p.STATE_FAILED, str(e))
+        producer.heartbeat.send(p.STATE_FAILED, f"{type(e).__name__}: {e}")
         raise
     del guards
     producer.heartbeat.send(p.STATE_FINISHED, "stopped by signal")

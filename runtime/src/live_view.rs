@@ -278,20 +278,22 @@ fn answer(request: tiny_http::Request, state: &Mutex<ViewState>) -> std::io::Res
             .map_err(|()| std::io::Error::new(std::io::ErrorKind::InvalidInput, "bad header"))
     };
     let path = request.url().split('?').next().unwrap_or("/").to_string();
+    // Copied out under the lock, encoded after it: the observer never waits for a browser.
     let image = |pick: fn(&ViewState) -> &Option<Pixels>| {
-        let view = state.lock();
-        pick(&view).as_deref().and_then(png)
+        let pixels = pick(&state.lock()).clone();
+        pixels.as_deref().and_then(png)
     };
     let (body, kind) = match path.as_str() {
-        "/" => (PAGE.as_bytes().to_vec(), "text/html; charset=utf-8"),
-        "/state.json" => (
-            serde_json::to_vec(&*state.lock()).unwrap_or_default(),
-            "application/json",
-        ),
-        "/frame.png" => (image(|v| &v.frame).unwrap_or_default(), "image/png"),
-        "/imagination.png" => (image(|v| &v.imagination).unwrap_or_default(), "image/png"),
-        "/source.png" => (image(|v| &v.source).unwrap_or_default(), "image/png"),
-        _ => return request.respond(tiny_http::Response::empty(404)),
+        "/" => (Some(PAGE.as_bytes().to_vec()), "text/html; charset=utf-8"),
+        "/state.json" => (serde_json::to_vec(&*state.lock()).ok(), "application/json"),
+        "/frame.png" => (image(|v| &v.frame), "image/png"),
+        "/imagination.png" => (image(|v| &v.imagination), "image/png"),
+        "/source.png" => (image(|v| &v.source), "image/png"),
+        _ => (None, ""),
+    };
+    // No such page, or no such image yet.
+    let Some(body) = body else {
+        return request.respond(tiny_http::Response::empty(404));
     };
     request.respond(tiny_http::Response::from_data(body).with_header(header(kind)?))
 }

@@ -47,6 +47,8 @@ fn the_live_view_shows_a_running_deployment_in_a_browser_and_leaves_with_it() {
             .next()
             .expect("coi watch said nothing")
             .expect("stderr");
+        // Read the rest to its end, so that its last words never meet a closed pipe.
+        scope.spawn(move || lines.for_each(drop));
         let addr = announce
             .split("http://")
             .nth(1)

@@ -173,6 +173,39 @@ print(json.dumps({t.__name__: {
     );
 }
 
+#[test]
+fn the_python_constants_are_the_rust_ones() {
+    use coi_protocol::payload::{GoalProducer, MessageKind, NO_GOAL, ProcessKind, ProcessState};
+    let python = python_json(
+        r#"
+import json
+from coi_plugins import payloads as p
+print(json.dumps([p.PRODUCER_PYTHON, p.PROCESS_IMAGINATOR,
+                  [p.STATE_STARTING, p.STATE_RUNNING, p.STATE_FINISHED, p.STATE_FAILED],
+                  [p.MESSAGE_NONE, p.MESSAGE_NOTE, p.MESSAGE_REFUSAL],
+                  [p.Frame.EPISODE_START, p.Frame.EPISODE_END, p.Frame.PLAYER_DIED],
+                  str(p.NO_GOAL)]))
+"#,
+        &[],
+    );
+    let states = [
+        ProcessState::Starting,
+        ProcessState::Running,
+        ProcessState::Finished,
+        ProcessState::Failed,
+    ];
+    let messages = [MessageKind::None, MessageKind::Note, MessageKind::Refusal];
+    let rust = json!([
+        GoalProducer::Python as u32,
+        ProcessKind::Imaginator as u32,
+        states.map(|s| s as u32),
+        messages.map(|m| m as u32),
+        [Frame::EPISODE_START, Frame::EPISODE_END, Frame::PLAYER_DIED],
+        NO_GOAL.to_string(),
+    ]);
+    assert_eq!(python, rust);
+}
+
 /// The committed text prior run by candle on the cached MiniLM embedding of `text`.
 fn rust_text_prior(text: &str) -> Vec<f32> {
     let w = weights_dir();
@@ -272,15 +305,15 @@ fn the_policy_acts_on_the_goals_of_a_python_producer_that_is_restarted_when_kill
     let name = deployment("python-producer");
     let run = run_task(
         dir.path(),
-        &python_task("python-producer", 400, &faults(&[("imaginator-proc", 150)])),
+        &python_task("python-producer", 800, &faults(&[("imaginator-proc", 150)])),
         &name,
     );
     assert!(run.output.status.success(), "{}", run.stderr());
     let ep = run.episode(0);
     let steps = ep["steps"].as_u64().expect("steps");
     // Sampled actions follow goal arrival times: a walk into lava may end it early.
-    assert!(steps == 400 || ep["died"] == true, "{ep}");
-    assert!(steps >= 200, "too short to see the restart: {ep}");
+    assert!(steps == 800 || ep["died"] == true, "{ep}");
+    assert!(steps >= 400, "too short to see the restart: {ep}");
     assert_eq!(ep["missed_actions"], 0, "{ep}");
     assert_eq!(ep["goal_producers"], json!(["python"]), "{ep}");
     let card: Value = serde_json::from_slice(
@@ -323,6 +356,17 @@ fn the_python_subscriber_watches_a_running_deployment() {
         .spawn()
         .expect("starting the watcher");
     let run = run_task(dir.path(), &python_task("python-watch", 600, ""), &name);
+    // The watcher ends on its 100th frame, or 2 s after the deployment's frames lost their
+    // publisher; a watcher still there well after that is a failure, not a hang.
+    let deadline = std::time::Instant::now() + std::time::Duration::from_secs(20);
+    let mut watcher = watcher;
+    while watcher.try_wait().expect("the watcher").is_none() {
+        if std::time::Instant::now() >= deadline {
+            let _ = watcher.kill();
+            panic!("the Python watcher outlived the deployment");
+        }
+        std::thread::sleep(std::time::Duration::from_millis(50));
+    }
     let out = watcher.wait_with_output().expect("the watcher");
     assert!(run.output.status.success(), "{}", run.stderr());
     assert!(
