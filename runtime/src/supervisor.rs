@@ -235,7 +235,7 @@ impl Supervisor {
             if let Some(child) = p.child.as_mut()
                 && let Some(status) = child
                     .try_wait()
-                    .map_err(|e| RunError::Spawn(p.program.clone(), e))?
+                    .map_err(RunError::io("waiting for", &p.program))?
             {
                 p.child = None;
                 events.push(exited(p, status, &self.policy, now));
