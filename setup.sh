@@ -34,7 +34,7 @@ if [ ! -x .venv/bin/python ]; then
   "$python" -m venv .venv
 fi
 # (grep without -q: under pipefail, a grep that quits at the first match fails pip's write)
-if ! .venv/bin/python -c 'import crafter, numba, iceoryx2' 2>/dev/null \
+if ! .venv/bin/python -c 'import crafter, numba, iceoryx2, zenoh' 2>/dev/null \
    || ! .venv/bin/pip freeze 2>/dev/null | grep -x 'crafter==1.8.3' >/dev/null; then
   say "installing Python packages into .venv"
   .venv/bin/pip install --quiet --disable-pip-version-check -r requirements.txt

@@ -267,6 +267,53 @@ impl Default for ImaginatorProcConfig {
     }
 }
 
+/// Which end of a link a link process is.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize, Deserialize)]
+#[serde(rename_all = "lowercase")]
+pub enum LinkEnd {
+    /// On the acting host: connects to the remote end (and keeps retrying while it is away).
+    #[default]
+    Local,
+    /// On the remote host: listens where the local end connects.
+    Remote,
+}
+
+/// A link process's whole configuration (`python -m coi_plugins.link --config JSON`): which of
+/// its deployment's services it carries to zenoh and which it brings from zenoh into its
+/// deployment, byte for byte.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct LinkConfig {
+    /// Which end.
+    pub end: LinkEnd,
+    /// zenoh key prefix shared by both ends: service `s` travels as `coi/<key>/<s>`, so
+    /// deployments on one zenoh network never mix (the acting host's deployment name).
+    pub key: String,
+    /// The remote end's zenoh endpoint (e.g. `tcp/10.0.0.2:7447`): it listens there, the local
+    /// end connects there.
+    pub endpoint: String,
+    /// Services read from this host's deployment and put on zenoh (`Topic::SERVICE` names).
+    pub send: Vec<String>,
+    /// Services taken from zenoh and published into this host's deployment.
+    pub receive: Vec<String>,
+    /// How long the link may stay silent before zenoh drops the session and reconnects, ms
+    /// (zenoh's lease).
+    pub lease_ms: u64,
+}
+
+impl Default for LinkConfig {
+    fn default() -> Self {
+        Self {
+            end: LinkEnd::Local,
+            key: String::new(),
+            endpoint: String::new(),
+            send: Vec::new(),
+            receive: Vec::new(),
+            lease_ms: 10_000,
+        }
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

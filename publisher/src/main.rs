@@ -251,6 +251,12 @@ enum Command {
         #[arg(long, default_value = "127.0.0.1:8088")]
         addr: std::net::SocketAddr,
     },
+    /// Remove what a deployment left in shared memory once none of its processes is alive (a
+    /// remote host's deployment: `coi run` calls it there after a run).
+    Release {
+        /// Deployment name.
+        deployment: String,
+    },
 }
 
 #[derive(Debug, Subcommand)]
@@ -590,6 +596,15 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             if let Some(failure) = report.failure {
                 eprintln!("coi: run failed: {failure}");
                 return Ok(ExitCode::FAILURE);
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Command::Release { deployment } => {
+            let released = coi_protocol::Deployment::new(&deployment)
+                .and_then(|d| d.release())
+                .with_context(|| format!("releasing deployment {deployment:?}"))?;
+            if !released {
+                anyhow::bail!("deployment {deployment:?} still has live processes");
             }
             Ok(ExitCode::SUCCESS)
         }

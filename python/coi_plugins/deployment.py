@@ -69,6 +69,13 @@ class Receiver:
         ctypes.memmove(ctypes.byref(value), sample.payload_ptr, ctypes.sizeof(value))
         return value
 
+    def receive_bytes(self):
+        """The oldest pending sample's bytes, unchanged (what a link carries), or None."""
+        sample = self.subscriber.receive()
+        if sample is None:
+            return None
+        return ctypes.string_at(sample.payload_ptr, ctypes.sizeof(self.payload))
+
     def latest(self):
         """The newest pending sample (the older ones are dropped), or None."""
         newest = None

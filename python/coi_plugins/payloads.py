@@ -120,7 +120,7 @@ class Tick(Payload):
 ALL = [Frame, WorldState, Action, Instruction, Imagination, Goal, OracleFrame, Status, Tick]
 
 # `Status.process`, `Status.state`, `Status.message_kind`, `Goal.producer`.
-PROCESS_IMAGINATOR = 3
+PROCESS_IMAGINATOR, PROCESS_LINK, PROCESS_REMOTE_LINK = 3, 4, 5
 STATE_STARTING, STATE_RUNNING, STATE_FINISHED, STATE_FAILED = 1, 2, 3, 4
 MESSAGE_NONE, MESSAGE_NOTE, MESSAGE_REFUSAL = 0, 1, 2
 PRODUCER_PYTHON = 8

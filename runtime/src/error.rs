@@ -44,6 +44,14 @@ pub enum TaskError {
         "imaginator: `plugin = \"module:Class\"` goes with `producer = \"python\"`, and only with it"
     )]
     Plugin,
+    /// `imaginator.host` names a host the task file does not describe.
+    #[error("imaginator.host names {0:?}, which is not in [hosts]")]
+    UnknownHost(String),
+    /// A host's name or its entry cannot be used.
+    #[error(
+        "host {0:?}: its name must be 1 to 16 characters of A-Z, a-z, 0-9 or '-', and it needs a launch command and an endpoint"
+    )]
+    Host(String),
     /// A fault names a process that does not exist.
     #[error("fault names unknown process {0:?}")]
     UnknownProcess(String),
@@ -75,6 +83,9 @@ pub enum RunError {
     /// A Python process was asked for and no venv was found.
     #[error("{0}")]
     NoPython(String),
+    /// Cleaning a remote host's deployment failed there.
+    #[error("releasing deployment {0:?} on its host: `coi release` ended with {1}")]
+    Remote(String, String),
     /// A process could not be started, or its exit could not be read.
     #[error("starting {}", .0.display())]
     Spawn(PathBuf, #[source] std::io::Error),

@@ -15,6 +15,7 @@ pub mod schedule;
 pub mod session;
 pub mod supervisor;
 pub mod task;
+pub mod two_hosts;
 
 pub use error::{RunError, TaskError};
 pub use session::{RunOptions, RunReport, run};

@@ -249,7 +249,7 @@ impl Observer {
                 match kind {
                     ProcessKind::Policy => view.actions_per_s = per_s,
                     ProcessKind::Imaginator => view.goals_per_s = per_s,
-                    ProcessKind::EnvBridge => {}
+                    ProcessKind::EnvBridge | ProcessKind::Link | ProcessKind::RemoteLink => {}
                 }
             }
         }

@@ -33,6 +33,34 @@ pub struct Restart {
     pub first_output_ms: Option<f64>,
 }
 
+/// Quantiles of one measured quantity over an episode.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct Spread {
+    /// How many values.
+    pub count: usize,
+    /// Median.
+    pub p50: f64,
+    /// 99th percentile (nearest rank).
+    pub p99: f64,
+    /// Largest.
+    pub max: f64,
+}
+
+impl Spread {
+    /// The spread of `values`, `None` if there are none.
+    pub fn of(mut values: Vec<f64>) -> Option<Self> {
+        values.sort_by(f64::total_cmp);
+        let rank =
+            |q: f64| values[((q * values.len() as f64).ceil() as usize).clamp(1, values.len()) - 1];
+        Some(Self {
+            count: values.len(),
+            p50: rank(0.5),
+            p99: rank(0.99),
+            max: *values.last()?,
+        })
+    }
+}
+
 /// Everything one episode produced.
 #[derive(Debug, Clone, Default, Serialize)]
 pub struct EpisodeResult {
@@ -75,6 +103,12 @@ pub struct EpisodeResult {
     /// actions' `decide_ns`).
     #[serde(default)]
     pub decide_ms: f64,
+    /// How old each action's goal was, in frames: the action's step − the step of the frame
+    /// the goal was imagined from (what asynchrony, and a link, cost the policy).
+    pub goal_age_frames: Option<Spread>,
+    /// From the render of a goal's source frame to the goal's arrival at the supervisor, ms (on
+    /// this host's clock: imagining, plus the link's round trip when the imaginator is remote).
+    pub goal_latency_ms: Option<Spread>,
     /// The instruction schedule as it played out.
     pub segments: Vec<Segment>,
     /// Restarts during the episode.

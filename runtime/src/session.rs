@@ -11,23 +11,24 @@ use std::time::{Duration, Instant};
 
 use coi_protocol::clock::monotonic_ns;
 use coi_protocol::config::{
-    DEFAULT_GUIDANCE, EnvBridgeConfig, ImaginatorProcConfig, PolicyPlugin, PolicyProcConfig,
+    DEFAULT_GUIDANCE, EnvBridgeConfig, ImaginatorProcConfig, LinkConfig, LinkEnd, PolicyPlugin,
+    PolicyProcConfig,
 };
 use coi_protocol::iceoryx2::prelude::*;
 use coi_protocol::payload::{
-    Action, Frame, Goal, GoalProducer, Imagination, Instruction, MessageKind, NO_GOAL, ProcessKind,
-    ProcessState, Status, Tick, WorldState,
+    Action, Frame, Goal, GoalProducer, Imagination, Instruction, MessageKind, NO_GOAL, OracleFrame,
+    ProcessKind, ProcessState, Status, Tick, WorldState,
 };
-use coi_protocol::{Deployment, Receiver, Role, Sender, Wake, Wakes, Worker};
+use coi_protocol::{Deployment, Receiver, Role, Sender, Topic, Wake, Wakes, Worker};
 use coi_world::Task;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::Serialize;
 
 use crate::chain_view::ChainView;
 use crate::error::RunError;
-use crate::results::{EpisodeResult, Restart, Segment};
+use crate::results::{EpisodeResult, Restart, Segment, Spread};
 use crate::schedule::Schedule;
-use crate::supervisor::{Event, Supervisor};
+use crate::supervisor::{Event, Remote, Supervisor};
 use crate::task::{InstructionSpec, PolicyKind, TaskFile};
 
 const TICK: Duration = Duration::from_millis(50);
@@ -147,6 +148,10 @@ struct EpisodeState {
     last_state: Option<Box<WorldState>>,
     last_goal_seq: Option<u64>,
     first_rendered_ns: u64,
+    /// When each frame seen was rendered, by step (a goal's latency is measured from it).
+    rendered_ns: HashMap<u64, u64>,
+    goal_ages: Vec<f64>,
+    goal_latencies_ms: Vec<f64>,
 }
 
 struct Session<'a> {
@@ -231,6 +236,13 @@ pub fn run(opts: &RunOptions) -> Result<RunReport, RunError> {
         Err(e) => Some(format!("{e:#}")),
     };
     supervisor.shutdown(SHUTDOWN_GRACE);
+    let failure = match (
+        failure,
+        release_remote(task, &opts.bin_dir, &opts.deployment),
+    ) {
+        (None, Err(e)) => Some(format!("{e:#}")),
+        (failure, _) => failure,
+    };
     if let Some(bar) = &session.bar {
         bar.finish_and_clear();
     }
@@ -302,6 +314,7 @@ fn proc_args(
     kind: ProcessKind,
     first_episode: u64,
     run_dir: &Path,
+    deployment: &str,
 ) -> Result<Vec<OsString>, RunError> {
     let config =
         match kind {
@@ -361,8 +374,56 @@ fn proc_args(
                     ..defaults
                 })?
             }
+            ProcessKind::Link | ProcessKind::RemoteLink => {
+                serde_json::to_string(&link_config(task, kind, deployment))?
+            }
         };
     Ok(vec!["--config".into(), config.into()])
+}
+
+/// The services a link carries: frames and instructions to the imaginator's host (and the
+/// oracle's look-ahead frames when it is the producer), its goals, imaginations and statuses
+/// back.
+fn link_config(task: &TaskFile, kind: ProcessKind, deployment: &str) -> LinkConfig {
+    let mut out = vec![Frame::SERVICE, Instruction::SERVICE];
+    if task.imaginator.producer == GoalProducer::Oracle {
+        out.push(OracleFrame::SERVICE);
+    }
+    let back = vec![Goal::SERVICE, Imagination::SERVICE, Status::SERVICE];
+    let (end, send, receive) = match kind {
+        ProcessKind::RemoteLink => (LinkEnd::Remote, back, out),
+        _ => (LinkEnd::Local, out, back),
+    };
+    let host = task
+        .imaginator
+        .host
+        .as_ref()
+        .and_then(|h| task.hosts.get(h));
+    LinkConfig {
+        end,
+        key: deployment.to_string(),
+        endpoint: host.map(|h| h.endpoint.clone()).unwrap_or_default(),
+        send: send.into_iter().map(String::from).collect(),
+        receive: receive.into_iter().map(String::from).collect(),
+        lease_ms: host.map_or(LinkConfig::default().lease_ms, |h| h.lease_ms),
+    }
+}
+
+/// Where `kind` runs: on the imaginator's host (the imaginator and the remote end of its link,
+/// in the deployment `<deployment>-<host>`), or here.
+fn placement(task: &TaskFile, kind: ProcessKind, deployment: &str) -> Option<Remote> {
+    let name = task.imaginator.host.as_ref()?;
+    let host = task.hosts.get(name)?;
+    matches!(kind, ProcessKind::Imaginator | ProcessKind::RemoteLink).then(|| Remote {
+        launch: host.launch.iter().map(OsString::from).collect(),
+        deployment: remote_deployment(deployment, name),
+    })
+}
+
+/// The deployment of a remote host's processes: its own, so that two "hosts" on one machine
+/// (network namespaces, tests) never meet in shared memory, only through the link.
+pub fn remote_deployment(deployment: &str, host: &str) -> String {
+    format!("{deployment}-{host}")
 }
 
 /// The program that plays `kind`, with its arguments: the process's binary in `bin_dir`, or for a
@@ -373,15 +434,43 @@ fn program(
     bin_dir: &Path,
     args: Vec<OsString>,
 ) -> Result<(PathBuf, Vec<OsString>), RunError> {
-    if kind == ProcessKind::Imaginator && task.imaginator.producer == GoalProducer::Python {
-        let venv = coi_protocol::PythonEnv::locate().map_err(RunError::NoPython)?;
-        let module = ["-m", "coi_plugins.worker"].map(OsString::from);
-        return Ok((
-            venv.root.join("bin/python"),
-            module.into_iter().chain(args).collect(),
-        ));
+    let module = match kind {
+        ProcessKind::Imaginator if task.imaginator.producer == GoalProducer::Python => {
+            "coi_plugins.worker"
+        }
+        ProcessKind::Link | ProcessKind::RemoteLink => "coi_plugins.link",
+        _ => return Ok((bin_dir.join(kind.name()), args)),
+    };
+    let venv = coi_protocol::PythonEnv::locate().map_err(RunError::NoPython)?;
+    let module = ["-m", module].map(OsString::from);
+    Ok((
+        venv.root.join("bin/python"),
+        module.into_iter().chain(args).collect(),
+    ))
+}
+
+/// Removes what the remote host's deployment left in its shared memory (a SIGKILLed process's
+/// files), by `coi release` run there once its processes are gone.
+fn release_remote(task: &TaskFile, bin_dir: &Path, deployment: &str) -> Result<(), RunError> {
+    let Some(remote) = placement(task, ProcessKind::Imaginator, deployment) else {
+        return Ok(());
+    };
+    let coi = bin_dir.join("coi");
+    let (launcher, prefix) = remote.launch.split_first().ok_or(RunError::Spawn(
+        coi.clone(),
+        std::io::Error::other("no launch command"),
+    ))?;
+    let status = std::process::Command::new(launcher)
+        .args(prefix)
+        .arg(&coi)
+        .args(["release".into(), OsString::from(&remote.deployment)])
+        .stdin(std::process::Stdio::null())
+        .status()
+        .map_err(|e| RunError::Spawn(coi.clone(), e))?;
+    if !status.success() {
+        return Err(RunError::Remote(remote.deployment, status.to_string()));
     }
-    Ok((bin_dir.join(kind.name()), args))
+    Ok(())
 }
 
 impl Session<'_> {
@@ -395,11 +484,16 @@ impl Session<'_> {
         let mut kinds = vec![ProcessKind::Policy];
         if self.task.imaginator.enabled {
             kinds.push(ProcessKind::Imaginator);
+            if self.task.imaginator.host.is_some() {
+                // The remote end listens, the local end connects to it.
+                kinds.extend([ProcessKind::RemoteLink, ProcessKind::Link]);
+            }
         }
         for &kind in &kinds {
-            let args = proc_args(self.task, kind, 0, &self.run_dir)?;
+            let args = proc_args(self.task, kind, 0, &self.run_dir, &opts.deployment)?;
             let (program, args) = program(self.task, kind, &opts.bin_dir, args)?;
-            supervisor.start(kind, program, args, &logs)?;
+            let remote = placement(self.task, kind, &opts.deployment);
+            supervisor.start_on(kind, remote, program, args, &logs)?;
         }
         let ports = self.ports;
         // States are not attached: a state always comes just before its frame, and every wake
@@ -453,7 +547,13 @@ impl Session<'_> {
             }
             self.ports.instructions.update_connections()?;
         }
-        let args = proc_args(self.task, ProcessKind::EnvBridge, 0, &self.run_dir)?;
+        let args = proc_args(
+            self.task,
+            ProcessKind::EnvBridge,
+            0,
+            &self.run_dir,
+            &opts.deployment,
+        )?;
         supervisor.start(
             ProcessKind::EnvBridge,
             opts.bin_dir.join("env-bridge"),
@@ -477,7 +577,13 @@ impl Session<'_> {
                         if kind == ProcessKind::EnvBridge {
                             supervisor.set_args(
                                 kind,
-                                proc_args(self.task, kind, self.resume_from, &self.run_dir)?,
+                                proc_args(
+                                    self.task,
+                                    kind,
+                                    self.resume_from,
+                                    &self.run_dir,
+                                    &opts.deployment,
+                                )?,
                             );
                         }
                         self.note_exit(kind, &status);
@@ -576,10 +682,24 @@ impl Session<'_> {
             }
         }
         while let Some(goal) = self.ports.goals.receive()? {
+            let arrived_ns = monotonic_ns();
             if let Some(ep) = self.episode.as_mut() {
                 count_goal(&mut ep.result, &goal);
+                let source = ep.rendered_ns.get(&goal.source_step);
+                if let Some(&rendered) = source.filter(|_| goal.source_episode == ep.result.episode)
+                {
+                    let ms = arrived_ns.saturating_sub(rendered) as f64 / 1e6;
+                    ep.goal_latencies_ms.push(ms);
+                }
             }
-            self.first_output(ProcessKind::Imaginator, goal.published_ns);
+            // A remote imaginator stamps its goals with its own host's clock.
+            let remote = self.task.imaginator.host.is_some();
+            let published = if remote {
+                arrived_ns
+            } else {
+                goal.published_ns
+            };
+            self.first_output(ProcessKind::Imaginator, published);
         }
         while let Some(action) = self.ports.actions.receive()? {
             if let Some(ep) = self.episode.as_mut() {
@@ -594,6 +714,9 @@ impl Session<'_> {
                 } else if ep.last_goal_seq != Some(action.goal_seq) {
                     ep.result.goals_acted_on += 1;
                     ep.last_goal_seq = Some(action.goal_seq);
+                }
+                if action.goal_seq != NO_GOAL && action.goal_step <= action.step {
+                    ep.goal_ages.push((action.step - action.goal_step) as f64);
                 }
             }
             self.first_output(ProcessKind::Policy, monotonic_ns());
@@ -742,6 +865,7 @@ impl Session<'_> {
             ep.result.env_seconds = (frame.rendered_ns - ep.first_rendered_ns) as f64 / 1e9;
             ep.result.env_fps = frame.step as f64 / ep.result.env_seconds.max(1e-9);
         }
+        ep.rendered_ns.insert(frame.step, frame.rendered_ns);
         ep.strip.on_frame(frame.step, &frame.pixels);
         if frame.is_end() {
             ep.result.died = frame.flags & Frame::PLAYER_DIED != 0;
@@ -781,6 +905,8 @@ impl Session<'_> {
                 env_seconds: 0.0,
                 env_fps: 0.0,
                 decide_ms: 0.0,
+                goal_age_frames: None,
+                goal_latency_ms: None,
                 segments: Vec::new(),
                 restarts: Vec::new(),
                 refusals: Vec::new(),
@@ -805,6 +931,9 @@ impl Session<'_> {
             last_state: Some(Box::new(*state)),
             last_goal_seq: None,
             first_rendered_ns: 0,
+            rendered_ns: HashMap::new(),
+            goal_ages: Vec::new(),
+            goal_latencies_ms: Vec::new(),
         });
         if let Some(bar) = &self.bar {
             bar.set_style(
@@ -894,6 +1023,8 @@ impl Session<'_> {
             return Ok(());
         };
         ep.result.missed_actions = self.env_misses.saturating_sub(ep.misses_at_start);
+        ep.result.goal_age_frames = Spread::of(std::mem::take(&mut ep.goal_ages));
+        ep.result.goal_latency_ms = Spread::of(std::mem::take(&mut ep.goal_latencies_ms));
         let name = format!("episode-{:05}", ep.result.episode);
         let strip_path = self.run_dir.join("results").join(format!("{name}.png"));
         let gif_path = strip_path.with_extension("gif");
@@ -987,7 +1118,7 @@ mod tests {
 
     /// The config a process reads back from the one argument the supervisor gives it.
     fn handed<T: serde::de::DeserializeOwned>(task: &TaskFile, kind: ProcessKind, first: u64) -> T {
-        let args = proc_args(task, kind, first, Path::new("run")).expect("args");
+        let args = proc_args(task, kind, first, Path::new("run"), "test").expect("args");
         assert_eq!(args.len(), 2, "one --config and its value: {args:?}");
         assert_eq!(args[0], "--config");
         serde_json::from_str(args[1].to_str().expect("utf-8")).expect("the process parses it")

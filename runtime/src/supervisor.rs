@@ -97,9 +97,20 @@ impl std::fmt::Display for Unresponsive {
     }
 }
 
+/// Where a process runs when it does not run on this host.
+#[derive(Debug, Clone)]
+pub struct Remote {
+    /// The command that runs a program there and execs it (`HostSpec::launch`).
+    pub launch: Vec<OsString>,
+    /// The deployment of that host's processes.
+    pub deployment: String,
+}
+
 #[derive(Debug)]
 struct Supervised {
     kind: ProcessKind,
+    /// `None`: this host.
+    remote: Option<Remote>,
     program: PathBuf,
     args: Vec<OsString>,
     child: Option<Child>,
@@ -142,8 +153,23 @@ impl Supervisor {
         args: Vec<OsString>,
         log_dir: &Path,
     ) -> Result<(), RunError> {
+        self.start_on(kind, None, program, args, log_dir)
+    }
+
+    /// Starts `kind` as `program args...` on `remote` (or here), in that host's deployment.
+    /// A remote process's heartbeats count whatever pid they carry (its host numbers its own
+    /// processes); its exit is that of the launch command, which execs it.
+    pub fn start_on(
+        &mut self,
+        kind: ProcessKind,
+        remote: Option<Remote>,
+        program: PathBuf,
+        args: Vec<OsString>,
+        log_dir: &Path,
+    ) -> Result<(), RunError> {
         let mut p = Supervised {
             kind,
+            remote,
             program,
             args,
             child: None,
@@ -188,7 +214,10 @@ impl Supervisor {
     /// `kind`).
     pub fn heartbeat(&mut self, kind: ProcessKind, pid: u32, state: ProcessState) {
         for p in self.procs.iter_mut().filter(|p| p.kind == kind) {
-            if p.child.as_ref().is_some_and(|c| c.id() == pid) {
+            if p.child
+                .as_ref()
+                .is_some_and(|c| p.remote.is_some() || c.id() == pid)
+            {
                 p.last_sign = Instant::now();
                 p.ready |= state != ProcessState::Starting;
             }
@@ -346,7 +375,29 @@ fn spawn(deployment: &str, p: &Supervised) -> Result<Child, RunError> {
     let err: File = log
         .try_clone()
         .map_err(RunError::io("duplicating the log handle", &p.log))?;
-    let mut command = Command::new(&p.program);
+    let mut command = match &p.remote {
+        None => {
+            let mut command = Command::new(&p.program);
+            command.env(coi_protocol::DEPLOYMENT_ENV, deployment);
+            command
+        }
+        Some(remote) => {
+            // The environment may not travel (ssh), so `env` sets the deployment over there.
+            let (launcher, prefix) = remote.launch.split_first().ok_or_else(|| {
+                RunError::Spawn(
+                    p.program.clone(),
+                    std::io::Error::other("no launch command"),
+                )
+            })?;
+            let mut command = Command::new(launcher);
+            let setting = format!("{}={}", coi_protocol::DEPLOYMENT_ENV, remote.deployment);
+            command
+                .args(prefix)
+                .args(["env".into(), OsString::from(setting)])
+                .arg(&p.program);
+            command
+        }
+    };
     // SAFETY: prctl(2) only, async-signal-safe, between fork and exec. A child must not
     // outlive the thread that supervises it (a killed `coi` would leave it acting).
     unsafe {
@@ -360,7 +411,6 @@ fn spawn(deployment: &str, p: &Supervised) -> Result<Child, RunError> {
     }
     command
         .args(&p.args)
-        .env(coi_protocol::DEPLOYMENT_ENV, deployment)
         .stdin(Stdio::null())
         .stdout(log)
         .stderr(err)

@@ -64,6 +64,9 @@ pub struct TaskFile {
     /// same frames, slower; for comparison).
     #[serde(default)]
     pub render: coi_protocol::config::Render,
+    /// Hosts besides this one that a process can be placed on (`imaginator.host`), by name.
+    #[serde(default)]
+    pub hosts: std::collections::BTreeMap<String, HostSpec>,
     /// Restart policy of the supervised processes.
     #[serde(default)]
     pub restart: RestartPolicy,
@@ -167,6 +170,31 @@ pub struct ImaginatorSpec {
     /// imaginator-proc's place (see `python/coi_plugins`).
     #[serde(default)]
     pub plugin: Option<String>,
+    /// Run imaginator-proc on this host of `hosts` (default: here), linked over zenoh.
+    #[serde(default)]
+    pub host: Option<String>,
+}
+
+/// Another host, reached through zenoh: its processes run in their own deployment
+/// `<deployment>-<host>`, and a link process on each side carries the services between the two.
+#[derive(Debug, Clone, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct HostSpec {
+    /// The command that runs a program there, to which the program and its arguments are
+    /// appended as separate arguments, and which must exec it (so that a signal to it reaches
+    /// the program): e.g. `["ip", "netns", "exec", "gpu"]`, or a wrapper script around `ssh` that
+    /// quotes its arguments. The host must have this checkout at the same path.
+    pub launch: Vec<String>,
+    /// The zenoh endpoint where the host's end of the link listens, as reached from here
+    /// (e.g. `"tcp/10.0.0.2:7447"`).
+    pub endpoint: String,
+    /// How long the link may stay silent before zenoh gives the session up and reconnects, ms.
+    #[serde(default = "lease_ms")]
+    pub lease_ms: u64,
+}
+
+fn lease_ms() -> u64 {
+    10_000
 }
 
 fn delay_ms() -> u64 {
@@ -187,6 +215,7 @@ impl Default for ImaginatorSpec {
             threads: None,
             goal_generator: None,
             plugin: None,
+            host: None,
         }
     }
 }
@@ -306,6 +335,17 @@ impl TaskFile {
         if python != self.imaginator.plugin.is_some() {
             return Err(TaskError::Plugin);
         }
+        if let Some(host) = &self.imaginator.host {
+            let spec = self
+                .hosts
+                .get(host)
+                .ok_or_else(|| TaskError::UnknownHost(host.clone()))?;
+            let valid_name = (1..=16).contains(&host.len())
+                && host.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'-');
+            if !valid_name || spec.launch.is_empty() || spec.endpoint.is_empty() {
+                return Err(TaskError::Host(host.clone()));
+            }
+        }
         if let Some(fault) = self
             .faults
             .iter()
@@ -337,11 +377,16 @@ horizon = 0
 [[faults]]
 process = "REQUIRED"
 step = 0
+[hosts."<name>"]
+launch = ["REQUIRED"]
+endpoint = "REQUIRED"
 "#;
 
     /// Keys without a default: the value `MINIMAL` gives them is a placeholder.
-    const REQUIRED: [&str; 6] = [
+    const REQUIRED: [&str; 8] = [
         "name",
+        "hosts.<name>.launch",
+        "hosts.<name>.endpoint",
         "instructions[].text",
         "oracle.every",
         "oracle.horizon",
@@ -452,6 +497,17 @@ step = 0
         assert!(refusal(python).contains("plugin"));
         let plugin = "[[instructions]]\ntext = \"a\"\n[imaginator]\nplugin = \"m:C\"\n";
         assert!(refusal(plugin).contains("plugin"));
+        let nowhere = "[[instructions]]\ntext = \"a\"\n[imaginator]\nhost = \"gpu\"\n";
+        assert!(refusal(nowhere).contains("not in [hosts]"));
+        let host = |name: &str, launch: &str| {
+            format!(
+                "{nowhere}[hosts.{name}]\nlaunch = [{launch}]\nendpoint = \"tcp/10.0.0.2:7447\"\n"
+            )
+        };
+        assert!(refusal(&host("gpu", "")).contains("launch command"));
+        assert!(refusal(&host("g_pu", "\"ssh\"").replace("\"gpu\"", "\"g_pu\"")).contains("name"));
+        checked(&host("gpu", "\"ip\", \"netns\", \"exec\", \"b\""))
+            .expect("an imaginator on a described host runs");
         // A misspelt key is refused by the parser, not ignored.
         assert!(refusal("[[instructions]]\ntext = \"a\"\nframs = 3\n").contains("frams"));
     }

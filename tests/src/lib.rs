@@ -2,7 +2,7 @@
 //! read what a run wrote.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+use std::process::{Child, Command, Output, Stdio};
 use std::sync::{Mutex, MutexGuard, Once};
 
 use coi_protocol::payload::{FRAME_BYTES, WorldState};
@@ -120,21 +120,54 @@ impl Run {
 
 /// Writes `toml` as a task file in `dir` and runs it with `coi run` in `deployment`.
 pub fn run_task(dir: &Path, toml: &str, deployment: &str) -> Run {
+    start_task(&[], dir, toml, deployment).finish()
+}
+
+/// A `coi run` in progress.
+#[derive(Debug)]
+pub struct Started {
+    child: Child,
+    out: PathBuf,
+}
+
+impl Started {
+    /// Waits for the run to end and reads what it wrote.
+    pub fn finish(self) -> Run {
+        let output = self.child.wait_with_output().expect("waiting for coi");
+        let (run_dir, summary) = run_folder(&self.out);
+        Run {
+            output,
+            run_dir,
+            summary,
+        }
+    }
+}
+
+/// Writes `toml` as a task file in `dir` and starts `coi run` on it in `deployment`, through
+/// the command prefix `launch` (e.g. `ip netns exec <ns>`; empty: directly).
+pub fn start_task(launch: &[String], dir: &Path, toml: &str, deployment: &str) -> Started {
     let task = dir.join("task.toml");
     std::fs::write(&task, toml).expect("writing the task file");
     let out = dir.join("runs");
-    let output = Command::new(bin_dir().join("coi"))
+    let coi = bin_dir().join("coi");
+    let mut command = match launch.split_first() {
+        Some((program, args)) => {
+            let mut c = Command::new(program);
+            c.args(args).arg(&coi);
+            c
+        }
+        None => Command::new(&coi),
+    };
+    let child = command
         .args(["run", "--quiet", "--deployment", deployment, "--out"])
         .arg(&out)
         .arg(&task)
-        .output()
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
         .expect("starting coi");
-    let (run_dir, summary) = run_folder(&out);
-    Run {
-        output,
-        run_dir,
-        summary,
-    }
+    Started { child, out }
 }
 
 /// The run folder under a `coi run --out` folder and its `summary.json`, as far as they exist.

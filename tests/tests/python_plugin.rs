@@ -180,7 +180,7 @@ fn the_python_constants_are_the_rust_ones() {
         r#"
 import json
 from coi_plugins import payloads as p
-print(json.dumps([p.PRODUCER_PYTHON, p.PROCESS_IMAGINATOR,
+print(json.dumps([p.PRODUCER_PYTHON, [p.PROCESS_IMAGINATOR, p.PROCESS_LINK, p.PROCESS_REMOTE_LINK],
                   [p.STATE_STARTING, p.STATE_RUNNING, p.STATE_FINISHED, p.STATE_FAILED],
                   [p.MESSAGE_NONE, p.MESSAGE_NOTE, p.MESSAGE_REFUSAL],
                   [p.Frame.EPISODE_START, p.Frame.EPISODE_END, p.Frame.PLAYER_DIED],
@@ -195,9 +195,14 @@ print(json.dumps([p.PRODUCER_PYTHON, p.PROCESS_IMAGINATOR,
         ProcessState::Failed,
     ];
     let messages = [MessageKind::None, MessageKind::Note, MessageKind::Refusal];
+    let kinds = [
+        ProcessKind::Imaginator,
+        ProcessKind::Link,
+        ProcessKind::RemoteLink,
+    ];
     let rust = json!([
         GoalProducer::Python as u32,
-        ProcessKind::Imaginator as u32,
+        kinds.map(|k| k as u32),
         states.map(|s| s as u32),
         messages.map(|m| m as u32),
         [Frame::EPISODE_START, Frame::EPISODE_END, Frame::PLAYER_DIED],

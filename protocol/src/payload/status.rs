@@ -13,11 +13,21 @@ pub enum ProcessKind {
     Policy = 2,
     /// imaginator-proc: produces goals.
     Imaginator = 3,
+    /// The link's end on the acting host: carries services to a remote host over zenoh.
+    Link = 4,
+    /// The link's end on the remote host the imaginator runs on.
+    RemoteLink = 5,
 }
 
 impl ProcessKind {
     /// All kinds, in start order.
-    pub const ALL: [ProcessKind; 3] = [Self::EnvBridge, Self::Policy, Self::Imaginator];
+    pub const ALL: [ProcessKind; 5] = [
+        Self::EnvBridge,
+        Self::Policy,
+        Self::Imaginator,
+        Self::Link,
+        Self::RemoteLink,
+    ];
 
     /// Decodes the `u32` stored in [`Status::process`].
     pub fn from_u32(value: u32) -> Option<Self> {
@@ -35,6 +45,8 @@ impl ProcessKind {
             Self::EnvBridge => "env-bridge",
             Self::Policy => "policy-proc",
             Self::Imaginator => "imaginator-proc",
+            Self::Link => "link",
+            Self::RemoteLink => "remote-link",
         }
     }
 }
