@@ -13,13 +13,14 @@ use coi_protocol::config::{EnvBridgeConfig, PolicyPlugin, PolicyProcConfig, Rend
 use coi_protocol::iceoryx2::prelude::*;
 use coi_protocol::iceoryx2::waitset::WaitSetRunResult;
 use coi_protocol::{Deployment, Role};
-use coi_world::Rules;
+use coi_world::{Pacing, Rules};
 
 use crate::eval::{EvalConfig, EvalTask, Method};
 use coi_dataset::EVALUATION_SEEDS;
 use coi_runtime::results::EpisodeResult;
 use coi_runtime::session::{self, RunOptions};
-use coi_runtime::task::TaskFile;
+use coi_runtime::task::{HostSpec, TaskFile};
+use coi_runtime::two_hosts::{REMOTE_ADDR, TwoHosts};
 
 /// Episodes of each learned-agent run: the first is reported apart (fresh processes).
 const LEARNED_EPISODES: u64 = 4;
@@ -35,18 +36,187 @@ pub struct BenchConfig {
     pub frames: u64,
 }
 
-/// Runs every measurement and prints the figures.
-pub fn bench(config: BenchConfig, bin_dir: &Path) -> anyhow::Result<()> {
+/// The sections of `coi bench`, in the order they run.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Section {
+    /// Crafter's steps in one process, Rust render against Crafter's.
+    Raw,
+    /// The learned agent against the in-process limit.
+    Learned,
+    /// Asynchronous against synchronous imagination.
+    Acting,
+    /// The cost of `coi watch`.
+    Watch,
+    /// imaginator-proc on a second host.
+    Link,
+    /// Per-frame transport latency, iceoryx2 against a Unix socket.
+    Transport,
+}
+
+/// Runs the measurements of `sections` (every one if empty) and prints the figures.
+pub fn bench(config: BenchConfig, sections: &[Section], bin_dir: &Path) -> anyhow::Result<()> {
     println!(
         "coi bench on {} cores",
         std::thread::available_parallelism().map_or(0, |n| n.get())
     );
-    raw_crafter(config, bin_dir)?;
-    learned_agent(config, bin_dir)?;
-    acting_rate(config, bin_dir)?;
-    live_view_cost(config, bin_dir)?;
-    transport(config, bin_dir)?;
+    let runs = |s: Section| sections.is_empty() || sections.contains(&s);
+    let all: [(Section, fn(BenchConfig, &Path) -> anyhow::Result<()>); 6] = [
+        (Section::Raw, raw_crafter),
+        (Section::Learned, learned_agent),
+        (Section::Acting, acting_rate),
+        (Section::Watch, live_view_cost),
+        (Section::Link, across_a_link),
+        (Section::Transport, transport),
+    ];
+    for (section, measure) in all {
+        if runs(section) {
+            measure(config, bin_dir)?;
+        }
+    }
     Ok(())
+}
+
+/// The learned agent with imaginator-proc on a second host against the same run on one host:
+/// the hosts are two network namespaces joined by a veth pair (`coi_runtime::two_hosts`), the
+/// link is zenoh's (`coi_plugins.link`), and both runs act from the first namespace.
+fn across_a_link(config: BenchConfig, bin_dir: &Path) -> anyhow::Result<()> {
+    println!(
+        "\n## Across a link: imaginator-proc on a second host (network namespace, veth, zenoh) against one host, \"{}\", PolicyNet",
+        EvalTask::Wood.instruction()
+    );
+    let hosts = match TwoHosts::create(&format!("{}b", std::process::id())) {
+        Ok(hosts) => hosts,
+        Err(e) => {
+            println!("not measured: {e} (network namespaces need root)");
+            return Ok(());
+        }
+    };
+    println!(
+        "Goal latency: from the render of a goal's source frame to the goal's arrival at the supervisor on the acting host (its clock). Goal age: frames between a goal's source frame and each action that followed it. Lockstep rows: the second of 2 episodes (the first has fresh processes); real-time: one episode."
+    );
+    println!(
+        "| goal producer | pacing | imaginator on | steps | steady frames/s | goal latency p50 / p99, ms | goal age p50 / p99, frames | goals | added latency p50, ms |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|");
+    let out_dir = std::env::temp_dir().join(format!("coi-bench-link-{}", std::process::id()));
+    let real_time = Pacing::RealTime { fps: 30.0 };
+    let rows = [
+        (Method::TextPrior, None),
+        (Method::Coi, None),
+        (Method::Coi, Some(real_time)),
+    ];
+    for (row, (method, pacing)) in rows.into_iter().enumerate() {
+        let mut local_p50 = None;
+        for remote in [false, true] {
+            let mut task = learned_task(config, EvalTask::Wood, method)?;
+            task.episodes = 2;
+            if let Some(pacing) = pacing {
+                task.pacing = pacing;
+                task.episodes = 1;
+                task.rules.episode_length = 450;
+            }
+            if remote {
+                let host = HostSpec {
+                    launch: hosts.launch_remote(),
+                    endpoint: format!("tcp/{REMOTE_ADDR}:7447"),
+                    lease_ms: 10_000,
+                };
+                task.hosts.insert("gpu".into(), host);
+                task.imaginator.host = Some("gpu".into());
+            }
+            let deployment = format!("benchx{}-{row}-{remote}", std::process::id());
+            let episode = run_on(&hosts.launch_local(), &task, &out_dir, &deployment, bin_dir)?;
+            let spread = |key: &str| {
+                let s = &episode[key];
+                (
+                    s["p50"].as_f64().unwrap_or(f64::NAN),
+                    s["p99"].as_f64().unwrap_or(f64::NAN),
+                )
+            };
+            let (latency, age) = (spread("goal_latency_ms"), spread("goal_age_frames"));
+            let added = match local_p50 {
+                None => {
+                    local_p50 = Some(latency.0);
+                    "".to_string()
+                }
+                Some(here) => format!("{:.2}", latency.0 - here),
+            };
+            let died = if episode["died"].as_bool() == Some(true) {
+                " (died)"
+            } else {
+                ""
+            };
+            println!(
+                "| {} | {} | {} | {}{died} | {:.0} | {:.2} / {:.2} | {:.0} / {:.0} | {} | {added} |",
+                method.slug(),
+                if pacing.is_some() {
+                    "real time, 30 frames/s"
+                } else {
+                    "lockstep"
+                },
+                if remote {
+                    "the second host"
+                } else {
+                    "the acting host"
+                },
+                episode["steps"],
+                episode["env_fps"].as_f64().unwrap_or(f64::NAN),
+                latency.0,
+                latency.1,
+                age.0,
+                age.1,
+                episode["goals"],
+            );
+        }
+    }
+    let _ = std::fs::remove_dir_all(&out_dir);
+    Ok(())
+}
+
+/// Runs `task` with `coi run` through the command prefix `launch` and returns its last
+/// episode's results (as `summary.json` has them).
+fn run_on(
+    launch: &[String],
+    task: &TaskFile,
+    out_dir: &Path,
+    deployment: &str,
+    bin_dir: &Path,
+) -> anyhow::Result<serde_json::Value> {
+    let run_out = out_dir.join(deployment);
+    std::fs::create_dir_all(&run_out).with_context(|| format!("creating {}", run_out.display()))?;
+    let task_path = run_out.join("task.toml");
+    std::fs::write(&task_path, toml::to_string(task)?)
+        .with_context(|| format!("writing {}", task_path.display()))?;
+    let (program, prefix) = launch.split_first().context("no launch command")?;
+    let output = Command::new(program)
+        .args(prefix)
+        .arg(bin_dir.join("coi"))
+        .args(["run", "--quiet", "--deployment", deployment, "--out"])
+        .arg(&run_out)
+        .arg(&task_path)
+        .stdin(Stdio::null())
+        .output()
+        .context("starting coi run")?;
+    anyhow::ensure!(
+        output.status.success(),
+        "coi run {deployment} ended with {}:\n{}",
+        output.status,
+        String::from_utf8_lossy(&output.stderr)
+    );
+    let summary = std::fs::read_dir(&run_out)?
+        .filter_map(Result::ok)
+        .map(|e| e.path().join("summary.json"))
+        .find(|p| p.is_file())
+        .context("the run wrote no summary.json")?;
+    let summary: serde_json::Value = serde_json::from_slice(&std::fs::read(&summary)?)?;
+    if let Some(failure) = summary["failure"].as_str() {
+        anyhow::bail!("benchmark run failed: {failure}");
+    }
+    summary["episodes"]
+        .as_array()
+        .and_then(|e| e.last())
+        .cloned()
+        .context("the run produced no episode")
 }
 
 /// Pairs of runs with and without the live view, alternating.

@@ -51,6 +51,9 @@ enum Command {
         /// Frames per transport measurement.
         #[arg(long, default_value_t = 2000)]
         frames: u64,
+        /// Only these sections (repeatable; default: all).
+        #[arg(long, value_enum)]
+        only: Vec<bench::Section>,
     },
     /// The scripted expert's success table through the real runtime (instruction × seed).
     ExpertTable {
@@ -342,13 +345,14 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             raw_steps,
             pipeline_steps,
             frames,
+            only,
         } => {
             let config = bench::BenchConfig {
                 raw_steps,
                 pipeline_steps,
                 frames,
             };
-            bench::bench(config, &bin_dir()?)?;
+            bench::bench(config, &only, &bin_dir()?)?;
             Ok(ExitCode::SUCCESS)
         }
         Command::ExpertTable {
