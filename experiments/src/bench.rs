@@ -53,6 +53,9 @@ pub enum Section {
     Transport,
 }
 
+/// One section's measurement.
+type Measure = fn(BenchConfig, &Path) -> anyhow::Result<()>;
+
 /// Runs the measurements of `sections` (every one if empty) and prints the figures.
 pub fn bench(config: BenchConfig, sections: &[Section], bin_dir: &Path) -> anyhow::Result<()> {
     println!(
@@ -60,7 +63,7 @@ pub fn bench(config: BenchConfig, sections: &[Section], bin_dir: &Path) -> anyho
         std::thread::available_parallelism().map_or(0, |n| n.get())
     );
     let runs = |s: Section| sections.is_empty() || sections.contains(&s);
-    let all: [(Section, fn(BenchConfig, &Path) -> anyhow::Result<()>); 6] = [
+    let all: [(Section, Measure); 6] = [
         (Section::Raw, raw_crafter),
         (Section::Learned, learned_agent),
         (Section::Acting, acting_rate),
