@@ -8,5 +8,6 @@ pub mod delay;
 pub mod latent_diffusion;
 pub mod proc;
 pub mod producer;
+pub mod slowed;
 
 pub use producer::{FrameImaginator, Output, ProduceError, Producer};

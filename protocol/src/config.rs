@@ -244,6 +244,9 @@ pub struct ImaginatorProcConfig {
     pub change_threshold: Option<f32>,
     /// `python`: the plugin class, `module:Class` (importable from the venv).
     pub plugin: Option<String>,
+    /// Make every imagination this many times slower (at least 1: as measured), by sleeping
+    /// after it: what a slower imaginator would cost the agent.
+    pub slowdown: f64,
 }
 
 impl Default for ImaginatorProcConfig {
@@ -263,6 +266,7 @@ impl Default for ImaginatorProcConfig {
             image_scale: None,
             change_threshold: None,
             plugin: None,
+            slowdown: 1.0,
         }
     }
 }

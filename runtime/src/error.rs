@@ -44,6 +44,9 @@ pub enum TaskError {
         "imaginator: `plugin = \"module:Class\"` goes with `producer = \"python\"`, and only with it"
     )]
     Plugin,
+    /// `imaginator.slowdown` below 1 (or not a number).
+    #[error("imaginator.slowdown is {0}; it must be at least 1")]
+    Slowdown(f64),
     /// `imaginator.host` names a host the task file does not describe.
     #[error("imaginator.host names {0:?}, which is not in [hosts]")]
     UnknownHost(String),

@@ -371,6 +371,7 @@ fn proc_args(
                     threads: spec.threads.unwrap_or(defaults.threads),
                     goal_generator: spec.goal_generator,
                     plugin: spec.plugin.clone(),
+                    slowdown: spec.slowdown,
                     ..defaults
                 })?
             }

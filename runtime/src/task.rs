@@ -173,6 +173,13 @@ pub struct ImaginatorSpec {
     /// Run imaginator-proc on this host of `hosts` (default: here), linked over zenoh.
     #[serde(default)]
     pub host: Option<String>,
+    /// Make every imagination this many times slower (≥ 1), by sleeping after it.
+    #[serde(default = "as_measured")]
+    pub slowdown: f64,
+}
+
+fn as_measured() -> f64 {
+    1.0
 }
 
 /// Another host, reached through zenoh: its processes run in their own deployment
@@ -216,6 +223,7 @@ impl Default for ImaginatorSpec {
             goal_generator: None,
             plugin: None,
             host: None,
+            slowdown: as_measured(),
         }
     }
 }
@@ -334,6 +342,9 @@ impl TaskFile {
         let python = self.imaginator.producer == GoalProducer::Python;
         if python != self.imaginator.plugin.is_some() {
             return Err(TaskError::Plugin);
+        }
+        if !(self.imaginator.slowdown >= 1.0 && self.imaginator.slowdown.is_finite()) {
+            return Err(TaskError::Slowdown(self.imaginator.slowdown));
         }
         if let Some(host) = &self.imaginator.host {
             let spec = self
