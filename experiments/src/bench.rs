@@ -488,6 +488,7 @@ fn learned_task(config: BenchConfig, task: EvalTask, method: Method) -> anyhow::
         guidance: coi_protocol::config::DEFAULT_GUIDANCE,
         labels: false,
         guard_lava: false,
+        held_out: false,
     };
     let mut task_file = crate::eval::task_file(&cfg, task, method, Path::new("models/weights"))?;
     task_file.record = false;

@@ -89,6 +89,15 @@ impl EvalTask {
         }
     }
 
+    /// The task's first held-out phrasing: never seen in training, mapped to the same task.
+    pub fn held_out_instruction(self) -> anyhow::Result<String> {
+        let phrasings = coi_world::Phrasings::builtin()?;
+        phrasings
+            .of(self.task().event())
+            .and_then(|p| p.held_out.first().cloned())
+            .with_context(|| format!("{} has no held-out phrasing", self.name()))
+    }
+
     /// The task it presets: its metric, its achievement.
     pub fn task(self) -> Task {
         match self {
@@ -345,6 +354,10 @@ pub struct EvalConfig {
     /// DAgger only: a move onto lava is replaced by the expert's label (the rollout goes on).
     #[serde(default)]
     pub guard_lava: bool,
+    /// Give each task's instruction in its first held-out phrasing (never trained on) instead
+    /// of its train phrasing (generalization).
+    #[serde(default)]
+    pub held_out: bool,
 }
 
 impl EvalConfig {
@@ -502,7 +515,11 @@ pub(crate) fn task_file(
     t.sync_schedule = cfg.labels;
     t.weights_dir = weights_dir.to_path_buf();
     t.instructions = vec![InstructionSpec {
-        text: task.instruction().into(),
+        text: if cfg.held_out {
+            task.held_out_instruction()?
+        } else {
+            task.instruction().into()
+        },
         frames: None,
         achievement: None,
         count: None,
@@ -686,6 +703,7 @@ pub fn eval(opts: &EvalOptions) -> anyhow::Result<Vec<Cell>> {
             old.guidance,
             old.labels,
             old.guard_lava,
+            old.held_out,
         ) != (
             cfg.seeds,
             cfg.first_seed,
@@ -695,6 +713,7 @@ pub fn eval(opts: &EvalOptions) -> anyhow::Result<Vec<Cell>> {
             cfg.guidance,
             cfg.labels,
             cfg.guard_lava,
+            cfg.held_out,
         ) {
             bail!(
                 "{} holds an evaluation with other settings; use another --out",
@@ -964,6 +983,7 @@ mod tests {
             guidance: 1.0,
             labels: false,
             guard_lava: false,
+            held_out: false,
         }
     }
 
@@ -1066,6 +1086,7 @@ mod tests {
             guidance: 2.0,
             labels: false,
             guard_lava: false,
+            held_out: false,
         };
         let cells = [
             cell(EvalTask::Explore, Method::Expert, 0),

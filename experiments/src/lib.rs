@@ -8,4 +8,5 @@ pub mod collect;
 pub mod data;
 pub mod eval;
 pub mod expert_table;
+pub mod report;
 pub mod workers;

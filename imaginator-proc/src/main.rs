@@ -140,7 +140,10 @@ fn run() -> anyhow::Result<()> {
         GoalProducer::Python => return Err(NotHere(GoalProducer::Python.name()).into()),
     };
     if config.slowdown > 1.0 {
-        producer = Box::new(coi_imaginator::slowed::Slowed::new(producer, config.slowdown));
+        producer = Box::new(coi_imaginator::slowed::Slowed::new(
+            producer,
+            config.slowdown,
+        ));
     }
     let schedule = if config.continuous {
         Schedule::Continuous

@@ -12,7 +12,7 @@ use std::process::ExitCode;
 use anyhow::Context;
 use clap::{Parser, Subcommand};
 use coi_dataset::{DriftConfig, Split, Variant};
-use coi_experiments::{bench, collect, data, eval, expert_table};
+use coi_experiments::{bench, collect, data, eval, expert_table, report};
 use coi_runtime::{session, task};
 
 /// Chain-of-Imagination agents as separate processes over iceoryx2 shared memory.
@@ -145,6 +145,29 @@ enum Command {
         /// Passed to the trainer.
         #[arg(trailing_var_arg = true, allow_hyphen_values = true)]
         args: Vec<String>,
+    },
+    /// The whole evaluation in one report (tasks, chains, held-out phrasings, asynchrony,
+    /// faults, one GIF per method): writes report.md and its figures (resumable: run it again
+    /// to continue) and publishes them into docs/results.
+    Report {
+        /// Few seeds and short episodes, in CI-sized time (published as report-quick.md).
+        #[arg(long)]
+        quick: bool,
+        /// Where the runs go (default: `$COI_CACHE/report` or `…/report-quick`).
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Sessions in parallel (default: one per core).
+        #[arg(long)]
+        jobs: Option<usize>,
+        /// Folder of the learned weights.
+        #[arg(long, default_value = "models/weights")]
+        weights_dir: PathBuf,
+        /// Where to publish the report and its figures.
+        #[arg(long, default_value = "docs/results")]
+        publish: PathBuf,
+        /// Do not publish (the report stays in `--out`).
+        #[arg(long)]
+        no_publish: bool,
     },
     /// The programmatic evaluation: tasks × methods × seeds through the runtime; writes
     /// eval.json, eval.md and eval.png (resumable: run it again to continue).
@@ -428,6 +451,36 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             Ok(ExitCode::SUCCESS)
         }
         Command::Train { model, args } => train::train(model, &args),
+        Command::Report {
+            quick,
+            out,
+            jobs,
+            weights_dir,
+            publish,
+            no_publish,
+        } => {
+            let profile = if quick {
+                report::Profile::QUICK
+            } else {
+                report::Profile::FULL
+            };
+            let folder = if quick { "report-quick" } else { "report" };
+            let out = out.unwrap_or_else(|| coi_dataset::cache_root().join(folder));
+            report::report(&report::ReportOptions {
+                out: out.clone(),
+                profile,
+                jobs: jobs.unwrap_or_else(cores),
+                bin_dir: bin_dir()?,
+                weights_dir,
+                publish: (!no_publish).then_some(publish),
+            })?;
+            eprintln!(
+                "report: {} (runs in {})",
+                out.join("report.md").display(),
+                out.display()
+            );
+            Ok(ExitCode::SUCCESS)
+        }
         Command::Eval {
             out,
             tasks,
@@ -453,6 +506,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 guidance,
                 labels: false,
                 guard_lava: false,
+                held_out: false,
             };
             eval::eval(&eval::EvalOptions {
                 out: out.clone(),
@@ -498,6 +552,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 guidance,
                 labels: true,
                 guard_lava,
+                held_out: false,
             };
             eval::eval(&eval::EvalOptions {
                 out: out.clone(),

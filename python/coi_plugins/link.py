@@ -18,7 +18,8 @@ every 250 ms. What makes a link survive a network:
   instruction in force; the goal and imagination in force), as iceoryx2's history does for a
   late subscriber on one host.
 Exit codes follow coi's contract: 78 (a setup failure, never retried) for a missing package or
-an endpoint zenoh refuses, 1 for a failure while running.
+a config zenoh refuses, 1 for a failure while running or an endpoint it cannot open now (a
+predecessor may still hold the port).
 """
 
 import argparse
@@ -26,6 +27,7 @@ import ctypes
 import json
 import os
 import queue
+import struct
 import sys
 import threading
 import time
@@ -43,8 +45,12 @@ except ImportError as _missing:  # a missing package: a restart won't help (run 
 
 HEARTBEAT_S = 0.25
 BY_SERVICE = {payload.SERVICE: payload for payload in p.ALL}
-# Frames (and what rides with them) are worth only their newest copy: dropped under congestion.
-BEST_EFFORT = {"frame", "world_state", "oracle", "status"}
+# Frames, the oracle's look-ahead frames and imaginations (25 KB, for display) are worth only
+# their newest copy: dropped under congestion. Instructions, goals and statuses (whose silence
+# makes the supervisor kill a process) are small and travel reliably, above them.
+BEST_EFFORT = {"frame", "oracle", "imagination"}
+# Seconds the second thread may take to open its ports.
+STARTUP_S = 30
 
 
 def zenoh_config(config):
@@ -101,7 +107,7 @@ class Heartbeat:
 class Link:
     """Both directions of one end: its zenoh session, its ports, the newest samples."""
 
-    def __init__(self, config, deployment):
+    def __init__(self, config, zenoh_conf, deployment):
         self.config, self.deployment = config, deployment
         self.kind = p.PROCESS_REMOTE_LINK if config["end"] == "remote" else p.PROCESS_LINK
         self.node_name = "remote-link" if config["end"] == "remote" else "link"
@@ -109,8 +115,13 @@ class Link:
         self.inbox = queue.SimpleQueue()
         self.stop = threading.Event()
         self.notes = queue.SimpleQueue()
+        # The newest sample of every sent service with history; only the main thread touches it.
         self.latest = {}
-        self.session = zenoh.open(zenoh_config(config))
+        # Set by zenoh's thread when the other end appears; the main thread then replays.
+        self.replay = threading.Event()
+        self.failure = None
+        self.heartbeat = None  # made by the second thread, with its ports
+        self.session = zenoh.open(zenoh_conf)
         self.publishers = {}
         for service in config["send"]:
             best_effort = service in BEST_EFFORT
@@ -136,10 +147,11 @@ class Link:
         return handler
 
     def other_end(self, sample):
+        # On zenoh's thread: only flags, so that a replay never overtakes a newer sample that
+        # the main thread is putting at this moment.
         if sample.kind == zenoh.SampleKind.PUT:
             self.notes.put("the other end is here")
-            for service, data in list(self.latest.items()):
-                self.publishers[service].put(data)
+            self.replay.set()
         else:
             self.notes.put("the other end is gone")
 
@@ -151,8 +163,9 @@ class Link:
         waitset = iox2.WaitSetBuilder.new().create(iox2.ServiceType.Ipc)
         guards = [waitset.attach_notification(r.listener) for r in receivers.values()
                   if r.payload.WAKES]
-        # Wakes once a second with nothing to carry, to notice the other thread's end.
-        guards.append(waitset.attach_interval(iox2.Duration.from_millis(1000)))
+        # Wakes with nothing to carry too: to replay for a new other end, and to notice that the
+        # second thread ended.
+        guards.append(waitset.attach_interval(iox2.Duration.from_millis(100)))
         try:
             while not self.stop.is_set():
                 _, result = waitset.wait_and_process()
@@ -163,6 +176,10 @@ class Link:
                     receiver.drain_events()
                     while (data := receiver.receive_bytes()) is not None:
                         self.carry(service, receiver.payload, data)
+                if self.replay.is_set():
+                    self.replay.clear()
+                    for service, data in self.latest.items():
+                        self.publishers[service].put(data)
         finally:
             del guards
             self.stop.set()
@@ -173,13 +190,26 @@ class Link:
         if payload.HISTORY > 0:
             self.latest[service] = data
         if service == "frame":
-            frame = p.Frame.from_buffer_copy(data)
+            # `Frame` begins with its episode and step (u64 each).
+            episode, step = struct.unpack_from("=QQ", data)
             with self.heartbeat.lock:
                 c = self.heartbeat.counters
-                c["episode"], c["step"] = frame.episode, frame.step
+                c["episode"], c["step"] = episode, step
 
     def bring_in(self):
-        """Second thread: publishes what zenoh brings, reports a heartbeat every 250 ms."""
+        """Second thread: publishes what zenoh brings, reports a heartbeat every 250 ms. A
+        failure ends the link (the supervisor restarts it)."""
+        try:
+            self.publish_arrivals()
+        except Exception as e:  # handed to the main thread, which exits with it
+            self.failure = e
+            if self.heartbeat is not None:
+                self.heartbeat.send(p.STATE_FAILED, f"{type(e).__name__}: {e}")
+        finally:
+            self.ready.set()
+            self.stop.set()
+
+    def publish_arrivals(self):
         node = self.deployment.node(self.node_name)
         senders = {s: self.deployment.sender(node, BY_SERVICE[s]) for s in self.config["receive"]}
         status = senders.get("status") or self.deployment.sender(node, p.Status)
@@ -205,19 +235,31 @@ class Link:
                 self.heartbeat.send(p.STATE_RUNNING, self.notes.get())
             if self.heartbeat.due():
                 self.heartbeat.send(p.STATE_RUNNING)
+        self.heartbeat.send(p.STATE_FINISHED, "stopped")
 
     def run(self):
+        """Carries until a termination request or a failure of either thread; returns the
+        exit code."""
         self.ready = threading.Event()
         inbound = threading.Thread(target=self.bring_in, name="bring-in", daemon=True)
         inbound.start()
-        self.ready.wait()
         try:
-            self.carry_out()
+            if not self.ready.wait(STARTUP_S):
+                print(f"coi_plugins.link: the ports took more than {STARTUP_S} s to open",
+                      file=sys.stderr)
+                return 1
+            if not self.stop.is_set():
+                self.carry_out()
         finally:
             self.stop.set()
             inbound.join(timeout=2)
             self.token.undeclare()
             self.session.close()
+        if self.failure is not None:
+            print(f"coi_plugins.link: {type(self.failure).__name__}: {self.failure}",
+                  file=sys.stderr)
+            return 1
+        return 0
 
 
 def main():
@@ -225,13 +267,17 @@ def main():
     parser.add_argument("--config", required=True, help="coi_protocol::config::LinkConfig as JSON")
     config = json.loads(parser.parse_args().config)
     try:
-        link = Link(config, Deployment())
-    except zenoh.ZError as e:  # an endpoint zenoh cannot use: a restart won't help
-        print(f"coi_plugins.link: opening zenoh on {config.get('endpoint')!r}: {e}",
-              file=sys.stderr)
+        conf = zenoh_config(config)
+    except (zenoh.ZError, KeyError, ValueError) as e:  # a bad config: a restart won't help
+        print(f"coi_plugins.link: the link's config: {e}", file=sys.stderr)
         return EXIT_SETUP
-    link.run()
-    return 0
+    try:
+        link = Link(config, conf, Deployment())
+    except zenoh.ZError as e:  # e.g. the port still held by a predecessor: worth a restart
+        print(f"coi_plugins.link: opening zenoh on {config['endpoint']!r}: {e}",
+              file=sys.stderr)
+        return 1
+    return link.run()
 
 
 if __name__ == "__main__":

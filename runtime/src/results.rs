@@ -1,9 +1,9 @@
 //! Per-episode results (JSON; the pictures are `chain_view`'s).
 
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 
 /// One instruction's stretch of an episode.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Segment {
     /// The instruction text.
     pub instruction: String,
@@ -21,7 +21,7 @@ pub struct Segment {
 }
 
 /// A restart the supervisor performed, and how fast the process was useful again.
-#[derive(Debug, Clone, Serialize)]
+#[derive(Debug, Clone, Serialize, Deserialize)]
 pub struct Restart {
     /// Which process.
     pub process: String,
@@ -34,7 +34,7 @@ pub struct Restart {
 }
 
 /// Quantiles of one measured quantity over an episode.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Spread {
     /// How many values.
     pub count: usize,
@@ -49,20 +49,23 @@ pub struct Spread {
 impl Spread {
     /// The spread of `values`, `None` if there are none.
     pub fn of(mut values: Vec<f64>) -> Option<Self> {
+        if values.is_empty() {
+            return None;
+        }
         values.sort_by(f64::total_cmp);
-        let rank =
-            |q: f64| values[((q * values.len() as f64).ceil() as usize).clamp(1, values.len()) - 1];
+        let n = values.len();
+        let rank = |q: f64| values[((q * n as f64).ceil() as usize).clamp(1, n) - 1];
         Some(Self {
-            count: values.len(),
+            count: n,
             p50: rank(0.5),
             p99: rank(0.99),
-            max: *values.last()?,
+            max: values[n - 1],
         })
     }
 }
 
 /// Everything one episode produced.
-#[derive(Debug, Clone, Default, Serialize)]
+#[derive(Debug, Clone, Default, Serialize, Deserialize)]
 pub struct EpisodeResult {
     /// Episode index.
     pub episode: u64,
@@ -117,4 +120,21 @@ pub struct EpisodeResult {
     pub refusals: Vec<String>,
     /// File name of the strip image.
     pub strip: Option<String>,
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_spread_takes_nearest_ranks_and_is_none_without_values() {
+        assert_eq!(Spread::of(Vec::new()), None);
+        let one = Spread::of(vec![7.0]).expect("spread");
+        assert_eq!((one.count, one.p50, one.p99, one.max), (1, 7.0, 7.0, 7.0));
+        let two = Spread::of(vec![3.0, 1.0]).expect("spread");
+        assert_eq!((two.p50, two.p99, two.max), (1.0, 3.0, 3.0));
+        // 1..=100 in reverse: the median is the 50th value, the 99th percentile the 99th.
+        let hundred = Spread::of((1..=100).rev().map(f64::from).collect()).expect("spread");
+        assert_eq!((hundred.p50, hundred.p99, hundred.max), (50.0, 99.0, 100.0));
+    }
 }

@@ -182,6 +182,8 @@ struct Session<'a> {
     first_published_for: Option<u64>,
     /// Instructions others published into the deployment, by id.
     outside_instructions: BTreeMap<u32, String>,
+    /// The newest goal seen (sequence numbers only grow).
+    last_goal_seq: Option<u64>,
 }
 
 /// Runs a task to the end (all episodes) and returns the report.
@@ -205,6 +207,13 @@ pub fn run(opts: &RunOptions) -> Result<RunReport, RunError> {
     let deployment = Deployment::new(&opts.deployment)?;
     // Dropped last: if this run dies on an error path, the next `coi` finds its leftovers.
     let _registration = deployment.register()?;
+    // The remote host's deployment, checked (its name is longer) before anything starts, and
+    // registered here too: with both hosts on one machine (network namespaces) a killed run's
+    // remote files are then swept like its own.
+    let remote = placement(task, ProcessKind::Imaginator, &opts.deployment)
+        .map(|r| Deployment::new(&r.deployment))
+        .transpose()?;
+    let _remote_registration = remote.as_ref().map(Deployment::register).transpose()?;
     let ports = Ports::open(&deployment)?;
     let mut session = Session {
         task,
@@ -225,6 +234,7 @@ pub fn run(opts: &RunOptions) -> Result<RunReport, RunError> {
         dead_nodes_reaped: 0,
         first_published_for: None,
         outside_instructions: BTreeMap::new(),
+        last_goal_seq: None,
         frame_counter: opts.frame_counter.clone(),
         log_episodes: opts.log_episodes,
     };
@@ -240,8 +250,9 @@ pub fn run(opts: &RunOptions) -> Result<RunReport, RunError> {
         failure,
         release_remote(task, &opts.bin_dir, &opts.deployment),
     ) {
+        (failure, Ok(())) => failure,
         (None, Err(e)) => Some(format!("{e:#}")),
-        (failure, _) => failure,
+        (Some(failure), Err(e)) => Some(format!("{failure}; then {e:#}")),
     };
     if let Some(bar) = &session.bar {
         bar.finish_and_clear();
@@ -413,11 +424,16 @@ fn link_config(task: &TaskFile, kind: ProcessKind, deployment: &str) -> LinkConf
 /// Where `kind` runs: on the imaginator's host (the imaginator and the remote end of its link,
 /// in the deployment `<deployment>-<host>`), or here.
 fn placement(task: &TaskFile, kind: ProcessKind, deployment: &str) -> Option<Remote> {
-    let name = task.imaginator.host.as_ref()?;
+    let name = task
+        .imaginator
+        .host
+        .as_ref()
+        .filter(|_| task.imaginator.enabled)?;
     let host = task.hosts.get(name)?;
     matches!(kind, ProcessKind::Imaginator | ProcessKind::RemoteLink).then(|| Remote {
         launch: host.launch.iter().map(OsString::from).collect(),
         deployment: remote_deployment(deployment, name),
+        link_silence: Duration::from_millis(host.lease_ms),
     })
 }
 
@@ -461,18 +477,33 @@ fn release_remote(task: &TaskFile, bin_dir: &Path, deployment: &str) -> Result<(
         coi.clone(),
         std::io::Error::other("no launch command"),
     ))?;
-    let status = std::process::Command::new(launcher)
+    let mut child = std::process::Command::new(launcher)
         .args(prefix)
         .arg(&coi)
         .args(["release".into(), OsString::from(&remote.deployment)])
         .stdin(std::process::Stdio::null())
-        .status()
+        .spawn()
         .map_err(|e| RunError::Spawn(coi.clone(), e))?;
-    if !status.success() {
-        return Err(RunError::Remote(remote.deployment, status.to_string()));
-    }
-    Ok(())
+    // A host that cannot be reached must not keep `coi` from ending.
+    let deadline = Instant::now() + RELEASE_TIMEOUT;
+    let status = loop {
+        match child.try_wait() {
+            Ok(Some(status)) if status.success() => return Ok(()),
+            Ok(Some(status)) => break status.to_string(),
+            Ok(None) if Instant::now() < deadline => std::thread::sleep(TICK),
+            Ok(None) => {
+                let _ = child.kill();
+                let _ = child.wait();
+                break format!("no answer within {RELEASE_TIMEOUT:?}");
+            }
+            Err(e) => return Err(RunError::io("waiting for", &coi)(e)),
+        }
+    };
+    Err(RunError::Remote(remote.deployment, status))
 }
+
+/// How long `coi release` may take on the remote host.
+const RELEASE_TIMEOUT: Duration = Duration::from_secs(10);
 
 impl Session<'_> {
     fn supervise(
@@ -683,6 +714,11 @@ impl Session<'_> {
             }
         }
         while let Some(goal) = self.ports.goals.receive()? {
+            // A link that reconnects, or restarts, brings the goal in force again: count it once.
+            if self.last_goal_seq.is_some_and(|seen| goal.seq <= seen) {
+                continue;
+            }
+            self.last_goal_seq = Some(goal.seq);
             let arrived_ns = monotonic_ns();
             if let Some(ep) = self.episode.as_mut() {
                 count_goal(&mut ep.result, &goal);
@@ -752,7 +788,8 @@ impl Session<'_> {
                 first_output_ms: None,
             });
             let index = ep.result.restarts.len() - 1;
-            if kind != ProcessKind::EnvBridge {
+            // Only these two have an output whose first arrival the session sees.
+            if matches!(kind, ProcessKind::Policy | ProcessKind::Imaginator) {
                 self.awaiting_output.push((kind, None, index));
             }
         }

@@ -104,6 +104,9 @@ pub struct Remote {
     pub launch: Vec<OsString>,
     /// The deployment of that host's processes.
     pub deployment: String,
+    /// Added to the heartbeat timeout: the heartbeats cross a link, which may stay silent this
+    /// long (zenoh's lease) before it is even known to be broken.
+    pub link_silence: Duration,
 }
 
 #[derive(Debug)]
@@ -157,8 +160,8 @@ impl Supervisor {
     }
 
     /// Starts `kind` as `program args...` on `remote` (or here), in that host's deployment.
-    /// A remote process's heartbeats count whatever pid they carry (its host numbers its own
-    /// processes); its exit is that of the launch command, which execs it.
+    /// The launch command execs the program, so its pid, its exit and the signals sent to it
+    /// are the program's.
     pub fn start_on(
         &mut self,
         kind: ProcessKind,
@@ -214,10 +217,7 @@ impl Supervisor {
     /// `kind`).
     pub fn heartbeat(&mut self, kind: ProcessKind, pid: u32, state: ProcessState) {
         for p in self.procs.iter_mut().filter(|p| p.kind == kind) {
-            if p.child
-                .as_ref()
-                .is_some_and(|c| p.remote.is_some() || c.id() == pid)
-            {
+            if p.child.as_ref().is_some_and(|c| c.id() == pid) {
                 p.last_sign = Instant::now();
                 p.ready |= state != ProcessState::Starting;
             }
@@ -231,11 +231,13 @@ impl Supervisor {
         let mut killed = Vec::new();
         for p in &mut self.procs {
             let (timeout, starting, since) = if p.ready {
-                (self.policy.heartbeat_timeout_ms, false, p.last_sign)
+                let silence = p.remote.as_ref().map_or(Duration::ZERO, |r| r.link_silence);
+                let beat = Duration::from_millis(self.policy.heartbeat_timeout_ms);
+                (beat + silence, false, p.last_sign)
             } else {
-                (self.policy.startup_timeout_ms, true, p.spawned)
+                let start = Duration::from_millis(self.policy.startup_timeout_ms);
+                (start, true, p.spawned)
             };
-            let timeout = Duration::from_millis(timeout);
             if let Some(child) = &p.child
                 && since.elapsed() > timeout
             {

@@ -188,14 +188,16 @@ fn as_measured() -> f64 {
 #[serde(deny_unknown_fields)]
 pub struct HostSpec {
     /// The command that runs a program there, to which the program and its arguments are
-    /// appended as separate arguments, and which must exec it (so that a signal to it reaches
-    /// the program): e.g. `["ip", "netns", "exec", "gpu"]`, or a wrapper script around `ssh` that
-    /// quotes its arguments. The host must have this checkout at the same path.
+    /// appended as separate arguments, and which must exec it, so that its pid, its exit and
+    /// the signals sent to it are the program's: e.g. `["ip", "netns", "exec", "gpu"]`,
+    /// `nsenter …`, a container's exec. (Plain `ssh` does not: a killed ssh leaves the program
+    /// running.) The host must have this checkout at the same path.
     pub launch: Vec<String>,
     /// The zenoh endpoint where the host's end of the link listens, as reached from here
     /// (e.g. `"tcp/10.0.0.2:7447"`).
     pub endpoint: String,
-    /// How long the link may stay silent before zenoh gives the session up and reconnects, ms.
+    /// How long the link may stay silent before zenoh gives the session up and reconnects, ms;
+    /// the remote processes' heartbeat timeout is `restart.heartbeat_timeout_ms` plus this.
     #[serde(default = "lease_ms")]
     pub lease_ms: u64,
 }

@@ -44,7 +44,7 @@ impl TwoHosts {
             local: format!("coi-{tag}-local"),
             remote: format!("coi-{tag}-remote"),
         };
-        // Whatever a killed run left under these names goes first.
+        // A name left by an earlier process with the same pid (a killed run) goes first.
         for ns in [&hosts.local, &hosts.remote] {
             let _ = ip(&["netns", "del", ns]);
         }

@@ -123,17 +123,28 @@ pub fn run_task(dir: &Path, toml: &str, deployment: &str) -> Run {
     start_task(&[], dir, toml, deployment).finish()
 }
 
-/// A `coi run` in progress.
+/// A `coi run` in progress; dropped unfinished (a failed assertion), it is killed, so that it
+/// does not run on beside the next test.
 #[derive(Debug)]
 pub struct Started {
-    child: Child,
+    child: Option<Child>,
     out: PathBuf,
+}
+
+impl Drop for Started {
+    fn drop(&mut self) {
+        if let Some(mut child) = self.child.take() {
+            let _ = child.kill();
+            let _ = child.wait();
+        }
+    }
 }
 
 impl Started {
     /// Waits for the run to end and reads what it wrote.
-    pub fn finish(self) -> Run {
-        let output = self.child.wait_with_output().expect("waiting for coi");
+    pub fn finish(mut self) -> Run {
+        let child = self.child.take().expect("a run is finished once");
+        let output = child.wait_with_output().expect("waiting for coi");
         let (run_dir, summary) = run_folder(&self.out);
         Run {
             output,
@@ -167,7 +178,10 @@ pub fn start_task(launch: &[String], dir: &Path, toml: &str, deployment: &str) -
         .stderr(Stdio::piped())
         .spawn()
         .expect("starting coi");
-    Started { child, out }
+    Started {
+        child: Some(child),
+        out,
+    }
 }
 
 /// The run folder under a `coi run --out` folder and its `summary.json`, as far as they exist.

@@ -13,10 +13,16 @@ use coi_runtime::session::remote_deployment;
 use coi_runtime::two_hosts::{REMOTE_ADDR, TwoHosts};
 use coi_tests::{Run, deployment, pipeline_lock, start_task};
 
+/// Frames per second of the real-time run: the link's outage is measured in frames.
 const FPS: f64 = 50.0;
 
-/// A real-time run of the PolicyNet with the text prior, imagined every 10 frames on `gpu`.
-fn task(hosts: &TwoHosts, steps: u32, extra: &str) -> String {
+/// Each frame waits for its action (up to 250 ms): a process restarting beside the policy on
+/// 2 cores cannot make it miss one by stealing a few milliseconds.
+const LOCKSTEP: &str = "mode = \"lockstep\"\ndeadline_ms = 250";
+
+/// A run of the PolicyNet with the text prior, imagined every 10 frames on `gpu`, whose link
+/// gives a silent session up after `lease_ms`.
+fn task(hosts: &TwoHosts, steps: u32, pacing: &str, lease_ms: u64, extra: &str) -> String {
     let launch: Vec<String> = hosts
         .launch_remote()
         .iter()
@@ -33,8 +39,7 @@ survival_loss = false
 constant_daylight = true
 episode_length = {steps}
 [pacing]
-mode = "real-time"
-fps = {FPS}
+{pacing}
 [policy]
 kind = "policy-net"
 [imaginator]
@@ -44,7 +49,10 @@ host = "gpu"
 [hosts.gpu]
 launch = [{}]
 endpoint = "tcp/{REMOTE_ADDR}:7447"
+lease_ms = {lease_ms}
 [restart]
+# The remote heartbeats are silent while the link is down (3.3 s) and until it has reconnected
+# (about a second): the default 5 s (plus the lease) would leave a loaded machine little margin.
 heartbeat_timeout_ms = 8000
 [[instructions]]
 text = "chop a tree"
@@ -57,6 +65,7 @@ text = "chop a tree"
 struct Seen {
     seq: u64,
     source_step: u64,
+    instruction_id: u32,
 }
 
 /// An action the policy sent.
@@ -107,6 +116,7 @@ impl Watch {
                 goals.push(Seen {
                     seq: g.seq,
                     source_step: g.source_step,
+                    instruction_id: g.instruction_id,
                 });
             }
             while let Some(a) = self.actions.receive().expect("action") {
@@ -155,18 +165,19 @@ fn restarts(run: &Run) -> Vec<String> {
         .collect()
 }
 
+/// The instruction a user gives while the link is down (`coi instruct`'s default id).
+const LATER_INSTRUCTION: (u32, &str) = (1_000_000, "drink water");
+
 #[test]
 fn acting_goes_on_with_the_last_goal_while_the_link_is_down_and_imagination_resumes() {
     let _lock = pipeline_lock();
     let hosts = TwoHosts::create(&format!("{}d", std::process::id())).expect("network namespaces");
     let dir = tempfile::tempdir().expect("tempdir");
     let name = deployment("link-drop");
-    let run = start_task(
-        &hosts.launch_local(),
-        dir.path(),
-        &task(&hosts, 900, ""),
-        &name,
-    );
+    // A lease of 1 s: the 3 s drop ends the zenoh session, and the link must reconnect.
+    let real_time = format!("mode = \"real-time\"\nfps = {FPS}");
+    let toml = task(&hosts, 900, &real_time, 1000, "");
+    let run = start_task(&hosts.launch_local(), dir.path(), &toml, &name);
     let watch = Watch::open(&name);
     assert!(
         watch
@@ -178,10 +189,27 @@ fn acting_goes_on_with_the_last_goal_while_the_link_is_down_and_imagination_resu
     hosts.set_link(false).expect("link down");
     // What was in flight when the link went lands first.
     let (_, before) = watch.collect(Duration::from_millis(300));
+    // A new instruction while the link is down: it can only reach the remote imaginator
+    // when the link, reconnected, hands it the instruction in force again.
+    let (id, text) = LATER_INSTRUCTION;
+    let instruct = std::process::Command::new(coi_tests::bin_dir().join("coi"))
+        .args([
+            "instruct",
+            "--deployment",
+            &name,
+            "--id",
+            &id.to_string(),
+            text,
+        ])
+        .status()
+        .expect("coi instruct");
+    assert!(instruct.success());
     let (goals_while_down, acted_while_down) = watch.collect(Duration::from_secs(3));
     hosts.set_link(true).expect("link up");
     let step_at_up = acted_while_down.last().map_or(0, |a| a.step);
-    let back = watch.until_goal(Duration::from_secs(20), |g| g.source_step > step_at_up);
+    let back = watch.until_goal(Duration::from_secs(20), |g| {
+        g.source_step > step_at_up && g.instruction_id == id
+    });
     // Gone before the run ends, so that the run can release its deployment.
     drop(watch);
     let run = run.finish();
@@ -209,7 +237,7 @@ fn acting_goes_on_with_the_last_goal_while_the_link_is_down_and_imagination_resu
         "goals acted on while the link was down: {held:?}"
     );
     assert!(!held.contains(&NO_GOAL), "the policy lost its goal");
-    let back = back.expect("no new imagination after the link came back");
+    let back = back.expect("no imagination for the new instruction after the link came back");
     eprintln!("imagination resumed {back:?} after the link came back");
 
     assert_clean_run(&run, &name);
@@ -227,17 +255,15 @@ fn a_killed_remote_imaginator_and_a_killed_remote_link_are_restarted_across_the_
     let hosts = TwoHosts::create(&format!("{}k", std::process::id())).expect("network namespaces");
     let dir = tempfile::tempdir().expect("tempdir");
     let name = deployment("link-kill");
-    let kills = coi_tests::faults(&[("imaginator-proc", 100), ("remote-link", 400)]);
-    let run = start_task(
-        &hosts.launch_local(),
-        dir.path(),
-        &task(&hosts, 800, &kills),
-        &name,
-    );
+    let kills = coi_tests::faults(&[("imaginator-proc", 500), ("remote-link", 2000)]);
+    let toml = task(&hosts, 4000, LOCKSTEP, 10_000, &kills);
+    let run = start_task(&hosts.launch_local(), dir.path(), &toml, &name);
     let watch = Watch::open(&name);
-    // Each kill is followed by goals imagined from frames after it.
-    let after_first = watch.until_goal(Duration::from_secs(60), |g| g.source_step > 160);
-    let after_second = watch.until_goal(Duration::from_secs(60), |g| g.source_step > 460);
+    // Each kill is followed by goals imagined from frames after it (and before the next).
+    let after_first = watch.until_goal(Duration::from_secs(60), |g| {
+        (510..2000).contains(&g.source_step)
+    });
+    let after_second = watch.until_goal(Duration::from_secs(60), |g| g.source_step > 2010);
     drop(watch);
     let run = run.finish();
     assert!(
