@@ -205,6 +205,12 @@ fn mean_ci_text(values: &[f64]) -> String {
     format!("{mean:.2} ± {ci:.2}")
 }
 
+/// A success rate in % (values of 0 or 100), mean ± 95% CI.
+fn rate_text(values: &[f64]) -> String {
+    let (mean, ci) = mean_ci(values);
+    format!("{mean:.0} ± {ci:.0}")
+}
+
 /// The paper's Table 3 rows that need no retraining: the imagination as the goal or through the
 /// Goal Generator, and noise goals, each against text-only goals.
 fn goal_ablation(tasks: &[eval::Cell]) -> String {
@@ -399,9 +405,9 @@ fn chain_tables(ran: &BTreeMap<(&str, Method), Ran>, methods: &[Method], seeds: 
             let (steps, whole) = chain_rates(chain, &r.episodes);
             let _ = write!(s, "| {} |", method.name());
             for step in steps {
-                let _ = write!(s, " {} |", mean_ci_text(&step));
+                let _ = write!(s, " {} |", rate_text(&step));
             }
-            let _ = writeln!(s, " {} |", mean_ci_text(&whole));
+            let _ = writeln!(s, " {} |", rate_text(&whole));
         }
     }
     s
@@ -499,7 +505,7 @@ fn faults(opts: &ReportOptions, clean: &BTreeMap<(&str, Method), Ran>) -> anyhow
     let every = opts.profile.kill_every;
     let killed = run_chains(opts, "faults", &[Method::Coi], Some(every))?;
     let mut s = format!(
-        "\n## Faults measured on outcomes\n\nThe `coi` imaginator SIGKILLed every {every} frames of every episode of the four-step chain (the supervisor restarts it; the policy keeps its last goal meanwhile), against the same chain without faults.\n\n| run | whole chain, % | units (all steps) | imaginator restarts | frames lost | missed actions | actions without a goal after the first |\n|---|---|---|---|---|---|---|\n"
+        "\n## Faults measured on outcomes\n\nThe `coi` imaginator SIGKILLed at every {every}th frame of the four-step chain at which it runs (a kill due while it is still restarting waits for it, so the restarts column counts the kills), against the same chain without faults; the supervisor restarts it, and the policy keeps its last goal meanwhile.\n\n| run | whole chain, % | units (all steps) | imaginator restarts | frames lost | missed actions | actions without a goal after the first |\n|---|---|---|---|---|---|---|\n"
     );
     let chain = CHAINS[3];
     for (what, runs) in [("no faults", clean), ("imaginator killed", &killed)] {
@@ -519,7 +525,7 @@ fn faults(opts: &ReportOptions, clean: &BTreeMap<(&str, Method), Ran>) -> anyhow
         let _ = writeln!(
             s,
             "| {what} | {} | {} | {} | {lost} | {} | {} |",
-            mean_ci_text(&whole),
+            rate_text(&whole),
             mean_ci_text(&units),
             e.iter().map(|x| x.restarts.len()).sum::<usize>(),
             e.iter().map(|x| x.missed_actions).sum::<u64>(),
@@ -539,6 +545,7 @@ fn showcase(opts: &ReportOptions, figures: &Path) -> anyhow::Result<String> {
     for method in CHAIN_METHODS {
         let mut task = chain_task(opts, chain, method, 1)?;
         task.gif_every = Some(GIF_EVERY);
+        task.strip_every = STRIP_EVERY;
         planned.push(Planned {
             name: method.slug().into(),
             task,
@@ -555,7 +562,7 @@ fn showcase(opts: &ReportOptions, figures: &Path) -> anyhow::Result<String> {
         &opts.weights_dir,
     )?;
     let mut s = format!(
-        "\n## One episode per method\n\nThe four-step chain on seed {}: each GIF shows the frame and the imagination in force (every {GIF_EVERY}th frame); each strip the frames with the goal in force beneath.\n\n| method | episode | strip |\n|---|---|---|\n",
+        "\n## One episode per method\n\nThe four-step chain on seed {}: each GIF shows the frame and the imagination in force (every {GIF_EVERY}th frame); each strip column the frame an imagination was made from, the imagination, and the real frame k steps later (frames alone for the methods without imagination).\n\n| method | episode | strip |\n|---|---|---|\n",
         EVALUATION_SEEDS.start
     );
     for method in CHAIN_METHODS {
@@ -575,8 +582,10 @@ fn showcase(opts: &ReportOptions, figures: &Path) -> anyhow::Result<String> {
     Ok(s)
 }
 
-/// Frames between the GIF's pictures.
-const GIF_EVERY: u64 = 8;
+/// Frames between the GIF's pictures, and between the strip's columns (small enough files to
+/// keep in docs/).
+const GIF_EVERY: u64 = 16;
+const STRIP_EVERY: u64 = 50;
 
 /// Copies `report.md` and its figures into `docs`, as `report.md` (full) or `report-quick.md`.
 fn publish(out: &Path, md: &str, docs: &Path, profile: Profile) -> anyhow::Result<()> {

@@ -15,6 +15,9 @@ use crate::error::RunError;
 
 type Pixels = Box<[u8; FRAME_BYTES]>;
 
+/// Frames kept for the imaginations still to come (12 KB each): a slow imaginator in lockstep
+/// answers a frame hundreds of frames later, and its column needs that frame.
+const RECENT_FRAMES: u64 = 1024;
 /// Most columns in one strip (every other one is dropped when full, so it spans the episode).
 const MAX_COLUMNS: usize = 16;
 const SCALE: u32 = 2;
@@ -107,7 +110,7 @@ impl ChainView {
                 .push(gif_frame(&frame, self.imagination.as_deref()));
         }
         self.recent.push_back((step, frame));
-        while self.recent.len() as u64 > 2 * self.horizon + 4 {
+        while self.recent.len() as u64 > (2 * self.horizon + 4).max(RECENT_FRAMES) {
             self.recent.pop_front();
         }
     }
