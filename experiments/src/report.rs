@@ -138,15 +138,25 @@ pub fn report(opts: &ReportOptions) -> anyhow::Result<String> {
     let chained = run_chains(opts, "chains", &CHAIN_METHODS, None)?;
     md += &chain_tables(&chained, &CHAIN_METHODS, p.chain_seeds);
 
-    md += &asynchrony(opts)?;
-    md += &faults(opts, &chained)?;
-    md += &showcase(opts, &figures)?;
+    let (text, asynchrony_s) = asynchrony(opts)?;
+    md += &text;
+    let (text, faults_s) = faults(opts, &chained)?;
+    md += &text;
+    let (text, showcase_s) = showcase(opts, &figures)?;
+    md += &text;
     md += NOT_YET;
+    let sessions_s = tasks.iter().chain(&held_out).map(|c| c.wall_s).sum::<f64>()
+        + chained.values().map(|r| r.wall_s).sum::<f64>()
+        + asynchrony_s
+        + faults_s
+        + showcase_s;
     let _ = writeln!(
         md,
-        "\nWall time of this invocation: {:.1} min on {} cores (parts kept from an earlier invocation cost nothing).",
-        started.elapsed().as_secs_f64() / 60.0,
-        std::thread::available_parallelism().map_or(0, |n| n.get())
+        "\nTime: the report's sessions took {:.1} min together, {} at a time on {} cores (this invocation: {:.1} min of wall time; a part kept from an earlier invocation costs it nothing).",
+        sessions_s / 60.0,
+        opts.jobs,
+        std::thread::available_parallelism().map_or(0, |n| n.get()),
+        started.elapsed().as_secs_f64() / 60.0
     );
     std::fs::write(opts.out.join("report.md"), &md).context("writing report.md")?;
     if let Some(docs) = &opts.publish {
@@ -420,7 +430,7 @@ fn spread_mean(episodes: &[EpisodeResult], pick: impl Fn(&EpisodeResult) -> Opti
 
 /// Asynchronous against synchronous imagination (Algorithm 2) at equal k, in lockstep and at 30
 /// frames/s, with the imagination as costly as measured and slowed ×2 and ×5.
-fn asynchrony(opts: &ReportOptions) -> anyhow::Result<String> {
+fn asynchrony(opts: &ReportOptions) -> anyhow::Result<(String, f64)> {
     let p = opts.profile;
     let pacings = [
         ("lockstep", Pacing::default()),
@@ -496,12 +506,15 @@ fn asynchrony(opts: &ReportOptions) -> anyhow::Result<String> {
             e.iter().map(|x| x.missed_actions).sum::<u64>(),
         );
     }
-    Ok(s)
+    Ok((s, ran.iter().map(|r| r.wall_s).sum()))
 }
 
 /// The imaginator SIGKILLed every `kill_every` frames during the longest chain, against the
 /// same chain without faults.
-fn faults(opts: &ReportOptions, clean: &BTreeMap<(&str, Method), Ran>) -> anyhow::Result<String> {
+fn faults(
+    opts: &ReportOptions,
+    clean: &BTreeMap<(&str, Method), Ran>,
+) -> anyhow::Result<(String, f64)> {
     let every = opts.profile.kill_every;
     let killed = run_chains(opts, "faults", &[Method::Coi], Some(every))?;
     let mut s = format!(
@@ -534,12 +547,12 @@ fn faults(opts: &ReportOptions, clean: &BTreeMap<(&str, Method), Ran>) -> anyhow
                 .sum::<u64>(),
         );
     }
-    Ok(s)
+    Ok((s, killed.values().map(|r| r.wall_s).sum()))
 }
 
 /// One episode of the four-step chain per method, as a GIF (frame | imagination in force) and a
 /// strip.
-fn showcase(opts: &ReportOptions, figures: &Path) -> anyhow::Result<String> {
+fn showcase(opts: &ReportOptions, figures: &Path) -> anyhow::Result<(String, f64)> {
     let chain = CHAINS[3];
     let mut planned = Vec::new();
     for method in CHAIN_METHODS {
@@ -553,7 +566,7 @@ fn showcase(opts: &ReportOptions, figures: &Path) -> anyhow::Result<String> {
         });
     }
     let dir = opts.out.join("showcase");
-    cells::run_all(
+    let ran = cells::run_all(
         "showcase",
         &dir,
         planned,
@@ -579,7 +592,7 @@ fn showcase(opts: &ReportOptions, figures: &Path) -> anyhow::Result<String> {
             slug = method.slug()
         );
     }
-    Ok(s)
+    Ok((s, ran.iter().map(|r| r.wall_s).sum()))
 }
 
 /// Frames between the GIF's pictures, and between the strip's columns (small enough files to
