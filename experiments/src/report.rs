@@ -6,8 +6,10 @@
 //! on outcomes (asynchronous against synchronous imagination, slowed imaginations, real-time
 //! pacing), imaginator kills during chains, and one GIF and strip per method.
 
+mod asynchrony;
 mod cells;
 pub mod chains;
+mod faults;
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -18,8 +20,8 @@ use anyhow::Context;
 use coi_dataset::EVALUATION_SEEDS;
 use coi_protocol::config::DEFAULT_GUIDANCE;
 use coi_runtime::results::EpisodeResult;
-use coi_runtime::task::{Fault, TaskFile};
-use coi_world::{Pacing, Rules};
+use coi_runtime::task::TaskFile;
+use coi_world::Rules;
 
 use crate::eval::{self, EvalConfig, EvalOptions, EvalTask, Method, mean_ci};
 use cells::{Planned, Ran};
@@ -105,12 +107,16 @@ const TEXT_METHODS: [Method; 4] = [
     Method::Memory,
 ];
 
-/// Imagination made this many times slower in the asynchrony part.
-const SLOWDOWNS: [f64; 3] = [1.0, 2.0, 5.0];
-
 /// Runs (or resumes) every part and writes `<out>/report.md`; returns its text.
 pub fn report(opts: &ReportOptions) -> anyhow::Result<String> {
     let started = Instant::now();
+    // Stored runs compare their task files, which name the weights folder: one spelling of it.
+    let weights_dir = std::path::absolute(&opts.weights_dir)
+        .with_context(|| format!("resolving {}", opts.weights_dir.display()))?;
+    let opts = &ReportOptions {
+        weights_dir,
+        ..opts.clone()
+    };
     let p = opts.profile;
     std::fs::create_dir_all(&opts.out)
         .with_context(|| format!("creating {}", opts.out.display()))?;
@@ -135,12 +141,12 @@ pub fn report(opts: &ReportOptions) -> anyhow::Result<String> {
     let held_out = programmatic(opts, &opts.out.join("held-out"), true, &TEXT_METHODS)?;
     md += &generalization(&tasks, &held_out);
 
-    let chained = run_chains(opts, "chains", &CHAIN_METHODS, None)?;
+    let chained = run_chains(opts, "chains", &CHAIN_METHODS)?;
     md += &chain_tables(&chained, &CHAIN_METHODS, p.chain_seeds);
 
-    let (text, asynchrony_s) = asynchrony(opts)?;
+    let (text, asynchrony_s) = asynchrony::asynchrony(opts)?;
     md += &text;
-    let (text, faults_s) = faults(opts, &chained)?;
+    let (text, faults_s) = faults::faults(opts)?;
     md += &text;
     let (text, showcase_s) = showcase(opts, &figures)?;
     md += &text;
@@ -313,25 +319,18 @@ fn chain_task(
     Ok(task)
 }
 
-/// Every chain × method (with `faults` added to each, if any), resumably.
+/// Every chain × method, resumably.
 fn run_chains(
     opts: &ReportOptions,
     part: &str,
     methods: &[Method],
-    faults: Option<u64>,
 ) -> anyhow::Result<BTreeMap<(&'static str, Method), Ran>> {
     let seeds = opts.profile.chain_seeds;
     let mut planned = Vec::new();
     let mut keys = Vec::new();
     for chain in CHAINS {
-        if faults.is_some() && chain.steps.len() < 4 {
-            continue;
-        }
         for &method in methods {
-            let mut task = chain_task(opts, chain, method, seeds)?;
-            if let Some(every) = faults {
-                task.faults = kills(seeds, chain.episode_length(), every);
-            }
+            let task = chain_task(opts, chain, method, seeds)?;
             let name = format!("{}-{}", chain.name, method.slug());
             keys.push(((chain.name, method), name.clone()));
             planned.push(Planned { name, task, method });
@@ -354,22 +353,6 @@ fn run_chains(
         by_key.insert(key, r.clone());
     }
     Ok(by_key)
-}
-
-/// imaginator-proc SIGKILLed every `every` frames of every episode.
-fn kills(episodes: u64, steps: u32, every: u64) -> Vec<Fault> {
-    (0..episodes)
-        .flat_map(|episode| {
-            (1..)
-                .map(move |i| i * every)
-                .take_while(move |s| *s < u64::from(steps))
-                .map(move |step| Fault {
-                    process: "imaginator-proc".into(),
-                    episode,
-                    step,
-                })
-        })
-        .collect()
 }
 
 /// Per-step and whole-chain success rates (%, mean ± 95% CI over the seeds).
@@ -423,137 +406,10 @@ fn chain_tables(ran: &BTreeMap<(&str, Method), Ran>, methods: &[Method], seeds: 
     s
 }
 
-fn spread_mean(episodes: &[EpisodeResult], pick: impl Fn(&EpisodeResult) -> Option<f64>) -> f64 {
-    let values: Vec<f64> = episodes.iter().filter_map(pick).collect();
-    values.iter().sum::<f64>() / values.len().max(1) as f64
-}
-
-/// Asynchronous against synchronous imagination (Algorithm 2) at equal k, in lockstep and at 30
-/// frames/s, with the imagination as costly as measured and slowed ×2 and ×5.
-fn asynchrony(opts: &ReportOptions) -> anyhow::Result<(String, f64)> {
-    let p = opts.profile;
-    let pacings = [
-        ("lockstep", Pacing::default()),
-        ("real time, 30 frames/s", Pacing::RealTime { fps: 30.0 }),
-    ];
-    let mut planned = Vec::new();
-    let mut rows = Vec::new();
-    for (pi, (pacing_name, pacing)) in pacings.iter().enumerate() {
-        for slowdown in SLOWDOWNS {
-            for sync in [false, true] {
-                let cfg = EvalConfig {
-                    seeds: p.async_seeds,
-                    steps: p.async_steps,
-                    ..task_config(opts, false, &[Method::Coi])
-                };
-                let mut task =
-                    eval::task_file(&cfg, EvalTask::Wood, Method::Coi, &opts.weights_dir)?;
-                task.pacing = *pacing;
-                task.imaginator.slowdown = slowdown;
-                task.policy.sync_every = sync.then_some(cfg.every);
-                task.record = false;
-                let mode = if sync { "synchronous" } else { "asynchronous" };
-                let name = format!("p{pi}-x{slowdown}-{mode}");
-                rows.push((name.clone(), *pacing_name, slowdown, mode));
-                planned.push(Planned {
-                    name,
-                    task,
-                    method: Method::Coi,
-                });
-            }
-        }
-    }
-    let ran = cells::run_all(
-        "asynchrony",
-        &opts.out.join("asynchrony"),
-        planned,
-        opts.jobs,
-        &opts.bin_dir,
-        &opts.weights_dir,
-    )?;
-    let mut s = format!(
-        "\n## Asynchrony measured on outcomes\n\n`coi` imaginator, \"{}\", a new goal every {} frames, {} seeds × {} steps. Asynchronous: the policy acts on the newest goal and never waits; synchronous (the paper's Algorithm 2): at every {}th frame the policy waits for the goal imagined from it. Slowdown: `imaginator.slowdown` (each imagination sleeps (k − 1) × its own cost after it). Goal latency: from the source frame's render to the goal's arrival. Goal age: frames from a goal's source frame to each action that followed it. Decide: policy-proc's time from a frame to its action, waiting included.\n\n| pacing | imagination | mode | units | frames/s | goal latency p50, ms | goal age p50 / p99, frames | decide, ms per frame | missed actions |\n|---|---|---|---|---|---|---|---|---|\n",
-        EvalTask::Wood.instruction(),
-        eval::EVERY,
-        p.async_seeds,
-        p.async_steps,
-        eval::EVERY
-    );
-    for (name, pacing, slowdown, mode) in rows {
-        let r = ran
-            .iter()
-            .find(|r| r.name == name)
-            .with_context(|| format!("{name} did not run"))?;
-        let e = &r.episodes;
-        let units: Vec<f64> = e
-            .iter()
-            .map(|x| x.segments.iter().map(|g| g.units).sum())
-            .collect();
-        let cost = if slowdown > 1.0 {
-            format!("×{slowdown}")
-        } else {
-            "as measured".into()
-        };
-        let _ = writeln!(
-            s,
-            "| {pacing} | {cost} | {mode} | {} | {:.0} | {:.1} | {:.0} / {:.0} | {:.2} | {} |",
-            mean_ci_text(&units),
-            spread_mean(e, |x| Some(x.env_fps)),
-            spread_mean(e, |x| x.goal_latency_ms.map(|g| g.p50)),
-            spread_mean(e, |x| x.goal_age_frames.map(|g| g.p50)),
-            spread_mean(e, |x| x.goal_age_frames.map(|g| g.p99)),
-            spread_mean(e, |x| Some(x.decide_ms)),
-            e.iter().map(|x| x.missed_actions).sum::<u64>(),
-        );
-    }
-    Ok((s, ran.iter().map(|r| r.wall_s).sum()))
-}
-
-/// The imaginator SIGKILLed every `kill_every` frames during the longest chain, against the
-/// same chain without faults.
-fn faults(
-    opts: &ReportOptions,
-    clean: &BTreeMap<(&str, Method), Ran>,
-) -> anyhow::Result<(String, f64)> {
-    let every = opts.profile.kill_every;
-    let killed = run_chains(opts, "faults", &[Method::Coi], Some(every))?;
-    let mut s = format!(
-        "\n## Faults measured on outcomes\n\nThe `coi` imaginator SIGKILLed at every {every}th frame of the four-step chain at which it runs (a kill due while it is still restarting waits for it, so the restarts column counts the kills), against the same chain without faults; the supervisor restarts it, and the policy keeps its last goal meanwhile.\n\n| run | whole chain, % | units (all steps) | imaginator restarts | frames lost | missed actions | actions without a goal after the first |\n|---|---|---|---|---|---|---|\n"
-    );
-    let chain = CHAINS[3];
-    for (what, runs) in [("no faults", clean), ("imaginator killed", &killed)] {
-        let Some(r) = runs.get(&(chain.name, Method::Coi)) else {
-            continue;
-        };
-        let e = &r.episodes;
-        let (_, whole) = chain_rates(chain, e);
-        let units: Vec<f64> = e
-            .iter()
-            .map(|x| x.segments.iter().map(|g| g.units).sum())
-            .collect();
-        let lost: u64 = e
-            .iter()
-            .map(|x| u64::from(chain.episode_length()).saturating_sub(x.steps))
-            .sum();
-        let _ = writeln!(
-            s,
-            "| {what} | {} | {} | {} | {lost} | {} | {} |",
-            rate_text(&whole),
-            mean_ci_text(&units),
-            e.iter().map(|x| x.restarts.len()).sum::<usize>(),
-            e.iter().map(|x| x.missed_actions).sum::<u64>(),
-            e.iter()
-                .map(|x| x.actions_that_lost_their_goal)
-                .sum::<u64>(),
-        );
-    }
-    Ok((s, killed.values().map(|r| r.wall_s).sum()))
-}
-
-/// One episode of the four-step chain per method, as a GIF (frame | imagination in force) and a
+/// One episode of the longest chain per method, as a GIF (frame | imagination in force) and a
 /// strip.
 fn showcase(opts: &ReportOptions, figures: &Path) -> anyhow::Result<(String, f64)> {
-    let chain = CHAINS[3];
+    let chain = chains::longest();
     let mut planned = Vec::new();
     for method in CHAIN_METHODS {
         let mut task = chain_task(opts, chain, method, 1)?;
@@ -575,8 +431,8 @@ fn showcase(opts: &ReportOptions, figures: &Path) -> anyhow::Result<(String, f64
         &opts.weights_dir,
     )?;
     let mut s = format!(
-        "\n## One episode per method\n\nThe four-step chain on seed {}: each GIF shows the frame and the imagination in force (every {GIF_EVERY}th frame); each strip column the frame an imagination was made from, the imagination, and the real frame k steps later (frames alone for the methods without imagination).\n\n| method | episode | strip |\n|---|---|---|\n",
-        EVALUATION_SEEDS.start
+        "\n## One episode per method\n\nThe {} chain on seed {}: each GIF shows the frame and the imagination in force (every {GIF_EVERY}th frame); each strip column the frame an imagination was made from, the imagination, and the real frame k steps later (frames alone for the methods without imagination).\n\n| method | episode | strip |\n|---|---|---|\n",
+        chain.name, EVALUATION_SEEDS.start
     );
     for method in CHAIN_METHODS {
         let results = dir.join(method.slug()).join("results");
@@ -620,20 +476,4 @@ fn publish(out: &Path, md: &str, docs: &Path, profile: Profile) -> anyhow::Resul
     std::fs::write(docs.join(format!("{stem}.md")), text)
         .context("writing the published report")?;
     Ok(())
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn kills_fall_every_n_frames_of_every_episode_and_never_past_its_end() {
-        let faults = kills(2, 350, 100);
-        let at: Vec<(u64, u64)> = faults.iter().map(|f| (f.episode, f.step)).collect();
-        assert_eq!(
-            at,
-            [(0, 100), (0, 200), (0, 300), (1, 100), (1, 200), (1, 300)]
-        );
-        assert!(faults.iter().all(|f| f.process == "imaginator-proc"));
-    }
 }

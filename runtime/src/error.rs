@@ -45,7 +45,7 @@ pub enum TaskError {
     )]
     Plugin,
     /// `imaginator.slowdown` below 1 (or not a number).
-    #[error("imaginator.slowdown is {0}; it must be at least 1")]
+    #[error("imaginator.slowdown is {0}; it must be at least 1, and 1 for producer = \"python\"")]
     Slowdown(f64),
     /// `imaginator.host` names a host the task file does not describe.
     #[error("imaginator.host names {0:?}, which is not in [hosts]")]

@@ -345,8 +345,10 @@ impl TaskFile {
         if python != self.imaginator.plugin.is_some() {
             return Err(TaskError::Plugin);
         }
-        if !(self.imaginator.slowdown >= 1.0 && self.imaginator.slowdown.is_finite()) {
-            return Err(TaskError::Slowdown(self.imaginator.slowdown));
+        let slowdown = self.imaginator.slowdown;
+        // The Python worker has no such knob.
+        if !(slowdown >= 1.0 && slowdown.is_finite()) || (slowdown > 1.0 && python) {
+            return Err(TaskError::Slowdown(slowdown));
         }
         if let Some(host) = &self.imaginator.host {
             let spec = self

@@ -2,6 +2,7 @@
 //! each is a named task file run as one session, kept with its episodes' results, so an
 //! interrupted report resumes where it stopped and a changed task or changed weights runs again.
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 use std::sync::atomic::{AtomicU64, Ordering};
@@ -37,6 +38,8 @@ pub struct Ran {
     pub task: serde_json::Value,
     /// Fingerprint of the weights it acted with.
     pub weights: Option<String>,
+    /// Fingerprint of the process binaries it ran (a rebuilt process runs it again).
+    pub binaries: String,
     /// Each episode's results, in episode order.
     pub episodes: Vec<EpisodeResult>,
     /// Seconds the session took.
@@ -53,13 +56,16 @@ pub fn run_all(
     weights_dir: &Path,
 ) -> anyhow::Result<Vec<Ran>> {
     std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    let binaries = binaries_fingerprint(bin_dir)?;
     let mut done = Vec::new();
     let mut todo = Vec::new();
     for p in planned {
         let task = serde_json::to_value(&p.task)?;
         let weights = weights_fingerprint(p.method, weights_dir)?;
         match read_json::<Ran>(&stored(dir, &p.name)) {
-            Ok(ran) if ran.task == task && ran.weights == weights => done.push(ran),
+            Ok(ran) if ran.task == task && ran.weights == weights && ran.binaries == binaries => {
+                done.push(ran)
+            }
             _ => todo.push((p, task, weights)),
         }
     }
@@ -72,7 +78,10 @@ pub fn run_all(
     let ran = workers::run_queue(
         todo,
         jobs,
-        |(p, task, weights), worker| run_one(dir, p, task, weights, worker, bin_dir, &counter),
+        |(p, task, weights), worker| {
+            let fingerprints = (weights, binaries.clone());
+            run_one(dir, p, task, fingerprints, worker, bin_dir, &counter)
+        },
         |ran: &Ran| {
             let line = format!("{label}: {} in {:.0} s", ran.name, ran.wall_s);
             if bar.is_hidden() {
@@ -88,6 +97,17 @@ pub fn run_all(
     Ok(done)
 }
 
+/// CRC-32 over the binaries of the processes a run starts.
+fn binaries_fingerprint(bin_dir: &Path) -> anyhow::Result<String> {
+    let mut hasher = crc32fast::Hasher::new();
+    for name in ["env-bridge", "policy-proc", "imaginator-proc"] {
+        let path = bin_dir.join(name);
+        hasher
+            .update(&std::fs::read(&path).with_context(|| format!("reading {}", path.display()))?);
+    }
+    Ok(format!("crc32:{:08x}", hasher.finalize()))
+}
+
 fn stored(dir: &Path, name: &str) -> PathBuf {
     dir.join(name).join("ran.json")
 }
@@ -96,7 +116,7 @@ fn run_one(
     dir: &Path,
     planned: Planned,
     task: serde_json::Value,
-    weights: Option<String>,
+    (weights, binaries): (Option<String>, String),
     worker: usize,
     bin_dir: &Path,
     counter: &Arc<AtomicU64>,
@@ -124,11 +144,19 @@ fn run_one(
             run_dir.join("logs").display()
         );
     }
-    if report.episodes.len() as u64 != planned.task.episodes {
+    // A restarted env-bridge runs the episode it died in again: its last run counts.
+    let episodes: Vec<EpisodeResult> = report
+        .episodes
+        .into_iter()
+        .map(|e| (e.episode, e))
+        .collect::<BTreeMap<_, _>>()
+        .into_values()
+        .collect();
+    if episodes.len() as u64 != planned.task.episodes {
         bail!(
             "{}: {} episodes, {} planned",
             planned.name,
-            report.episodes.len(),
+            episodes.len(),
             planned.task.episodes
         );
     }
@@ -136,7 +164,8 @@ fn run_one(
         name: planned.name,
         task,
         weights,
-        episodes: report.episodes,
+        binaries,
+        episodes,
         wall_s: started.elapsed().as_secs_f64(),
     };
     write_json(&stored(dir, &ran.name), &ran)?;

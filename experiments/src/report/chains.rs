@@ -91,6 +91,14 @@ pub const CHAINS: [Chain; 4] = [
     },
 ];
 
+/// The chain with the most steps (the faults and the showcase run it).
+pub fn longest() -> Chain {
+    CHAINS
+        .into_iter()
+        .max_by_key(|c| c.steps.len())
+        .unwrap_or(CHAINS[0])
+}
+
 impl Chain {
     /// The schedule: each step until its count or its budget.
     pub fn instructions(&self) -> Vec<InstructionSpec> {
