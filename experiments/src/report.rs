@@ -6,6 +6,7 @@
 //! on outcomes (asynchronous against synchronous imagination, slowed imaginations, real-time
 //! pacing), imaginator kills during chains, and one GIF and strip per method.
 
+mod age_chart;
 mod asynchrony;
 mod cells;
 pub mod chains;
@@ -144,7 +145,7 @@ pub fn report(opts: &ReportOptions) -> anyhow::Result<String> {
     let chained = run_chains(opts, "chains", &CHAIN_METHODS)?;
     md += &chain_tables(&chained, &CHAIN_METHODS, p.chain_seeds);
 
-    let (text, asynchrony_s) = asynchrony::asynchrony(opts)?;
+    let (text, asynchrony_s) = asynchrony::asynchrony(opts, &figures)?;
     md += &text;
     let (text, faults_s) = faults::faults(opts)?;
     md += &text;

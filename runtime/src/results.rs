@@ -33,6 +33,18 @@ pub struct Restart {
     pub first_output_ms: Option<f64>,
 }
 
+/// Entries of [`EpisodeResult::goal_age_counts`].
+pub const GOAL_AGE_BINS: usize = 320;
+
+/// Counts of integer `values` per value, the last bin taking every value from `bins` − 1 up.
+pub fn histogram(values: &[f64], bins: usize) -> Vec<u64> {
+    let mut counts = vec![0; bins];
+    for v in values {
+        counts[(v.max(0.0) as usize).min(bins - 1)] += 1;
+    }
+    counts
+}
+
 /// Quantiles of one measured quantity over an episode.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct Spread {
@@ -109,6 +121,10 @@ pub struct EpisodeResult {
     /// How old each action's goal was, in frames: the action's step − the step of the frame
     /// the goal was imagined from (what asynchrony, and a link, cost the policy).
     pub goal_age_frames: Option<Spread>,
+    /// The same ages as a histogram: entry `a` counts the actions whose goal was `a` frames
+    /// old, the last entry every age from [`GOAL_AGE_BINS`] − 1 up.
+    #[serde(default)]
+    pub goal_age_counts: Vec<u64>,
     /// From the render of a goal's source frame to the goal's arrival at the supervisor, ms (on
     /// this host's clock: imagining, plus the link's round trip when the imaginator is remote).
     pub goal_latency_ms: Option<Spread>,
@@ -125,6 +141,12 @@ pub struct EpisodeResult {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn a_histogram_counts_each_age_and_gathers_the_oldest_in_its_last_bin() {
+        assert_eq!(histogram(&[0.0, 2.0, 2.0, 7.0, 30.0], 4), [1, 0, 2, 2]);
+        assert_eq!(histogram(&[], 3), [0, 0, 0]);
+    }
 
     #[test]
     fn a_spread_takes_nearest_ranks_and_is_none_without_values() {

@@ -26,7 +26,7 @@ use serde::Serialize;
 
 use crate::chain_view::ChainView;
 use crate::error::RunError;
-use crate::results::{EpisodeResult, Restart, Segment, Spread};
+use crate::results::{EpisodeResult, GOAL_AGE_BINS, Restart, Segment, Spread, histogram};
 use crate::schedule::Schedule;
 use crate::supervisor::{Event, Remote, Supervisor};
 use crate::task::{InstructionSpec, PolicyKind, TaskFile};
@@ -944,6 +944,7 @@ impl Session<'_> {
                 env_fps: 0.0,
                 decide_ms: 0.0,
                 goal_age_frames: None,
+                goal_age_counts: Vec::new(),
                 goal_latency_ms: None,
                 segments: Vec::new(),
                 restarts: Vec::new(),
@@ -1061,6 +1062,7 @@ impl Session<'_> {
             return Ok(());
         };
         ep.result.missed_actions = self.env_misses.saturating_sub(ep.misses_at_start);
+        ep.result.goal_age_counts = histogram(&ep.goal_ages, GOAL_AGE_BINS);
         ep.result.goal_age_frames = Spread::of(std::mem::take(&mut ep.goal_ages));
         ep.result.goal_latency_ms = Spread::of(std::mem::take(&mut ep.goal_latencies_ms));
         let name = format!("episode-{:05}", ep.result.episode);

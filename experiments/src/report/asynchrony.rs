@@ -5,10 +5,13 @@
 
 use std::fmt::Write as _;
 
+use std::path::Path;
+
 use anyhow::Context;
-use coi_runtime::results::EpisodeResult;
+use coi_runtime::results::{EpisodeResult, GOAL_AGE_BINS};
 use coi_world::Pacing;
 
+use super::age_chart::{self, Curve};
 use super::cells::{self, Planned};
 use super::{ReportOptions, mean_ci_text, task_config};
 use crate::eval::{self, EvalConfig, EvalTask, Method};
@@ -22,7 +25,7 @@ const SYNC_DEADLINE_MS: u64 = 6000;
 
 /// Runs the part one session at a time (rates and latencies measured with no other session
 /// on the cores) and returns its table and the sessions' time.
-pub(super) fn asynchrony(opts: &ReportOptions) -> anyhow::Result<(String, f64)> {
+pub(super) fn asynchrony(opts: &ReportOptions, figures: &Path) -> anyhow::Result<(String, f64)> {
     let p = opts.profile;
     let pacings = [
         (
@@ -79,6 +82,7 @@ pub(super) fn asynchrony(opts: &ReportOptions) -> anyhow::Result<(String, f64)> 
         SYNC_DEADLINE_MS / 1000,
     );
     let mut session_s = 0.0;
+    let mut curves = Vec::new();
     for (name, pacing, slowdown, mode) in rows {
         let r = ran
             .iter()
@@ -86,6 +90,18 @@ pub(super) fn asynchrony(opts: &ReportOptions) -> anyhow::Result<(String, f64)> 
             .with_context(|| format!("{name} did not run"))?;
         session_s += r.wall_s;
         let e = &r.episodes;
+        let mut counts = vec![0u64; GOAL_AGE_BINS];
+        for x in e {
+            for (total, n) in counts.iter_mut().zip(&x.goal_age_counts) {
+                *total += n;
+            }
+        }
+        curves.push(Curve {
+            panel: pacings.iter().position(|(n, _)| *n == pacing).unwrap_or(0),
+            color: SLOWDOWNS.iter().position(|k| *k == slowdown).unwrap_or(0),
+            dotted: mode == "synchronous",
+            counts,
+        });
         let units: Vec<f64> = e
             .iter()
             .map(|x| x.segments.iter().map(|g| g.units).sum())
@@ -107,6 +123,16 @@ pub(super) fn asynchrony(opts: &ReportOptions) -> anyhow::Result<(String, f64)> 
             e.iter().map(|x| x.missed_actions).sum::<u64>(),
         );
     }
+    let legend: Vec<String> = SLOWDOWNS
+        .iter()
+        .map(|k| match k {
+            1.0 => "imagination as measured".to_string(),
+            k => format!("imagination x{k}"),
+        })
+        .collect();
+    let panels: Vec<&str> = pacings.iter().map(|(n, _)| *n).collect();
+    age_chart::chart(&panels, &curves, &legend, &figures.join("goal-age.png"))?;
+    s += "\n![goal age when acted on, cumulative](figures/goal-age.png)\n";
     Ok((s, session_s))
 }
 
