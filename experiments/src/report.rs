@@ -234,7 +234,7 @@ fn goal_ablation(tasks: &[eval::Cell]) -> String {
     let rows = [
         (
             Method::Coi,
-            "imagination → φ, as the goal (the path the Goal Generator's card chose)",
+            "imagination → the goal path `goal_generator.json` chose (the `coi` row)",
         ),
         (
             Method::CoiGoalGenerator,
