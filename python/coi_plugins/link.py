@@ -216,8 +216,7 @@ class Link:
         self.heartbeat = Heartbeat(status, self.kind)
         self.ready.set()
         while not self.stop.is_set():
-            try:
-                service, data = self.inbox.get(timeout=HEARTBEAT_S)
+            for service, data in self.arrivals():
                 payload = BY_SERVICE[service]
                 if len(data) == ctypes.sizeof(payload):
                     senders[service].send(payload.from_buffer_copy(data))
@@ -227,8 +226,6 @@ class Link:
                     self.heartbeat.send(p.STATE_RUNNING, f"{service}: {len(data)} bytes, "
                                         f"not the {ctypes.sizeof(payload)} of its payload",
                                         p.MESSAGE_REFUSAL)
-            except queue.Empty:
-                pass
             for sender in senders.values():
                 sender.update_connections()
             while not self.notes.empty():
@@ -236,6 +233,23 @@ class Link:
             if self.heartbeat.due():
                 self.heartbeat.send(p.STATE_RUNNING)
         self.heartbeat.send(p.STATE_FINISHED, "stopped")
+
+    def arrivals(self):
+        """What zenoh brought since the last call (waiting up to a heartbeat's period for the
+        first), in order, but of a best-effort service only its newest sample: after an outage
+        the backlog arrives at once, and its older frames are stale."""
+        try:
+            batch = [self.inbox.get(timeout=HEARTBEAT_S)]
+        except queue.Empty:
+            return []
+        while True:
+            try:
+                batch.append(self.inbox.get_nowait())
+            except queue.Empty:
+                break
+        newest = {service: i for i, (service, _) in enumerate(batch) if service in BEST_EFFORT}
+        return [(service, data) for i, (service, data) in enumerate(batch)
+                if newest.get(service, i) == i]
 
     def run(self):
         """Carries until a termination request or a failure of either thread; returns the

@@ -282,3 +282,24 @@ fn a_killed_remote_imaginator_and_a_killed_remote_link_are_restarted_across_the_
         "the restarted imaginator's first goal: {first_output}"
     );
 }
+
+#[test]
+fn after_an_outage_the_link_publishes_only_the_newest_frame_of_its_backlog_and_every_goal() {
+    let out = coi_tests::python_json(
+        r#"
+import json, queue
+from coi_plugins import link
+class Backlog:
+    inbox = queue.SimpleQueue()
+b = Backlog()
+for item in [("frame", "1"), ("goal", "g1"), ("frame", "2"), ("goal", "g2"), ("frame", "3")]:
+    b.inbox.put(item)
+print(json.dumps(link.Link.arrivals(b)))
+"#,
+        &[],
+    );
+    assert_eq!(
+        out,
+        serde_json::json!([["goal", "g1"], ["goal", "g2"], ["frame", "3"]])
+    );
+}
