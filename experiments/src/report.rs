@@ -337,20 +337,10 @@ fn run_chains(
             planned.push(Planned { name, task, method });
         }
     }
-    let ran = cells::run_all(
-        part,
-        &opts.out.join(part),
-        planned,
-        opts.jobs,
-        &opts.bin_dir,
-        &opts.weights_dir,
-    )?;
+    let ran = cells::run_part(opts, part, planned, opts.jobs)?;
     let mut by_key = BTreeMap::new();
     for (key, name) in keys {
-        let r = ran
-            .iter()
-            .find(|r| r.name == name)
-            .with_context(|| format!("{name} did not run"))?;
+        let r = cells::named(&ran, &name)?;
         by_key.insert(key, r.clone());
     }
     Ok(by_key)
@@ -423,14 +413,7 @@ fn showcase(opts: &ReportOptions, figures: &Path) -> anyhow::Result<(String, f64
         });
     }
     let dir = opts.out.join("showcase");
-    let ran = cells::run_all(
-        "showcase",
-        &dir,
-        planned,
-        opts.jobs,
-        &opts.bin_dir,
-        &opts.weights_dir,
-    )?;
+    let ran = cells::run_part(opts, "showcase", planned, opts.jobs)?;
     let mut s = format!(
         "\n## One episode per method\n\nThe {} chain on seed {}: each GIF shows the frame and the imagination in force (every {GIF_EVERY}th frame); each strip column the frame an imagination was made from, the imagination, and the real frame k steps later (frames alone for the methods without imagination).\n\n| method | episode | strip |\n|---|---|---|\n",
         chain.name, EVALUATION_SEEDS.start

@@ -7,7 +7,6 @@ use std::fmt::Write as _;
 
 use std::path::Path;
 
-use anyhow::Context;
 use coi_runtime::results::{EpisodeResult, GOAL_AGE_BINS};
 use coi_world::Pacing;
 
@@ -63,15 +62,7 @@ pub(super) fn asynchrony(opts: &ReportOptions, figures: &Path) -> anyhow::Result
             }
         }
     }
-    let dir = opts.out.join("asynchrony");
-    let ran = cells::run_all(
-        "asynchrony",
-        &dir,
-        planned,
-        1,
-        &opts.bin_dir,
-        &opts.weights_dir,
-    )?;
+    let ran = cells::run_part(opts, "asynchrony", planned, 1)?;
     let mut s = format!(
         "\n## Asynchrony measured on outcomes\n\n`coi` imaginator, \"{}\", a new goal every {} frames, {} seeds × {} steps, one session at a time. Asynchronous: the policy acts on the newest goal and never waits; synchronous (the paper's Algorithm 2): at every {}th frame the policy waits for the goal imagined from it (lockstep frames wait for their action up to {} s, so a slow imagination stalls the env instead of costing a noop; in real time the env does not wait, and a late action is a missed one). Slowdown: `imaginator.slowdown` (each imagination sleeps (k − 1) × its own cost after it). Goal latency: from the source frame's render to the goal's arrival, mean of the episodes' medians. Goal age: frames from a goal's source frame to each action that followed it, mean of the episodes' medians and 99th percentiles. Decide: policy-proc's time from a frame to its action, waiting included.\n\n| pacing | imagination | mode | units | frames/s | goal latency p50, ms | goal age p50 / p99, frames | decide, ms per action | missed actions |\n|---|---|---|---|---|---|---|---|---|\n",
         EvalTask::Wood.instruction(),
@@ -84,10 +75,7 @@ pub(super) fn asynchrony(opts: &ReportOptions, figures: &Path) -> anyhow::Result
     let mut session_s = 0.0;
     let mut curves = Vec::new();
     for (name, pacing, slowdown, mode) in rows {
-        let r = ran
-            .iter()
-            .find(|r| r.name == name)
-            .with_context(|| format!("{name} did not run"))?;
+        let r = cells::named(&ran, &name)?;
         session_s += r.wall_s;
         let e = &r.episodes;
         let mut counts = vec![0u64; GOAL_AGE_BINS];

@@ -46,8 +46,26 @@ pub struct Ran {
     pub wall_s: f64,
 }
 
+/// Runs (or takes from `<out>/<part>`) every planned run of a report's part, `jobs` at a time.
+pub fn run_part(
+    opts: &super::ReportOptions,
+    part: &str,
+    planned: Vec<Planned>,
+    jobs: usize,
+) -> anyhow::Result<Vec<Ran>> {
+    let dir = opts.out.join(part);
+    run_all(part, &dir, planned, jobs, &opts.bin_dir, &opts.weights_dir)
+}
+
+/// The run named `name` of a part.
+pub fn named<'a>(ran: &'a [Ran], name: &str) -> anyhow::Result<&'a Ran> {
+    ran.iter()
+        .find(|r| r.name == name)
+        .with_context(|| format!("{name} did not run"))
+}
+
 /// Runs (or takes from `dir`) every planned run, `jobs` at a time, with a progress bar.
-pub fn run_all(
+fn run_all(
     label: &str,
     dir: &Path,
     planned: Vec<Planned>,

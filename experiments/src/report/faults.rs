@@ -5,7 +5,6 @@
 
 use std::fmt::Write as _;
 
-use anyhow::Context;
 use coi_runtime::task::Fault;
 use coi_world::Pacing;
 
@@ -38,15 +37,7 @@ pub(super) fn faults(opts: &ReportOptions) -> anyhow::Result<(String, f64)> {
             method: Method::Coi,
         });
     }
-    let dir = opts.out.join("faults");
-    let ran = cells::run_all(
-        "faults",
-        &dir,
-        planned,
-        opts.jobs,
-        &opts.bin_dir,
-        &opts.weights_dir,
-    )?;
+    let ran = cells::run_part(opts, "faults", planned, opts.jobs)?;
     let mut s = format!(
         "\n## Faults measured on outcomes\n\nThe `coi` imaginator SIGKILLed at every {}th frame of the {} chain ({} seeds, {FPS} frames/s; the supervisor restarts it, the policy keeps its last goal meanwhile), against the same chain without faults. A kill due while the imaginator is still restarting waits for it: kills landed counts the imaginator's restarts.\n\n| run | kills planned | kills landed | whole chain, % | steps done (of {}) | deaths | frames short, deaths aside | missed actions | actions without a goal after the first |\n|---|---|---|---|---|---|---|---|---|\n",
         p.kill_every,
@@ -59,10 +50,7 @@ pub(super) fn faults(opts: &ReportOptions) -> anyhow::Result<(String, f64)> {
         ("no-faults", "no faults", 0),
         ("killed", "imaginator killed", planned_kills.len()),
     ] {
-        let r = ran
-            .iter()
-            .find(|r| r.name == name)
-            .with_context(|| format!("{name} did not run"))?;
+        let r = cells::named(&ran, name)?;
         session_s += r.wall_s;
         let e = &r.episodes;
         let (steps, whole) = chain_rates(chain, e);
