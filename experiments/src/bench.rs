@@ -19,7 +19,7 @@ use crate::eval::{EvalConfig, EvalTask, Method};
 use coi_dataset::EVALUATION_SEEDS;
 use coi_runtime::results::EpisodeResult;
 use coi_runtime::session::{self, RunOptions};
-use coi_runtime::task::{HostSpec, TaskFile};
+use coi_runtime::task::{CpuSpec, HostSpec, TaskFile};
 use coi_runtime::two_hosts::{REMOTE_ADDR, TwoHosts};
 
 /// Episodes of each learned-agent run: the first is reported apart (fresh processes).
@@ -418,8 +418,9 @@ fn raw_crafter(config: BenchConfig, bin_dir: &Path) -> anyhow::Result<()> {
     Ok(())
 }
 
-/// The in-process parts of a learned-agent frame, each measured alone: ms per env step (of it
-/// the Rust render) and per PolicyNet act (mean, p50, p99).
+/// The in-process figures of a learned-agent frame: each part measured alone (ms per env step,
+/// of it the Rust render, and per PolicyNet act: mean, p50, p99), and the two taking turns in
+/// one process (`in-process-agent`: the agent with no processes between its parts).
 #[derive(Debug, Clone, Copy)]
 struct Alone {
     env: f64,
@@ -427,10 +428,20 @@ struct Alone {
     policy: f64,
     policy_p50: f64,
     policy_p99: f64,
+    /// The in-process agent's frames/s.
+    agent: f64,
+    /// Its ms per frame in the env step and in the PolicyNet.
+    agent_env: f64,
+    agent_policy: f64,
 }
 
 impl Alone {
-    fn measure(config: BenchConfig, bin_dir: &Path, rules: &Rules) -> anyhow::Result<Self> {
+    fn measure(
+        config: BenchConfig,
+        bin_dir: &Path,
+        rules: &Rules,
+        goal: bool,
+    ) -> anyhow::Result<Self> {
         let env = raw_run(bin_dir, config.raw_steps, rules, false)?;
         let steps = env["steps"].as_f64().unwrap_or(1.0).max(1.0);
         let policy = PolicyProcConfig {
@@ -440,14 +451,31 @@ impl Alone {
         let mut command = Command::new(bin_dir.join("policy-proc"));
         command.args(["--bench-frames", "1000"]);
         command.args(["--config", &serde_json::to_string(&policy)?]);
-        let policy = figures(command, "policy-proc")?;
+        let alone = figures(command, "policy-proc")?;
+        let env_config = EnvBridgeConfig {
+            seed: 1,
+            rules: rules.clone(),
+            render: Render::Rust,
+            ..EnvBridgeConfig::default()
+        };
+        let mut command = Command::new(bin_dir.join("in-process-agent"));
+        command.args(["--steps", &config.raw_steps.to_string()]);
+        command.args(["--env", &serde_json::to_string(&env_config)?]);
+        command.args(["--policy", &serde_json::to_string(&policy)?]);
+        if goal {
+            command.arg("--goal");
+        }
+        let agent = figures(command, "in-process-agent")?;
         let ms = |v: &serde_json::Value, key: &str| v[key].as_f64().unwrap_or(0.0);
         Ok(Self {
             env: 1e3 * ms(&env, "seconds") / steps,
             render: 1e3 * ms(&env, "rust_render_s") / steps,
-            policy: ms(&policy, "mean_ms"),
-            policy_p50: ms(&policy, "p50_ms"),
-            policy_p99: ms(&policy, "p99_ms"),
+            policy: ms(&alone, "mean_ms"),
+            policy_p50: ms(&alone, "p50_ms"),
+            policy_p99: ms(&alone, "p99_ms"),
+            agent: ms(&agent, "frames_per_s"),
+            agent_env: ms(&agent, "env_ms"),
+            agent_policy: ms(&agent, "policy_ms"),
         })
     }
 
@@ -460,18 +488,23 @@ impl Alone {
             policy: m(self.policy, other.policy),
             policy_p50: m(self.policy_p50, other.policy_p50),
             policy_p99: m(self.policy_p99, other.policy_p99),
+            agent: m(self.agent, other.agent),
+            agent_env: m(self.agent_env, other.agent_env),
+            agent_policy: m(self.agent_policy, other.agent_policy),
         }
     }
 
-    /// The in-process limit 1 / (t_env + t_policy), frames/s.
-    fn limit(&self) -> f64 {
+    /// 1 / (t_env + t_policy) with each part alone, frames/s: no cache is shared.
+    fn parts(&self) -> f64 {
         1e3 / (self.env + self.policy)
     }
 }
 
 /// The learned agent through the runtime (lockstep: env-bridge, policy-proc with the
-/// PolicyNet, imaginator-proc with a goal producer) against the in-process limit
-/// 1 / (t_env + t_policy). The parts are measured alone just before and just after each
+/// PolicyNet, imaginator-proc with a goal producer) against the in-process limit: the same
+/// agent in one process, env step and PolicyNet act taking turns on one thread, so each finds
+/// the caches the other left, as they do in the pipeline; 1 / (t_env + t_policy) of the parts
+/// measured alone is shown beside it. Both are measured just before and just after each
 /// pipeline run, and their mean makes that row's limit: the machine's speed drifts within
 /// minutes, so a limit measured once for all rows would be compared with runs at other speeds.
 /// The learned agent's bench run: `method` on `task` as `coi eval` runs it, for
@@ -505,49 +538,85 @@ fn learned_agent(config: BenchConfig, bin_dir: &Path) -> anyhow::Result<()> {
         config.pipeline_steps
     );
     println!(
-        "Each producer runs {LEARNED_EPISODES} episodes in one deployment: the first (fresh processes, cold caches) apart, the rest as the steady rate. Alone: env step and PolicyNet act each in one process, measured just before and after the row's run (mean of the two)."
+        "Each producer runs {LEARNED_EPISODES} episodes in one deployment: the first (fresh processes, cold caches) apart, the rest as the steady rate. The limit is the in-process agent (`in-process-agent`: Crafter and the PolicyNet taking turns on one thread, no IPC; a fixed goal where the row has goals); the parts alone (env step, PolicyNet act, each in its own process) are beside it. Both are measured just before and after the producer's runs (mean of the two). Placement: `scheduler` leaves every process to the scheduler; `pinned` runs env-bridge and policy-proc on one CPU and imaginator-proc on another (the task file's `[cpus]`)."
     );
     println!(
-        "| goal producer | alone: env step | alone: PolicyNet act p50 / p99 / mean | limit 1/(t_env + t_policy), frames/s | first episode, frames/s | steady, frames/s | steady, of the limit | per frame: env step | render | policy (in the pipeline) | IPC and waiting |"
+        "| goal producer, placement | alone: env step | alone: PolicyNet act p50 / p99 / mean | parts alone 1/(t_env + t_policy), frames/s | in-process agent: env step / PolicyNet per frame | limit: in-process agent, frames/s | first episode, frames/s | steady, frames/s | steady, of the limit | steady, of the parts alone | per frame: env step | render | policy (in the pipeline) | IPC and waiting |"
     );
-    println!("|---|---|---|---|---|---|---|---|---|---|---|");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     let out_dir = std::env::temp_dir().join(format!("coi-bench-learned-{}", std::process::id()));
-    for method in [Method::Unconditional, Method::TextPrior, Method::Coi] {
-        let task_file = learned_task(config, task, method)?;
-        let deployment = format!("benchl{}-{}", std::process::id(), method.slug());
-        let before = Alone::measure(config, bin_dir, &rules)?;
-        let episodes = run_episodes(task_file, &out_dir, deployment, bin_dir)?;
-        let alone = before.mean(&Alone::measure(config, bin_dir, &rules)?);
-        let (first, steady) = episodes
-            .split_first()
-            .context("the run produced no episode")?;
-        let steps: f64 = steady.iter().map(|e| e.steps as f64).sum();
-        let seconds: f64 = steady.iter().map(|e| e.env_seconds).sum();
-        let fps = steps / seconds.max(1e-9);
-        let decide_ms = steady
-            .iter()
-            .map(|e| e.decide_ms * e.steps as f64)
-            .sum::<f64>()
-            / steps.max(1.0);
-        let period = 1e3 / fps.max(1e-9);
-        let share = |ms: f64| format!("{ms:.2} ms ({:.0}%)", 100.0 * ms / period);
-        println!(
-            "| {} | {:.3} ms | {:.3} / {:.3} / {:.3} ms | {:.0} | {:.0} | {fps:.0} | {:.2} | {} | {} | {} | {} |",
-            method.slug(),
-            alone.env,
-            alone.policy_p50,
-            alone.policy_p99,
-            alone.policy,
-            alone.limit(),
-            first.env_fps,
-            fps / alone.limit(),
-            share(alone.env),
-            share(alone.render),
-            share(decide_ms),
-            share((period - alone.env - decide_ms).max(0.0)),
-        );
+    let cpus = coi_runtime::task::allowed_cpus();
+    // The acting pair on one core, the imaginator on another; the scheduler's choice beside it.
+    let mut placements = vec![("scheduler", CpuSpec::default())];
+    if let (Some(&first), Some(&last)) = (cpus.first(), cpus.last())
+        && first != last
+    {
+        placements.push(("pinned", CpuSpec::split(last, first)));
+    }
+    for (i, method) in [Method::Unconditional, Method::TextPrior, Method::Coi]
+        .into_iter()
+        .enumerate()
+    {
+        let goal = method != Method::Unconditional;
+        let before = Alone::measure(config, bin_dir, &rules, goal)?;
+        // Each placement goes first for every other producer: drift favours neither.
+        let mut order = placements.clone();
+        if i % 2 == 1 {
+            order.reverse();
+        }
+        let mut runs = Vec::new();
+        for (name, cpus) in order {
+            let mut task_file = learned_task(config, task, method)?;
+            task_file.cpus = cpus;
+            let deployment = format!("benchl{}-{}-{name}", std::process::id(), method.slug());
+            runs.push((
+                name,
+                run_episodes(task_file, &out_dir, deployment, bin_dir)?,
+            ));
+        }
+        runs.sort_by_key(|(name, _)| *name != "scheduler");
+        let alone = before.mean(&Alone::measure(config, bin_dir, &rules, goal)?);
+        for (name, episodes) in runs {
+            learned_row(&format!("{}, {name}", method.slug()), &alone, &episodes)?;
+        }
     }
     let _ = std::fs::remove_dir_all(&out_dir);
+    Ok(())
+}
+
+/// One row of the learned agent's table: the run's steady rate against the limit.
+fn learned_row(label: &str, alone: &Alone, episodes: &[EpisodeResult]) -> anyhow::Result<()> {
+    let (first, steady) = episodes
+        .split_first()
+        .context("the run produced no episode")?;
+    let steps: f64 = steady.iter().map(|e| e.steps as f64).sum();
+    let seconds: f64 = steady.iter().map(|e| e.env_seconds).sum();
+    let fps = steps / seconds.max(1e-9);
+    let decide_ms = steady
+        .iter()
+        .map(|e| e.decide_ms * e.steps as f64)
+        .sum::<f64>()
+        / steps.max(1.0);
+    let period = 1e3 / fps.max(1e-9);
+    let share = |ms: f64| format!("{ms:.2} ms ({:.0}%)", 100.0 * ms / period);
+    println!(
+        "| {label} | {:.3} ms | {:.3} / {:.3} / {:.3} ms | {:.0} | {:.3} / {:.3} ms | {:.0} | {:.0} | {fps:.0} | {:.2} | {:.2} | {} | {} | {} | {} |",
+        alone.env,
+        alone.policy_p50,
+        alone.policy_p99,
+        alone.policy,
+        alone.parts(),
+        alone.agent_env,
+        alone.agent_policy,
+        alone.agent,
+        first.env_fps,
+        fps / alone.agent.max(1e-9),
+        fps / alone.parts(),
+        share(alone.agent_env),
+        share(alone.render),
+        share(decide_ms),
+        share((period - alone.agent_env - decide_ms).max(0.0)),
+    );
     Ok(())
 }
 

@@ -7,7 +7,7 @@ use anyhow::Context;
 use clap::Parser;
 use coi_expert::{Expert, ExpertConfig};
 use coi_models::WeightsError;
-use coi_policy::policies::{Learned, LearnedConfig, Perturbed, RandomPolicy};
+use coi_policy::policies::{Learned, Perturbed, RandomPolicy};
 use coi_policy::proc::{PolicyConfig, PolicyPorts};
 use coi_policy::{Observation, Policy};
 use coi_protocol::config::{PolicyPlugin, PolicyProcConfig};
@@ -74,20 +74,9 @@ fn run() -> anyhow::Result<()> {
 
 /// The PolicyNet plugin the config names.
 fn learned(config: &PolicyProcConfig) -> anyhow::Result<Learned> {
-    let PolicyPlugin::PolicyNet {
-        weights,
-        guidance,
-        greedy,
-    } = &config.policy
-    else {
-        anyhow::bail!("the config's policy is not the PolicyNet");
-    };
-    let cfg = LearnedConfig {
-        guidance: *guidance,
-        greedy: *greedy,
-        seed: config.seed,
-    };
-    Learned::open(weights, cfg).context("refusing to start")
+    Learned::from_config(config)
+        .context("refusing to start")?
+        .context("the config's policy is not the PolicyNet")
 }
 
 /// The PolicyNet's time per frame in this process (the plugin's `act`: frame and goal to

@@ -47,6 +47,14 @@ pub enum TaskError {
     /// `imaginator.slowdown` below 1 (or not a number).
     #[error("imaginator.slowdown is {0}; it must be at least 1, and 1 for producer = \"python\"")]
     Slowdown(f64),
+    /// `[cpus]` names a CPU this process may not run on, or pins a remote process.
+    #[error("cpus.{process}: {detail}")]
+    Cpus {
+        /// The key (`env_bridge`, `policy`, `imaginator`).
+        process: &'static str,
+        /// What is wrong with it.
+        detail: String,
+    },
     /// `imaginator.host` names a host the task file does not describe.
     #[error("imaginator.host names {0:?}, which is not in [hosts]")]
     UnknownHost(String),

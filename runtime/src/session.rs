@@ -241,6 +241,9 @@ pub fn run(opts: &RunOptions) -> Result<RunReport, RunError> {
     let first = session.schedule.first(task.first_episode)?.1;
     session.publish_instruction(&first.text)?;
     let mut supervisor = Supervisor::new(&opts.deployment, task.restart);
+    for (kind, _, cpus) in task.cpus.pins() {
+        supervisor.pin(kind, cpus);
+    }
     let failure = match session.supervise(&mut supervisor, opts, &deployment) {
         Ok(failure) => failure,
         Err(e) => Some(format!("{e:#}")),

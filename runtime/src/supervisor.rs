@@ -128,6 +128,8 @@ struct Supervised {
     spawned: Instant,
     /// Whether the current pid reported anything but "starting" (its start is over).
     ready: bool,
+    /// The CPUs it may run on (empty: the scheduler's choice), at every start.
+    cpus: Vec<usize>,
 }
 
 /// The supervised processes of one deployment.
@@ -136,6 +138,8 @@ pub struct Supervisor {
     deployment: String,
     policy: RestartPolicy,
     procs: Vec<Supervised>,
+    /// CPUs by kind, for the processes started after [`Supervisor::pin`].
+    pins: Vec<(ProcessKind, Vec<usize>)>,
 }
 
 impl Supervisor {
@@ -145,7 +149,15 @@ impl Supervisor {
             deployment: deployment.to_string(),
             policy,
             procs: Vec::new(),
+            pins: Vec::new(),
         }
+    }
+
+    /// Runs `kind`, from its next start on and at every restart, on `cpus` only (empty: on
+    /// any, the scheduler's choice).
+    pub fn pin(&mut self, kind: ProcessKind, cpus: &[usize]) {
+        self.pins.retain(|(k, _)| *k != kind);
+        self.pins.push((kind, cpus.to_vec()));
     }
 
     /// Starts `kind` as `program args...`.
@@ -183,6 +195,12 @@ impl Supervisor {
             last_sign: Instant::now(),
             spawned: Instant::now(),
             ready: false,
+            cpus: self
+                .pins
+                .iter()
+                .find(|(k, _)| *k == kind)
+                .map(|(_, cpus)| cpus.clone())
+                .unwrap_or_default(),
         };
         p.child = Some(spawn(&self.deployment, &p)?);
         self.procs.push(p);
@@ -400,15 +418,21 @@ fn spawn(deployment: &str, p: &Supervised) -> Result<Child, RunError> {
             command
         }
     };
-    // SAFETY: prctl(2) only, async-signal-safe, between fork and exec. A child must not
-    // outlive the thread that supervises it (a killed `coi` would leave it acting).
+    let cpus = cpu_set(&p.cpus);
+    // SAFETY: prctl(2) and sched_setaffinity(2) only, async-signal-safe, between fork and
+    // exec, on a set built before the fork. A child must not outlive the thread that
+    // supervises it (a killed `coi` would leave it acting).
     unsafe {
-        command.pre_exec(|| {
-            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL) == 0 {
-                Ok(())
-            } else {
-                Err(std::io::Error::last_os_error())
+        command.pre_exec(move || {
+            if libc::prctl(libc::PR_SET_PDEATHSIG, libc::SIGKILL) != 0 {
+                return Err(std::io::Error::last_os_error());
             }
+            if let Some(set) = &cpus
+                && libc::sched_setaffinity(0, std::mem::size_of_val(set), set) != 0
+            {
+                return Err(std::io::Error::last_os_error());
+            }
+            Ok(())
         });
     }
     command
@@ -418,6 +442,20 @@ fn spawn(deployment: &str, p: &Supervised) -> Result<Child, RunError> {
         .stderr(err)
         .spawn()
         .map_err(|e| RunError::Spawn(p.program.clone(), e))
+}
+
+/// `cpus` as a CPU set; `None` for an empty list (no pinning).
+fn cpu_set(cpus: &[usize]) -> Option<libc::cpu_set_t> {
+    if cpus.is_empty() {
+        return None;
+    }
+    // SAFETY: a zeroed cpu_set_t is the empty set.
+    let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+    for &cpu in cpus.iter().filter(|&&c| c < libc::CPU_SETSIZE as usize) {
+        // SAFETY: `cpu` is below CPU_SETSIZE.
+        unsafe { libc::CPU_SET(cpu, &mut set) };
+    }
+    Some(set)
 }
 
 /// The last lines of a log file.
@@ -470,6 +508,65 @@ mod tests {
             std::thread::sleep(Duration::from_millis(2));
         }
         panic!("the process never ended for good: {events:?}");
+    }
+
+    /// The CPUs `pid` may run on, as /proc lists them (e.g. "0-1", "1").
+    fn cpus_allowed(pid: u32) -> String {
+        let status = std::fs::read_to_string(format!("/proc/{pid}/status")).expect("status");
+        status
+            .lines()
+            .find_map(|l| l.strip_prefix("Cpus_allowed_list:"))
+            .expect("Cpus_allowed_list")
+            .trim()
+            .to_string()
+    }
+
+    #[test]
+    fn a_pinned_process_runs_on_its_cpus_after_every_restart() {
+        let cpus = crate::task::allowed_cpus();
+        let last = *cpus.last().expect("some CPU");
+        let logs = tempfile::tempdir().expect("tempdir");
+        let mut sup = Supervisor::new("supervisor-test", policy(2));
+        sup.pin(ProcessKind::Policy, &[last]);
+        let script = |s: &str| vec!["-c".into(), s.into()];
+        sup.start(
+            ProcessKind::Policy,
+            "/bin/sh".into(),
+            script("sleep 0.3; exit 3"),
+            logs.path(),
+        )
+        .expect("spawn");
+        sup.start(
+            ProcessKind::Imaginator,
+            "/bin/sh".into(),
+            script("sleep 5"),
+            logs.path(),
+        )
+        .expect("spawn");
+        let free = cpus_allowed(sup.pid(ProcessKind::Imaginator).expect("running"));
+        let first = sup.pid(ProcessKind::Policy).expect("running");
+        assert_eq!(cpus_allowed(first), last.to_string());
+        let deadline = Instant::now() + Duration::from_secs(20);
+        while sup.pid(ProcessKind::Policy).is_none_or(|pid| pid == first) {
+            assert!(Instant::now() < deadline, "never restarted");
+            sup.poll().expect("poll");
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        let restarted = sup.pid(ProcessKind::Policy).expect("running");
+        assert_eq!(
+            cpus_allowed(restarted),
+            last.to_string(),
+            "the restart lost its pin"
+        );
+        if cpus.len() > 1 {
+            assert_ne!(
+                free,
+                last.to_string(),
+                "the unpinned process was pinned too"
+            );
+        }
+        sup.signal(ProcessKind::Imaginator, libc::SIGKILL);
+        sup.signal(ProcessKind::Policy, libc::SIGKILL);
     }
 
     #[test]

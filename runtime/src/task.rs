@@ -3,7 +3,7 @@
 use std::path::Path;
 
 pub use coi_expert::ExpertConfig;
-use coi_protocol::payload::GoalProducer;
+use coi_protocol::payload::{GoalProducer, ProcessKind};
 use coi_world::{Pacing, Rules, Task};
 
 use crate::error::TaskError;
@@ -67,6 +67,9 @@ pub struct TaskFile {
     /// Hosts besides this one that a process can be placed on (`imaginator.host`), by name.
     #[serde(default)]
     pub hosts: std::collections::BTreeMap<String, HostSpec>,
+    /// Which CPUs each process of this host may run on.
+    #[serde(default)]
+    pub cpus: CpuSpec,
     /// Restart policy of the supervised processes.
     #[serde(default)]
     pub restart: RestartPolicy,
@@ -200,6 +203,62 @@ pub struct HostSpec {
     /// the remote processes' heartbeat timeout is `restart.heartbeat_timeout_ms` plus this.
     #[serde(default = "lease_ms")]
     pub lease_ms: u64,
+}
+
+/// Which CPUs the processes of this host may run on (Linux `sched_setaffinity`, applied at
+/// every start and restart). An empty list leaves the process to the scheduler. On a small
+/// machine the lockstep pair (env-bridge and policy-proc, which take turns) shares a core and
+/// the imaginator keeps the other: a turn handed over on the same core costs a context switch,
+/// one handed to an idle core also that core's wake-up (`coi bench`, "Learned agent").
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct CpuSpec {
+    /// env-bridge's CPUs.
+    pub env_bridge: Vec<usize>,
+    /// policy-proc's CPUs.
+    pub policy: Vec<usize>,
+    /// imaginator-proc's CPUs (only where it runs here, not with `imaginator.host`).
+    pub imaginator: Vec<usize>,
+}
+
+impl CpuSpec {
+    /// The acting pair on `acting`, the imaginator on `imagining`.
+    pub fn split(acting: usize, imagining: usize) -> Self {
+        Self {
+            env_bridge: vec![acting],
+            policy: vec![acting],
+            imaginator: vec![imagining],
+        }
+    }
+
+    /// Each pinned process with its key and CPUs.
+    pub fn pins(&self) -> [(ProcessKind, &'static str, &[usize]); 3] {
+        [
+            (ProcessKind::EnvBridge, "env_bridge", &self.env_bridge),
+            (ProcessKind::Policy, "policy", &self.policy),
+            (ProcessKind::Imaginator, "imaginator", &self.imaginator),
+        ]
+    }
+
+    /// The CPUs of `kind` (empty: unpinned).
+    pub fn of(&self, kind: ProcessKind) -> &[usize] {
+        self.pins()
+            .into_iter()
+            .find(|(k, _, _)| *k == kind)
+            .map_or(&[], |(_, _, cpus)| cpus)
+    }
+}
+
+/// The CPUs this process may run on (its own affinity, which its children inherit).
+pub fn allowed_cpus() -> Vec<usize> {
+    // SAFETY: a zeroed cpu_set_t is the empty set; sched_getaffinity fills it.
+    let mut set: libc::cpu_set_t = unsafe { std::mem::zeroed() };
+    // SAFETY: `set` is a valid cpu_set_t of the size passed.
+    let ok = unsafe { libc::sched_getaffinity(0, std::mem::size_of_val(&set), &mut set) } == 0;
+    (0..libc::CPU_SETSIZE as usize)
+        // SAFETY: `cpu` is below CPU_SETSIZE.
+        .filter(|&cpu| ok && unsafe { libc::CPU_ISSET(cpu, &set) })
+        .collect()
 }
 
 fn lease_ms() -> u64 {
@@ -361,6 +420,18 @@ impl TaskFile {
                 return Err(TaskError::Host(host.clone()));
             }
         }
+        let allowed = allowed_cpus();
+        for (kind, process, cpus) in self.cpus.pins() {
+            let remote = kind == ProcessKind::Imaginator && self.imaginator.host.is_some();
+            let detail = if remote && !cpus.is_empty() {
+                "pins a process that runs on another host".to_string()
+            } else if let Some(cpu) = cpus.iter().find(|c| !allowed.contains(c)) {
+                format!("CPU {cpu} is not one this process may run on ({allowed:?})")
+            } else {
+                continue;
+            };
+            return Err(TaskError::Cpus { process, detail });
+        }
         if let Some(fault) = self
             .faults
             .iter()
@@ -521,8 +592,15 @@ endpoint = "REQUIRED"
         };
         assert!(refusal(&host("gpu", "")).contains("launch command"));
         assert!(refusal(&host("g_pu", "\"ssh\"").replace("\"gpu\"", "\"g_pu\"")).contains("name"));
-        checked(&host("gpu", "\"ip\", \"netns\", \"exec\", \"b\""))
-            .expect("an imaginator on a described host runs");
+        let remote = host("gpu", "\"ip\", \"netns\", \"exec\", \"b\"");
+        checked(&remote).expect("an imaginator on a described host runs");
+        let pinned_remote = format!("{remote}[cpus]\nimaginator = [0]\n");
+        assert!(refusal(&pinned_remote).contains("cpus.imaginator: pins a process"));
+        let cpu = allowed_cpus()[0];
+        let pinned = format!("[[instructions]]\ntext = \"a\"\n[cpus]\npolicy = [{cpu}]\n");
+        checked(&pinned).expect("a CPU this process may run on");
+        let absent = "[[instructions]]\ntext = \"a\"\n[cpus]\nenv_bridge = [100000]\n";
+        assert!(refusal(absent).contains("cpus.env_bridge: CPU 100000 is not"));
         // A misspelt key is refused by the parser, not ignored.
         assert!(refusal("[[instructions]]\ntext = \"a\"\nframs = 3\n").contains("frams"));
     }

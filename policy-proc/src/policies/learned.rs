@@ -4,6 +4,7 @@ use std::path::Path;
 
 use candle_core::{Device, Tensor};
 use coi_models::{PolicyNet, WeightsError};
+use coi_protocol::config::{PolicyPlugin, PolicyProcConfig};
 use coi_protocol::payload::{ActionSource, NUM_ACTIONS};
 use rand::{Rng, SeedableRng, rngs::SmallRng};
 
@@ -36,6 +37,24 @@ impl Learned {
             cfg,
             rng: SmallRng::seed_from_u64(cfg.seed),
         })
+    }
+
+    /// The PolicyNet that policy-proc's `config` names; `None` if it names another plugin.
+    pub fn from_config(config: &PolicyProcConfig) -> Result<Option<Self>, WeightsError> {
+        let PolicyPlugin::PolicyNet {
+            weights,
+            guidance,
+            greedy,
+        } = &config.policy
+        else {
+            return Ok(None);
+        };
+        let cfg = LearnedConfig {
+            guidance: *guidance,
+            greedy: *greedy,
+            seed: config.seed,
+        };
+        Self::open(weights, cfg).map(Some)
     }
 
     /// Length of the goal embedding this network reads.
