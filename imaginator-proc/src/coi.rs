@@ -186,13 +186,17 @@ impl FrameImaginator for CoiProducer {
         Ok(())
     }
 
+    fn embed(&self, pixels: &[u8]) -> Result<Vec<f32>, ProduceError> {
+        embed_frame(&self.policy, pixels)
+    }
+
     fn goal_of(
         &self,
         pixels: &[u8],
         instruction: &str,
         imagined: &[u8],
     ) -> Result<Vec<f32>, ProduceError> {
-        let phi = embed_frame(&self.policy, imagined)?;
+        let phi = self.embed(imagined)?;
         let Some(generator) = &self.generator else {
             return Ok(phi);
         };
@@ -201,7 +205,7 @@ impl FrameImaginator for CoiProducer {
             let n = v.len();
             Tensor::from_vec(v, (1, n), &Device::Cpu).map_err(failed)
         };
-        let frame = row(embed_frame(&self.policy, pixels)?)?;
+        let frame = row(self.embed(pixels)?)?;
         let text = row(self.text.embed(instruction).map_err(failed)?)?;
         generator
             .forward(&row(phi)?, &frame, &text)

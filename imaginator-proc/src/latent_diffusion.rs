@@ -100,6 +100,10 @@ impl FrameImaginator for LatentDiffusionProducer {
 
     /// The identity path: the Goal Generator was trained on `coi`'s imaginations, not these.
     fn goal_of(&self, _: &[u8], _: &str, imagined: &[u8]) -> Result<Vec<f32>, ProduceError> {
-        embed_frame(&self.policy, imagined)
+        self.embed(imagined)
+    }
+
+    fn embed(&self, pixels: &[u8]) -> Result<Vec<f32>, ProduceError> {
+        embed_frame(&self.policy, pixels)
     }
 }

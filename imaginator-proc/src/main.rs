@@ -145,13 +145,22 @@ fn run() -> anyhow::Result<()> {
             config.slowdown,
         ));
     }
-    let schedule = if config.continuous {
-        Schedule::Continuous
-    } else {
-        Schedule::Every(config.every.max(1))
+    let schedule = match (config.continuous, config.adaptive) {
+        (true, _) => Schedule::Continuous,
+        (false, Some(refresh)) => Schedule::Adaptive(refresh),
+        (false, None) => Schedule::Every(config.every.max(1)),
     };
-    let produced =
+    let (produced, refreshes) =
         coi_imaginator::proc::run(&ports, producer.as_mut(), schedule).context("imagining")?;
     eprintln!("imaginator-proc: {produced} goals published");
+    if let Schedule::Adaptive(_) = schedule {
+        eprintln!(
+            "imaginator-proc: adaptive refresh: {} on a reached goal ({} of them copies of their frame in φ), {} on a stale one; distance to the goal as a share of the distance at its source frame, by age: {}",
+            refreshes.reached,
+            refreshes.copies,
+            refreshes.stale,
+            refreshes.shares()
+        );
+    }
     Ok(())
 }

@@ -1,6 +1,7 @@
 //! The imaginator loop.
 
 use coi_protocol::clock::monotonic_ns;
+use coi_protocol::config::AdaptiveRefresh;
 use coi_protocol::iceoryx2::prelude::*;
 use coi_protocol::payload::{
     Frame, GOAL_MAX_DIM, Goal, GoalProducer, Imagination, ProcessKind, ProcessState,
@@ -13,13 +14,70 @@ use coi_protocol::{
 use crate::producer::{Output, ProduceError, Producer};
 
 /// When to imagine.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Schedule {
     /// On the newest frame once it is at least `k` steps past the last imagined one (and on
     /// each episode's first frame).
     Every(u64),
     /// Start the next imagination as soon as one finishes.
     Continuous,
+    /// Once the goal in force is reached or stale (and on each episode's first frame).
+    Adaptive(AdaptiveRefresh),
+}
+
+/// Adaptive refresh never judges a goal reached on fewer frames than this: the shortest
+/// horizon anything is imagined at, and a floor against an imagination that copies its frame
+/// (reached at once, imagined again at every frame).
+const MIN_REACH_AGE: u64 = 2;
+
+/// The goal in force, as adaptive refresh measures it.
+#[derive(Debug)]
+struct InForce {
+    goal: Vec<f32>,
+    /// ‖φ(source frame) − goal‖.
+    start: f32,
+}
+
+/// Why adaptive refresh imagined again, and how near the policy came to its goals.
+#[derive(Debug, Clone, Default, PartialEq)]
+pub struct Refreshes {
+    /// The policy reached the goal in force.
+    pub reached: u64,
+    /// The goal in force was stale.
+    pub stale: u64,
+    /// Of `reached`: goals at φ distance 0 from their source frame (nothing to reach).
+    pub copies: u64,
+    /// By the goal's age in frames: the sum and count of ‖φ(frame) − goal‖ as a share of
+    /// ‖φ(source frame) − goal‖ on the frames judged (below 1: nearer than at the start).
+    pub share_by_age: Vec<(f64, u64)>,
+}
+
+impl Refreshes {
+    fn note(&mut self, age: u64, share: f32) {
+        let age = age as usize;
+        if self.share_by_age.len() <= age {
+            self.share_by_age.resize(age + 1, (0.0, 0));
+        }
+        self.share_by_age[age].0 += f64::from(share);
+        self.share_by_age[age].1 += 1;
+    }
+
+    /// "age: mean share (frames)" for every age judged.
+    pub fn shares(&self) -> String {
+        let ages = self.share_by_age.iter().enumerate();
+        ages.filter(|(_, (_, n))| *n > 0)
+            .map(|(age, (sum, n))| format!("{age}: {:.2} ({n})", sum / *n as f64))
+            .collect::<Vec<_>>()
+            .join(", ")
+    }
+}
+
+fn distance(a: &[f32], b: &[f32]) -> f32 {
+    a.iter()
+        .zip(b)
+        .map(|(x, y)| (x - y) * (x - y))
+        .sum::<f32>()
+        .sqrt()
 }
 
 /// The imaginator's ports.
@@ -79,20 +137,27 @@ pub enum ProcError {
 
 struct State<'a> {
     ports: &'a ImaginatorPorts,
+    schedule: Schedule,
     last_source: Option<(u64, u64)>,
+    in_force: Option<InForce>,
+    refreshes: Refreshes,
     next_seq: u64,
     counters: Counters,
 }
 
-/// Imagines until a termination signal; returns the number of goals published.
+/// Imagines until a termination signal; returns the number of goals published and, under
+/// adaptive refresh, why each came.
 pub fn run(
     ports: &ImaginatorPorts,
     producer: &mut dyn Producer,
     schedule: Schedule,
-) -> Result<u64, ProcError> {
+) -> Result<(u64, Refreshes), ProcError> {
     let mut st = State {
         ports,
+        schedule,
         last_source: None,
+        in_force: None,
+        refreshes: Refreshes::default(),
         // Sequence numbers start at the clock, so a restarted imaginator continues above
         // every goal its predecessors published.
         next_seq: monotonic_ns(),
@@ -100,27 +165,23 @@ pub fn run(
     };
     st.report(ProcessState::Running, "")?;
     Worker::new()?.serve(&[&ports.frames, ports.instructions.receiver()], |_, _| {
-        st.on_wake(producer, schedule)
+        st.on_wake(producer)
     })?;
     st.report(ProcessState::Finished, "stopped by signal")?;
-    Ok(st.counters.outputs)
+    Ok((st.counters.outputs, st.refreshes))
 }
 
 impl State<'_> {
     /// One wake-up: take instructions, imagine from the newest frame when due, beat.
-    fn on_wake(
-        &mut self,
-        producer: &mut dyn Producer,
-        schedule: Schedule,
-    ) -> Result<(), ProcError> {
+    fn on_wake(&mut self, producer: &mut dyn Producer) -> Result<(), ProcError> {
         self.receive_instructions()?;
         self.ports.frames.drain_events()?;
         if let Some(frame) = self.ports.frames.latest()? {
             self.counters.frames += 1;
             (self.counters.episode, self.counters.step) = (frame.episode, frame.step);
-            if self.due(&frame, schedule) {
+            if self.due(&frame, &*producer)? {
                 self.imagine(&frame, producer)?;
-                if schedule == Schedule::Continuous {
+                if self.schedule == Schedule::Continuous {
                     // Go on at once with the newest frame instead of waiting for the next one.
                     self.ports.frames.drain_events()?;
                     while let Some(next) = self.ports.frames.latest()? {
@@ -138,16 +199,45 @@ impl State<'_> {
         Ok(())
     }
 
-    fn due(&self, frame: &Frame, schedule: Schedule) -> bool {
+    fn due(&mut self, frame: &Frame, producer: &dyn Producer) -> Result<bool, ProcError> {
         if self.ports.instructions.current_id().is_none() || frame.is_end() {
-            return false;
+            return Ok(false);
         }
-        match (schedule, self.last_source) {
-            (_, None) | (Schedule::Continuous, _) => true,
-            (Schedule::Every(k), Some((episode, step))) => {
-                episode != frame.episode || frame.step >= step + k
+        let Some((episode, step)) = self.last_source else {
+            return Ok(true);
+        };
+        if episode != frame.episode {
+            return Ok(true);
+        }
+        let age = frame.step.saturating_sub(step);
+        Ok(match self.schedule {
+            Schedule::Continuous => true,
+            Schedule::Every(k) => age >= k,
+            Schedule::Adaptive(refresh) => {
+                if age >= refresh.stale {
+                    self.refreshes.stale += 1;
+                    true
+                } else if age >= MIN_REACH_AGE
+                    && let Some(held) = &self.in_force
+                    && let Some(phi) = producer.frame_embedding(&frame.pixels)?
+                {
+                    // An imagination that φ cannot tell from its frame shows nothing to reach:
+                    // it gives way as soon as a goal may.
+                    let reached = if held.start > 0.0 {
+                        let share = distance(&phi, &held.goal) / held.start;
+                        self.refreshes.note(age, share);
+                        share <= refresh.reach
+                    } else {
+                        self.refreshes.copies += 1;
+                        true
+                    };
+                    self.refreshes.reached += u64::from(reached);
+                    reached
+                } else {
+                    false
+                }
             }
-        }
+        })
     }
 
     fn receive_instructions(&mut self) -> Result<(), PortError> {
@@ -204,6 +294,13 @@ impl State<'_> {
         g.producer = kind;
         g.dim = dim.min(GOAL_MAX_DIM) as u32;
         g.published_ns = monotonic_ns();
+        if matches!(self.schedule, Schedule::Adaptive(_)) {
+            let goal = g.embedding[..g.dim as usize].to_vec();
+            self.in_force = producer.frame_embedding(&frame.pixels)?.map(|phi| InForce {
+                start: distance(&phi, &goal),
+                goal,
+            });
+        }
         self.ports.goals.send(goal)?;
         self.ports.imaginations.send(imagination)?;
         self.counters.outputs += 1;
@@ -247,6 +344,83 @@ mod tests {
         }
     }
 
+    /// Its goal is [10]; φ of a frame is its first pixel.
+    struct Toward10;
+
+    impl Producer for Toward10 {
+        fn kind(&self) -> GoalProducer {
+            GoalProducer::Imaginator
+        }
+
+        fn produce(&mut self, _: &Frame, _: &str, out: Output<'_>) -> Result<usize, ProduceError> {
+            out.embedding[0] = 10.0;
+            Ok(1)
+        }
+
+        fn frame_embedding(&self, pixels: &[u8]) -> Result<Option<Vec<f32>>, ProduceError> {
+            Ok(Some(vec![f32::from(pixels[0])]))
+        }
+    }
+
+    #[test]
+    fn adaptive_refresh_imagines_again_when_the_goal_is_reached_or_stale() {
+        let deployment =
+            Deployment::new(&format!("im{}-adaptive", std::process::id())).expect("deployment");
+        let ports = ImaginatorPorts::open(&deployment).expect("ports");
+        let probe = deployment.node(Role::Probe).expect("node");
+        let instructions: Sender<Instruction> = deployment.sender(&probe).expect("sender");
+        let mut ins = instructions.loan().expect("loan");
+        ins.payload_mut()
+            .fill(1, b"chop a tree", monotonic_ns())
+            .expect("instruction");
+        instructions.send(ins).expect("send");
+        let refresh = AdaptiveRefresh {
+            reach: 0.5,
+            stale: 8,
+        };
+        let mut st = State {
+            ports: &ports,
+            schedule: Schedule::Adaptive(refresh),
+            last_source: None,
+            in_force: None,
+            refreshes: Refreshes::default(),
+            next_seq: 1,
+            counters: Counters::default(),
+        };
+        st.receive_instructions().expect("poll");
+        let mut producer = Toward10;
+        // SAFETY: Frame is plain old data: all-zero bytes are valid.
+        let mut frame: Box<Frame> = unsafe { Box::new(std::mem::zeroed()) };
+        let mut at = |st: &mut State<'_>, episode: u64, step: u64, phi: u8| {
+            (frame.episode, frame.step, frame.pixels[0]) = (episode, step, phi);
+            st.due(&frame, &Toward10).expect("due")
+        };
+        assert!(at(&mut st, 0, 0, 0), "the first frame is imagined from");
+        // SAFETY: as above.
+        let source: Box<Frame> = unsafe { Box::new(std::mem::zeroed()) };
+        st.imagine(&source, &mut producer).expect("imagine");
+        let start = st.in_force.as_ref().map(|f| f.start);
+        assert_eq!(start, Some(10.0), "the distance when the goal was made");
+        assert!(!at(&mut st, 0, 1, 9), "reached, but on its first frame");
+        assert!(!at(&mut st, 0, 3, 4), "6 away of 10: not reached");
+        assert!(at(&mut st, 0, 3, 5), "5 away of 10: reached at reach 0.5");
+        assert!(!at(&mut st, 0, 7, 0), "not reached, not stale");
+        assert!(at(&mut st, 0, 8, 0), "stale after 8 steps");
+        assert_eq!((st.refreshes.reached, st.refreshes.stale), (1, 1));
+        assert_eq!(st.refreshes.shares(), "3: 0.55 (2), 7: 1.00 (1)");
+        assert!(at(&mut st, 1, 1, 0), "a new episode imagines at once");
+        // An imagination φ cannot tell from its frame: nothing to reach, it gives way early.
+        // SAFETY: as above.
+        let mut copied: Box<Frame> = unsafe { Box::new(std::mem::zeroed()) };
+        (copied.episode, copied.step, copied.pixels[0]) = (1, 1, 10);
+        st.imagine(&copied, &mut producer).expect("imagine");
+        assert!(!at(&mut st, 1, 2, 10), "a copy, but on its first frame");
+        assert!(at(&mut st, 1, 3, 10), "a copy gives way");
+        assert_eq!(st.refreshes.copies, 1);
+        drop((instructions, probe, ports));
+        assert_eq!(deployment.release().ok(), Some(true));
+    }
+
     #[test]
     fn an_empty_goal_is_published_only_by_the_delay_stand_in() {
         let deployment =
@@ -262,7 +436,10 @@ mod tests {
         instructions.send(ins).expect("send");
         let mut st = State {
             ports: &ports,
+            schedule: Schedule::Every(10),
             last_source: None,
+            in_force: None,
+            refreshes: Refreshes::default(),
             next_seq: 1,
             counters: Counters::default(),
         };

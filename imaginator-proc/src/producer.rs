@@ -33,6 +33,12 @@ pub trait Producer {
         instruction: &str,
         out: Output<'_>,
     ) -> Result<usize, ProduceError>;
+
+    /// φ of a frame, in the space of this producer's goals (what adaptive refresh measures
+    /// the policy's progress in); `None` for a producer that has no φ.
+    fn frame_embedding(&self, _pixels: &[u8]) -> Result<Option<Vec<f32>>, ProduceError> {
+        Ok(None)
+    }
 }
 
 /// An Imaginator and its Goal Generator: `coi` and `latent-diffusion`. Every one is a
@@ -56,6 +62,9 @@ pub trait FrameImaginator {
         instruction: &str,
         imagined: &[u8],
     ) -> Result<Vec<f32>, ProduceError>;
+
+    /// φ of `pixels`: the PolicyNet's goal encoder, whose space every goal is in.
+    fn embed(&self, pixels: &[u8]) -> Result<Vec<f32>, ProduceError>;
 }
 
 impl<T: FrameImaginator> Producer for T {
@@ -73,5 +82,9 @@ impl<T: FrameImaginator> Producer for T {
         let e = self.goal_of(&frame.pixels, instruction, out.pixels)?;
         out.embedding[..e.len()].copy_from_slice(&e);
         Ok(e.len())
+    }
+
+    fn frame_embedding(&self, pixels: &[u8]) -> Result<Option<Vec<f32>>, ProduceError> {
+        self.embed(pixels).map(Some)
     }
 }

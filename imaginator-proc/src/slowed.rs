@@ -50,6 +50,10 @@ impl Producer for Slowed {
         std::thread::sleep(started.elapsed().mul_f64(self.factor - 1.0));
         Ok(dim)
     }
+
+    fn frame_embedding(&self, pixels: &[u8]) -> Result<Option<Vec<f32>>, ProduceError> {
+        self.inner.frame_embedding(pixels)
+    }
 }
 
 #[cfg(test)]

@@ -223,6 +223,9 @@ pub struct ImaginatorProcConfig {
     pub every: u64,
     /// Imagine back to back instead of every k frames.
     pub continuous: bool,
+    /// `coi`, `latent-diffusion`: imagine again when the goal is reached or stale, instead of
+    /// every k frames (`every` stays how far ahead to imagine).
+    pub adaptive: Option<AdaptiveRefresh>,
     /// Folder of the learned weights.
     pub weights_dir: PathBuf,
     /// Folder of all-MiniLM-L6-v2 (`None`: the project venv's).
@@ -249,6 +252,19 @@ pub struct ImaginatorProcConfig {
     pub slowdown: f64,
 }
 
+/// Adaptive refresh: imagine again once the policy has reached the goal in force (by the
+/// distance between φ of the newest frame and the goal), or once that goal is stale, instead
+/// of every k frames.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+#[serde(deny_unknown_fields)]
+pub struct AdaptiveRefresh {
+    /// Reached: ‖φ(frame) − goal‖ is at most this share of ‖φ(source frame) − goal‖, the
+    /// distance when the goal was made (0 < reach < 1).
+    pub reach: f32,
+    /// Stale: the goal is made from a frame this many steps back (at least 1).
+    pub stale: u64,
+}
+
 impl Default for ImaginatorProcConfig {
     fn default() -> Self {
         Self {
@@ -256,6 +272,7 @@ impl Default for ImaginatorProcConfig {
             delay_ms: 100,
             every: 25,
             continuous: false,
+            adaptive: None,
             weights_dir: "models/weights".into(),
             minilm: None,
             seed: 0,

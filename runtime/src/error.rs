@@ -55,6 +55,11 @@ pub enum TaskError {
         /// What is wrong with it.
         detail: String,
     },
+    /// `imaginator.adaptive` for a producer without a frame imaginator, or out of range.
+    #[error(
+        "imaginator.adaptive needs producer = \"coi\" or \"latent-diffusion\", not continuous, 0 < reach < 1 and stale ≥ 1"
+    )]
+    Adaptive,
     /// `imaginator.host` names a host the task file does not describe.
     #[error("imaginator.host names {0:?}, which is not in [hosts]")]
     UnknownHost(String),

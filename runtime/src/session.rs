@@ -380,6 +380,7 @@ fn proc_args(
                     delay_ms: spec.delay_ms,
                     every: spec.every,
                     continuous: spec.continuous,
+                    adaptive: spec.adaptive,
                     weights_dir: absolute(&task.weights_dir),
                     seed: task.seed,
                     threads: spec.threads.unwrap_or(defaults.threads),

@@ -179,6 +179,10 @@ pub struct ImaginatorSpec {
     /// Make every imagination this many times slower (≥ 1), by sleeping after it.
     #[serde(default = "as_measured")]
     pub slowdown: f64,
+    /// `coi`, `latent-diffusion`: imagine again when the goal is reached or stale instead of
+    /// every `every` frames (which stays the horizon imagined).
+    #[serde(default)]
+    pub adaptive: Option<coi_protocol::config::AdaptiveRefresh>,
 }
 
 fn as_measured() -> f64 {
@@ -285,6 +289,7 @@ impl Default for ImaginatorSpec {
             plugin: None,
             host: None,
             slowdown: as_measured(),
+            adaptive: None,
         }
     }
 }
@@ -408,6 +413,16 @@ impl TaskFile {
         // The Python worker has no such knob.
         if !(slowdown >= 1.0 && slowdown.is_finite()) || (slowdown > 1.0 && python) {
             return Err(TaskError::Slowdown(slowdown));
+        }
+        if let Some(a) = self.imaginator.adaptive {
+            let frame_imaginator = matches!(
+                self.imaginator.producer,
+                GoalProducer::Imaginator | GoalProducer::LatentDiffusion
+            );
+            let valid = a.reach > 0.0 && a.reach < 1.0 && a.stale >= 1;
+            if !frame_imaginator || !valid || self.imaginator.continuous {
+                return Err(TaskError::Adaptive);
+            }
         }
         if let Some(host) = &self.imaginator.host {
             let spec = self
@@ -594,6 +609,13 @@ endpoint = "REQUIRED"
         assert!(refusal(&host("g_pu", "\"ssh\"").replace("\"gpu\"", "\"g_pu\"")).contains("name"));
         let remote = host("gpu", "\"ip\", \"netns\", \"exec\", \"b\"");
         checked(&remote).expect("an imaginator on a described host runs");
+        let adaptive = |producer: &str| {
+            format!(
+                "[[instructions]]\ntext = \"a\"\n[imaginator]\nproducer = \"{producer}\"\nadaptive = {{ reach = 0.5, stale = 20 }}\n"
+            )
+        };
+        assert!(refusal(&adaptive("text-prior")).contains("imaginator.adaptive"));
+        checked(&adaptive("coi")).expect("coi refreshes adaptively");
         let pinned_remote = format!("{remote}[cpus]\nimaginator = [0]\n");
         assert!(refusal(&pinned_remote).contains("cpus.imaginator: pins a process"));
         let cpu = allowed_cpus()[0];
