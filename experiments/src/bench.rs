@@ -479,7 +479,7 @@ impl Alone {
         })
     }
 
-    /// The mean of two measurements (before and after a pipeline run).
+    /// The mean of two measurements (before and after a producer's runs).
     fn mean(&self, other: &Self) -> Self {
         let m = |a: f64, b: f64| (a + b) / 2.0;
         Self {
@@ -500,13 +500,6 @@ impl Alone {
     }
 }
 
-/// The learned agent through the runtime (lockstep: env-bridge, policy-proc with the
-/// PolicyNet, imaginator-proc with a goal producer) against the in-process limit: the same
-/// agent in one process, env step and PolicyNet act taking turns on one thread, so each finds
-/// the caches the other left, as they do in the pipeline; 1 / (t_env + t_policy) of the parts
-/// measured alone is shown beside it. Both are measured just before and just after each
-/// pipeline run, and their mean makes that row's limit: the machine's speed drifts within
-/// minutes, so a limit measured once for all rows would be compared with runs at other speeds.
 /// The learned agent's bench run: `method` on `task` as `coi eval` runs it, for
 /// [`LEARNED_EPISODES`] episodes on the first evaluation seed, not recorded.
 fn learned_task(config: BenchConfig, task: EvalTask, method: Method) -> anyhow::Result<TaskFile> {
@@ -529,6 +522,14 @@ fn learned_task(config: BenchConfig, task: EvalTask, method: Method) -> anyhow::
     Ok(task_file)
 }
 
+/// The learned agent through the runtime (lockstep: env-bridge, policy-proc with the
+/// PolicyNet, imaginator-proc with a goal producer) against the in-process limit: the same
+/// agent in one process, env step and PolicyNet act taking turns on one thread, so each finds
+/// the caches the other left, as they do in the pipeline; 1 / (t_env + t_policy) of the parts
+/// measured alone is shown beside it. Both are measured just before and just after each
+/// producer's runs (both placements), and their mean makes those rows' limit: the machine's
+/// speed drifts within minutes, so a limit measured once for all rows would be compared with
+/// runs at other speeds.
 fn learned_agent(config: BenchConfig, bin_dir: &Path) -> anyhow::Result<()> {
     let task = EvalTask::Wood;
     let rules = task.rules(config.pipeline_steps);
@@ -546,7 +547,7 @@ fn learned_agent(config: BenchConfig, bin_dir: &Path) -> anyhow::Result<()> {
     println!("|---|---|---|---|---|---|---|---|---|---|---|---|---|---|");
     let out_dir = std::env::temp_dir().join(format!("coi-bench-learned-{}", std::process::id()));
     let cpus = coi_runtime::task::allowed_cpus();
-    // The acting pair on one core, the imaginator on another; the scheduler's choice beside it.
+    // The acting pair on one CPU, the imaginator on another; the scheduler's choice beside it.
     let mut placements = vec![("scheduler", CpuSpec::default())];
     if let (Some(&first), Some(&last)) = (cpus.first(), cpus.last())
         && first != last

@@ -25,9 +25,9 @@ pub enum Schedule {
     Adaptive(AdaptiveRefresh),
 }
 
-/// Adaptive refresh never judges a goal reached on fewer frames than this: the shortest
-/// horizon anything is imagined at, and a floor against an imagination that copies its frame
-/// (reached at once, imagined again at every frame).
+/// Adaptive refresh judges a goal reached only this many steps after its source frame or
+/// later: a floor against imagining again at every frame (an imagination that copies its
+/// frame is reached at once).
 const MIN_REACH_AGE: u64 = 2;
 
 /// The goal in force, as adaptive refresh measures it.
@@ -73,6 +73,7 @@ impl Refreshes {
 }
 
 fn distance(a: &[f32], b: &[f32]) -> f32 {
+    debug_assert_eq!(a.len(), b.len(), "φ and the goal are of one space");
     a.iter()
         .zip(b)
         .map(|(x, y)| (x - y) * (x - y))
@@ -152,17 +153,9 @@ pub fn run(
     producer: &mut dyn Producer,
     schedule: Schedule,
 ) -> Result<(u64, Refreshes), ProcError> {
-    let mut st = State {
-        ports,
-        schedule,
-        last_source: None,
-        in_force: None,
-        refreshes: Refreshes::default(),
-        // Sequence numbers start at the clock, so a restarted imaginator continues above
-        // every goal its predecessors published.
-        next_seq: monotonic_ns(),
-        counters: Counters::default(),
-    };
+    // Sequence numbers start at the clock, so a restarted imaginator continues above every
+    // goal its predecessors published.
+    let mut st = State::new(ports, schedule, monotonic_ns());
     st.report(ProcessState::Running, "")?;
     Worker::new()?.serve(&[&ports.frames, ports.instructions.receiver()], |_, _| {
         st.on_wake(producer)
@@ -171,7 +164,19 @@ pub fn run(
     Ok((st.counters.outputs, st.refreshes))
 }
 
-impl State<'_> {
+impl<'a> State<'a> {
+    fn new(ports: &'a ImaginatorPorts, schedule: Schedule, first_seq: u64) -> Self {
+        Self {
+            ports,
+            schedule,
+            last_source: None,
+            in_force: None,
+            refreshes: Refreshes::default(),
+            next_seq: first_seq,
+            counters: Counters::default(),
+        }
+    }
+
     /// One wake-up: take instructions, imagine from the newest frame when due, beat.
     fn on_wake(&mut self, producer: &mut dyn Producer) -> Result<(), ProcError> {
         self.receive_instructions()?;
@@ -293,18 +298,20 @@ impl State<'_> {
         g.instruction_id = instruction_id;
         g.producer = kind;
         g.dim = dim.min(GOAL_MAX_DIM) as u32;
+        let adaptive = matches!(self.schedule, Schedule::Adaptive(_));
+        let held = adaptive.then(|| g.embedding[..g.dim as usize].to_vec());
         g.published_ns = monotonic_ns();
-        if matches!(self.schedule, Schedule::Adaptive(_)) {
-            let goal = g.embedding[..g.dim as usize].to_vec();
+        self.ports.goals.send(goal)?;
+        self.ports.imaginations.send(imagination)?;
+        self.counters.outputs += 1;
+        self.last_source = Some((frame.episode, frame.step));
+        // After the goal is out: measuring where it starts must not delay it.
+        if let Some(goal) = held {
             self.in_force = producer.frame_embedding(&frame.pixels)?.map(|phi| InForce {
                 start: distance(&phi, &goal),
                 goal,
             });
         }
-        self.ports.goals.send(goal)?;
-        self.ports.imaginations.send(imagination)?;
-        self.counters.outputs += 1;
-        self.last_source = Some((frame.episode, frame.step));
         Ok(())
     }
 }
@@ -344,6 +351,29 @@ mod tests {
         }
     }
 
+    /// A deployment named for the test with the imaginator's ports and an instruction in
+    /// force, sent by a probe (drop the probe's node and sender before releasing).
+    fn instructed(
+        name: &str,
+    ) -> (
+        Deployment,
+        ImaginatorPorts,
+        Node<ipc::Service>,
+        Sender<Instruction>,
+    ) {
+        let deployment =
+            Deployment::new(&format!("im{}-{name}", std::process::id())).expect("deployment");
+        let ports = ImaginatorPorts::open(&deployment).expect("ports");
+        let probe = deployment.node(Role::Probe).expect("node");
+        let instructions: Sender<Instruction> = deployment.sender(&probe).expect("sender");
+        let mut ins = instructions.loan().expect("loan");
+        ins.payload_mut()
+            .fill(1, b"go explore", monotonic_ns())
+            .expect("instruction");
+        instructions.send(ins).expect("send");
+        (deployment, ports, probe, instructions)
+    }
+
     /// Its goal is [10]; φ of a frame is its first pixel.
     struct Toward10;
 
@@ -364,29 +394,12 @@ mod tests {
 
     #[test]
     fn adaptive_refresh_imagines_again_when_the_goal_is_reached_or_stale() {
-        let deployment =
-            Deployment::new(&format!("im{}-adaptive", std::process::id())).expect("deployment");
-        let ports = ImaginatorPorts::open(&deployment).expect("ports");
-        let probe = deployment.node(Role::Probe).expect("node");
-        let instructions: Sender<Instruction> = deployment.sender(&probe).expect("sender");
-        let mut ins = instructions.loan().expect("loan");
-        ins.payload_mut()
-            .fill(1, b"chop a tree", monotonic_ns())
-            .expect("instruction");
-        instructions.send(ins).expect("send");
+        let (deployment, ports, probe, instructions) = instructed("adaptive");
         let refresh = AdaptiveRefresh {
             reach: 0.5,
             stale: 8,
         };
-        let mut st = State {
-            ports: &ports,
-            schedule: Schedule::Adaptive(refresh),
-            last_source: None,
-            in_force: None,
-            refreshes: Refreshes::default(),
-            next_seq: 1,
-            counters: Counters::default(),
-        };
+        let mut st = State::new(&ports, Schedule::Adaptive(refresh), 1);
         st.receive_instructions().expect("poll");
         let mut producer = Toward10;
         // SAFETY: Frame is plain old data: all-zero bytes are valid.
@@ -423,26 +436,9 @@ mod tests {
 
     #[test]
     fn an_empty_goal_is_published_only_by_the_delay_stand_in() {
-        let deployment =
-            Deployment::new(&format!("im{}-empty", std::process::id())).expect("deployment");
-        let ports = ImaginatorPorts::open(&deployment).expect("ports");
-        let probe = deployment.node(Role::Probe).expect("node");
-        let instructions: Sender<Instruction> = deployment.sender(&probe).expect("sender");
+        let (deployment, ports, probe, instructions) = instructed("empty");
         let goals: Receiver<Goal> = deployment.receiver(&probe, 8).expect("receiver");
-        let mut ins = instructions.loan().expect("loan");
-        ins.payload_mut()
-            .fill(1, b"go explore", monotonic_ns())
-            .expect("instruction");
-        instructions.send(ins).expect("send");
-        let mut st = State {
-            ports: &ports,
-            schedule: Schedule::Every(10),
-            last_source: None,
-            in_force: None,
-            refreshes: Refreshes::default(),
-            next_seq: 1,
-            counters: Counters::default(),
-        };
+        let mut st = State::new(&ports, Schedule::Every(10), 1);
         st.receive_instructions().expect("poll");
         assert!(ports.instructions.current().is_some());
         // SAFETY: Frame is plain old data: all-zero bytes are valid.

@@ -46,7 +46,9 @@ fn main() -> anyhow::Result<()> {
     let mut policy = Learned::from_config(&policy_config)
         .context("loading the PolicyNet")?
         .context("the policy config does not name the PolicyNet")?;
-    let python = PythonEnv::locate().map_err(|detail| anyhow::anyhow!("{detail}"))?;
+    let python = PythonEnv::locate()
+        .map_err(|detail| anyhow::anyhow!("{detail}"))
+        .context("finding the project's Python")?;
     pyo3::Python::initialize();
     let crafter =
         Crafter::open_with(&python, &env.rules, env.render).context("starting Crafter")?;
@@ -65,7 +67,9 @@ fn main() -> anyhow::Result<()> {
     }
     let goal = args.goal.then_some(&*goal);
     let mut seed = env.seed;
-    crafter.reset(seed, &mut frame.pixels, &mut state)?;
+    crafter
+        .reset(seed, &mut frame.pixels, &mut state)
+        .context("resetting Crafter")?;
     policy.begin_episode(0);
 
     let (mut env_time, mut policy_time, mut between) =
@@ -75,6 +79,7 @@ fn main() -> anyhow::Result<()> {
     for i in 0..WARM_UP + args.steps {
         if i == WARM_UP {
             (env_time, policy_time, between) = (Duration::ZERO, Duration::ZERO, Duration::ZERO);
+            resets = 0;
             start = Instant::now();
         }
         let t = Instant::now();
@@ -84,10 +89,13 @@ fn main() -> anyhow::Result<()> {
             goal,
             instruction: None,
         };
-        let action = policy.act(&obs)?.action;
+        let action = policy.act(&obs).context("acting")?.action;
         let acted = Instant::now();
         policy_time += acted - t;
-        let done = crafter.step(action, &mut frame.pixels, &mut state)?.done;
+        let done = crafter
+            .step(action, &mut frame.pixels, &mut state)
+            .context("stepping Crafter")?
+            .done;
         env_time += acted.elapsed();
         if done {
             // A new world is generated between episodes, outside the frames measured (as
@@ -95,7 +103,9 @@ fn main() -> anyhow::Result<()> {
             let t = Instant::now();
             seed += 1;
             resets += 1;
-            crafter.reset(seed, &mut frame.pixels, &mut state)?;
+            crafter
+                .reset(seed, &mut frame.pixels, &mut state)
+                .context("resetting Crafter")?;
             policy.begin_episode(resets);
             between += t.elapsed();
         }

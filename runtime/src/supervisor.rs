@@ -153,8 +153,8 @@ impl Supervisor {
         }
     }
 
-    /// Runs `kind`, from its next start on and at every restart, on `cpus` only (empty: on
-    /// any, the scheduler's choice).
+    /// Runs `kind`, if started after this call, on `cpus` only, at that start and every
+    /// restart (empty: on any, the scheduler's choice).
     pub fn pin(&mut self, kind: ProcessKind, cpus: &[usize]) {
         self.pins.retain(|(k, _)| *k != kind);
         self.pins.push((kind, cpus.to_vec()));

@@ -211,9 +211,9 @@ pub struct HostSpec {
 
 /// Which CPUs the processes of this host may run on (Linux `sched_setaffinity`, applied at
 /// every start and restart). An empty list leaves the process to the scheduler. On a small
-/// machine the lockstep pair (env-bridge and policy-proc, which take turns) shares a core and
-/// the imaginator keeps the other: a turn handed over on the same core costs a context switch,
-/// one handed to an idle core also that core's wake-up (`coi bench`, "Learned agent").
+/// machine the lockstep pair (env-bridge and policy-proc, which take turns) shares a CPU and
+/// the imaginator keeps another: a turn handed over on the same CPU costs a context switch,
+/// one handed to an idle CPU also that CPU's wake-up (`coi bench`, "Learned agent").
 #[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
 #[serde(default, deny_unknown_fields)]
 pub struct CpuSpec {
@@ -242,14 +242,6 @@ impl CpuSpec {
             (ProcessKind::Policy, "policy", &self.policy),
             (ProcessKind::Imaginator, "imaginator", &self.imaginator),
         ]
-    }
-
-    /// The CPUs of `kind` (empty: unpinned).
-    pub fn of(&self, kind: ProcessKind) -> &[usize] {
-        self.pins()
-            .into_iter()
-            .find(|(k, _, _)| *k == kind)
-            .map_or(&[], |(_, _, cpus)| cpus)
     }
 }
 
