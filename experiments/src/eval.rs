@@ -68,7 +68,7 @@ impl EvalTask {
         }
     }
 
-    fn slug(self) -> &'static str {
+    pub(crate) fn slug(self) -> &'static str {
         match self {
             Self::Explore => "explore",
             Self::Sapling => "sapling",

@@ -4,13 +4,15 @@
 //!
 //! Parts: the programmatic tasks (every method), prompt chains, held-out phrasings, asynchrony
 //! on outcomes (asynchronous against synchronous imagination, slowed imaginations, real-time
-//! pacing), imaginator kills during chains, and one GIF and strip per method.
+//! pacing), imaginator kills during chains, adaptive refresh against fixed k, and one GIF and
+//! strip per method.
 
 mod age_chart;
 mod asynchrony;
 mod cells;
 pub mod chains;
 mod faults;
+mod refresh;
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;
@@ -70,9 +72,28 @@ impl Profile {
     };
 }
 
+/// A part of the report.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Part {
+    /// The programmatic tasks (every method, the goal ablation) and held-out phrasings.
+    Tasks,
+    /// Prompt chains.
+    Chains,
+    /// Asynchronous against synchronous imagination, slowed, lockstep and real time.
+    Asynchrony,
+    /// Imaginator kills during chains.
+    Faults,
+    /// Adaptive refresh against fixed k.
+    Refresh,
+    /// One GIF and strip per method.
+    Showcase,
+}
+
 /// One invocation.
 #[derive(Debug, Clone)]
 pub struct ReportOptions {
+    /// Only these parts (empty: all). A partial report is written to `--out`, never published.
+    pub only: Vec<Part>,
     /// Where the runs and the report go (resumed from what is there).
     pub out: PathBuf,
     /// Seeds and steps.
@@ -130,33 +151,46 @@ pub fn report(opts: &ReportOptions) -> anyhow::Result<String> {
         if p.name == "quick" { " --quick" } else { "" }
     );
 
-    let tasks = programmatic(opts, &opts.out.join("tasks"), false, &Method::ALL)?;
-    std::fs::copy(opts.out.join("tasks/eval.png"), figures.join("tasks.png"))
-        .context("copying the tasks chart")?;
-    md += &format!(
-        "\n## Programmatic tasks\n\n{}\n![units per task and method](figures/tasks.png)\n",
-        eval::markdown(&task_config(opts, false, &Method::ALL), &tasks)
+    anyhow::ensure!(
+        opts.only.is_empty() || opts.publish.is_none(),
+        "a report of some parts only is not published (--no-publish)"
     );
-    md += &goal_ablation(&tasks);
-
-    let held_out = programmatic(opts, &opts.out.join("held-out"), true, &TEXT_METHODS)?;
-    md += &generalization(&tasks, &held_out);
-
-    let chained = run_chains(opts, "chains", &CHAIN_METHODS)?;
-    md += &chain_tables(&chained, &CHAIN_METHODS, p.chain_seeds);
-
-    let (text, asynchrony_s) = asynchrony::asynchrony(opts, &figures)?;
-    md += &text;
-    let (text, faults_s) = faults::faults(opts)?;
-    md += &text;
-    let (text, showcase_s) = showcase(opts, &figures)?;
-    md += &text;
-    md += NOT_YET;
-    let sessions_s = tasks.iter().chain(&held_out).map(|c| c.wall_s).sum::<f64>()
-        + chained.values().map(|r| r.wall_s).sum::<f64>()
-        + asynchrony_s
-        + faults_s
-        + showcase_s;
+    let runs = |part: Part| opts.only.is_empty() || opts.only.contains(&part);
+    let mut sessions_s = 0.0;
+    if runs(Part::Tasks) {
+        let tasks = programmatic(opts, &opts.out.join("tasks"), false, &Method::ALL)?;
+        std::fs::copy(opts.out.join("tasks/eval.png"), figures.join("tasks.png"))
+            .context("copying the tasks chart")?;
+        md += &format!(
+            "\n## Programmatic tasks\n\n{}\n![units per task and method](figures/tasks.png)\n",
+            eval::markdown(&task_config(opts, false, &Method::ALL), &tasks)
+        );
+        md += &goal_ablation(&tasks);
+        let held_out = programmatic(opts, &opts.out.join("held-out"), true, &TEXT_METHODS)?;
+        md += &generalization(&tasks, &held_out);
+        sessions_s += tasks.iter().chain(&held_out).map(|c| c.wall_s).sum::<f64>();
+    }
+    if runs(Part::Chains) {
+        let chained = run_chains(opts, "chains", &CHAIN_METHODS)?;
+        md += &chain_tables(&chained, &CHAIN_METHODS, p.chain_seeds);
+        sessions_s += chained.values().map(|r| r.wall_s).sum::<f64>();
+    }
+    let parts: [(Part, PartFn); 4] = [
+        (Part::Asynchrony, asynchrony::asynchrony),
+        (Part::Faults, |opts, _| faults::faults(opts)),
+        (Part::Refresh, |opts, _| refresh::refresh(opts)),
+        (Part::Showcase, showcase),
+    ];
+    for (part, run) in parts {
+        if runs(part) {
+            let (text, s) = run(opts, &figures)?;
+            md += &text;
+            sessions_s += s;
+        }
+    }
+    if opts.only.is_empty() {
+        md += NOT_YET;
+    }
     let _ = writeln!(
         md,
         "\nTime: the report's sessions took {:.1} min together, {} at a time on {} cores (this invocation: {:.1} min of wall time; a part kept from an earlier invocation costs it nothing).",
@@ -172,13 +206,15 @@ pub fn report(opts: &ReportOptions) -> anyhow::Result<String> {
     Ok(md)
 }
 
+/// A part that runs its sessions and returns its text and their time.
+type PartFn = fn(&ReportOptions, &Path) -> anyhow::Result<(String, f64)>;
+
 /// What the report does not measure yet, said where a reader looks for it.
 const NOT_YET: &str = "
 ## Not measured yet
 
 - Goal Drift variants (goal_drift, backward_only, forward_only, backward_once_fixed) as the `coi` imaginator's training data, and conditioning without the learned goal queries: each needs the imaginator retrained on its variant (`coi train imaginator`), not yet run.
 - A family held out entirely (the imaginator and the text prior retrained without any phrasing or event of one family).
-- Adaptive refresh (imagine again when the sub-goal is reached or stale, against fixed k at equal imagination count).
 ";
 
 fn task_config(opts: &ReportOptions, held_out: bool, methods: &[Method]) -> EvalConfig {

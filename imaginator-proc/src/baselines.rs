@@ -209,4 +209,8 @@ impl Producer for OracleProducer {
         *out.source_step = oracle.source_step;
         Ok(write(&mut out, &e))
     }
+
+    fn frame_embedding(&self, pixels: &[u8]) -> Result<Option<Vec<f32>>, ProduceError> {
+        embed_frame(&self.net, pixels).map(Some)
+    }
 }

@@ -223,8 +223,8 @@ pub struct ImaginatorProcConfig {
     pub every: u64,
     /// Imagine back to back instead of every k frames.
     pub continuous: bool,
-    /// `coi`, `latent-diffusion`: imagine again when the goal is reached or stale, instead of
-    /// every k frames (`every` stays how far ahead to imagine).
+    /// `coi`, `latent-diffusion`, `oracle`: imagine again when the goal is reached or stale,
+    /// instead of every k frames (`every` stays how far ahead to imagine).
     pub adaptive: Option<AdaptiveRefresh>,
     /// Folder of the learned weights.
     pub weights_dir: PathBuf,

@@ -168,6 +168,9 @@ enum Command {
         /// Do not publish (the report stays in `--out`).
         #[arg(long)]
         no_publish: bool,
+        /// Only these parts (repeatable; default: all): a partial report stays in `--out`.
+        #[arg(long, value_enum)]
+        only: Vec<report::Part>,
     },
     /// The programmatic evaluation: tasks × methods × seeds through the runtime; writes
     /// eval.json, eval.md and eval.png (resumable: run it again to continue).
@@ -458,6 +461,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             weights_dir,
             publish,
             no_publish,
+            only,
         } => {
             let profile = if quick {
                 report::Profile::QUICK
@@ -472,7 +476,8 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 jobs: jobs.unwrap_or_else(cores),
                 bin_dir: bin_dir()?,
                 weights_dir,
-                publish: (!no_publish).then_some(publish),
+                publish: (!no_publish && only.is_empty()).then_some(publish),
+                only,
             })?;
             eprintln!(
                 "report: {} (runs in {})",

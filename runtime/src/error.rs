@@ -57,7 +57,7 @@ pub enum TaskError {
     },
     /// `imaginator.adaptive` for a producer without a frame imaginator, or out of range.
     #[error(
-        "imaginator.adaptive needs producer = \"coi\" or \"latent-diffusion\", not continuous, 0 < reach < 1 and stale ≥ 1"
+        "imaginator.adaptive needs producer = \"coi\", \"latent-diffusion\" or \"oracle\", not continuous, 0 < reach < 1 and stale ≥ 1"
     )]
     Adaptive,
     /// `imaginator.host` names a host the task file does not describe.

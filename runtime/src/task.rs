@@ -179,8 +179,8 @@ pub struct ImaginatorSpec {
     /// Make every imagination this many times slower (≥ 1), by sleeping after it.
     #[serde(default = "as_measured")]
     pub slowdown: f64,
-    /// `coi`, `latent-diffusion`: imagine again when the goal is reached or stale instead of
-    /// every `every` frames (which stays the horizon imagined).
+    /// `coi`, `latent-diffusion`, `oracle`: imagine again when the goal is reached or stale
+    /// instead of every `every` frames (which stays the horizon imagined).
     #[serde(default)]
     pub adaptive: Option<coi_protocol::config::AdaptiveRefresh>,
 }
@@ -407,12 +407,14 @@ impl TaskFile {
             return Err(TaskError::Slowdown(slowdown));
         }
         if let Some(a) = self.imaginator.adaptive {
-            let frame_imaginator = matches!(
+            // The producers whose goals are φ of a frame, so that φ of the newest frame can be
+            // held against them.
+            let has_phi = matches!(
                 self.imaginator.producer,
-                GoalProducer::Imaginator | GoalProducer::LatentDiffusion
+                GoalProducer::Imaginator | GoalProducer::LatentDiffusion | GoalProducer::Oracle
             );
             let valid = a.reach > 0.0 && a.reach < 1.0 && a.stale >= 1;
-            if !frame_imaginator || !valid || self.imaginator.continuous {
+            if !has_phi || !valid || self.imaginator.continuous {
                 return Err(TaskError::Adaptive);
             }
         }
