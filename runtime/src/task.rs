@@ -622,6 +622,26 @@ endpoint = "REQUIRED"
     }
 
     #[test]
+    fn every_committed_task_file_loads_and_passes_its_checks() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tasks");
+        let mut checked = 0;
+        for entry in std::fs::read_dir(&dir).expect("tasks/") {
+            let path = entry.expect("entry").path();
+            if path.extension().is_some_and(|e| e == "toml") {
+                let task = TaskFile::load(&path).unwrap_or_else(|e| panic!("{e:#}"));
+                task.check()
+                    .unwrap_or_else(|e| panic!("{}: {e:#}", path.display()));
+                checked += 1;
+            }
+        }
+        assert!(
+            checked >= 7,
+            "only {checked} task files in {}",
+            dir.display()
+        );
+    }
+
+    #[test]
     fn the_task_file_reference_lists_every_key_with_its_default() {
         let doc = include_str!("../../docs/task-file.md");
         // Rows of the reference: | `key` | default | meaning |
