@@ -141,6 +141,8 @@ struct State<'a> {
     schedule: Schedule,
     last_source: Option<(u64, u64)>,
     in_force: Option<InForce>,
+    /// φ of the last frame adaptive refresh measured, with its (episode, step).
+    judged: Option<((u64, u64), Vec<f32>)>,
     refreshes: Refreshes,
     next_seq: u64,
     counters: Counters,
@@ -171,6 +173,7 @@ impl<'a> State<'a> {
             schedule,
             last_source: None,
             in_force: None,
+            judged: None,
             refreshes: Refreshes::default(),
             next_seq: first_seq,
             counters: Counters::default(),
@@ -223,8 +226,9 @@ impl<'a> State<'a> {
                     self.refreshes.stale += 1;
                     true
                 } else if age >= MIN_REACH_AGE
+                    && self.in_force.is_some()
+                    && let Some(phi) = self.phi(frame, producer)?
                     && let Some(held) = &self.in_force
-                    && let Some(phi) = producer.frame_embedding(&frame.pixels)?
                 {
                     // An imagination that φ cannot tell from its frame shows nothing to reach:
                     // it gives way as soon as a goal may.
@@ -307,12 +311,29 @@ impl<'a> State<'a> {
         self.last_source = Some((frame.episode, frame.step));
         // After the goal is out: measuring where it starts must not delay it.
         if let Some(goal) = held {
-            self.in_force = producer.frame_embedding(&frame.pixels)?.map(|phi| InForce {
+            self.in_force = self.phi(frame, producer)?.map(|phi| InForce {
                 start: distance(&phi, &goal),
                 goal,
             });
         }
         Ok(())
+    }
+
+    /// φ of `frame`, computed once: the frame judged reached is the next goal's source frame.
+    fn phi(
+        &mut self,
+        frame: &Frame,
+        producer: &dyn Producer,
+    ) -> Result<Option<Vec<f32>>, ProcError> {
+        let key = (frame.episode, frame.step);
+        if let Some((k, phi)) = &self.judged
+            && *k == key
+        {
+            return Ok(Some(phi.clone()));
+        }
+        let phi = producer.frame_embedding(&frame.pixels)?;
+        self.judged = phi.clone().map(|p| (key, p));
+        Ok(phi)
     }
 }
 
@@ -416,11 +437,14 @@ mod tests {
         assert_eq!(start, Some(10.0), "the distance when the goal was made");
         assert!(!at(&mut st, 0, 1, 9), "reached, but on its first frame");
         assert!(!at(&mut st, 0, 3, 4), "6 away of 10: not reached");
-        assert!(at(&mut st, 0, 3, 5), "5 away of 10: reached at reach 0.5");
+        assert!(at(&mut st, 0, 4, 5), "5 away of 10: reached at reach 0.5");
         assert!(!at(&mut st, 0, 7, 0), "not reached, not stale");
         assert!(at(&mut st, 0, 8, 0), "stale after 8 steps");
         assert_eq!((st.refreshes.reached, st.refreshes.stale), (1, 1));
-        assert_eq!(st.refreshes.shares(), "3: 0.55 (2), 7: 1.00 (1)");
+        assert_eq!(
+            st.refreshes.shares(),
+            "3: 0.60 (1), 4: 0.50 (1), 7: 1.00 (1)"
+        );
         assert!(at(&mut st, 1, 1, 0), "a new episode imagines at once");
         // An imagination φ cannot tell from its frame: nothing to reach, it gives way early.
         // SAFETY: as above.
@@ -430,6 +454,40 @@ mod tests {
         assert!(!at(&mut st, 1, 2, 10), "a copy, but on its first frame");
         assert!(at(&mut st, 1, 3, 10), "a copy gives way");
         assert_eq!(st.refreshes.copies, 1);
+        drop((instructions, probe, ports));
+        assert_eq!(deployment.release().ok(), Some(true));
+    }
+
+    /// φ is a count of its own calls.
+    struct Counting(std::cell::Cell<u8>);
+
+    impl Producer for Counting {
+        fn kind(&self) -> GoalProducer {
+            GoalProducer::Imaginator
+        }
+
+        fn produce(&mut self, _: &Frame, _: &str, _: Output<'_>) -> Result<usize, ProduceError> {
+            Ok(0)
+        }
+
+        fn frame_embedding(&self, _: &[u8]) -> Result<Option<Vec<f32>>, ProduceError> {
+            self.0.set(self.0.get() + 1);
+            Ok(Some(vec![f32::from(self.0.get())]))
+        }
+    }
+
+    #[test]
+    fn the_frame_judged_reached_is_embedded_once() {
+        let (deployment, ports, probe, instructions) = instructed("phi-once");
+        let mut st = State::new(&ports, Schedule::Every(10), 1);
+        let counting = Counting(std::cell::Cell::new(0));
+        // SAFETY: Frame is plain old data: all-zero bytes are valid.
+        let mut frame: Box<Frame> = unsafe { Box::new(std::mem::zeroed()) };
+        frame.step = 7;
+        assert_eq!(st.phi(&frame, &counting).expect("phi"), Some(vec![1.0]));
+        assert_eq!(st.phi(&frame, &counting).expect("phi"), Some(vec![1.0]));
+        frame.step = 8;
+        assert_eq!(st.phi(&frame, &counting).expect("phi"), Some(vec![2.0]));
         drop((instructions, probe, ports));
         assert_eq!(deployment.release().ok(), Some(true));
     }

@@ -11,7 +11,7 @@ use coi_policy::policies::Learned;
 use coi_policy::{Observation, Policy};
 use coi_protocol::PythonEnv;
 use coi_protocol::config::{EnvBridgeConfig, PolicyProcConfig};
-use coi_protocol::payload::{Frame, GOAL_MAX_DIM, Goal, WorldState};
+use coi_protocol::payload::{Frame, WorldState};
 use std::time::{Duration, Instant};
 
 /// Steps Crafter and acts with the PolicyNet in one process; prints the figures as JSON.
@@ -53,19 +53,11 @@ fn main() -> anyhow::Result<()> {
     let crafter =
         Crafter::open_with(&python, &env.rules, env.render).context("starting Crafter")?;
 
-    // SAFETY: Frame, Goal and WorldState are plain old data: all-zero bytes are valid.
-    let (mut frame, mut goal, mut state): (Box<Frame>, Box<Goal>, Box<WorldState>) = unsafe {
-        (
-            Box::new(std::mem::zeroed()),
-            Box::new(std::mem::zeroed()),
-            Box::new(std::mem::zeroed()),
-        )
-    };
-    goal.dim = policy.goal_dim() as u32;
-    for (i, v) in goal.embedding.iter_mut().take(GOAL_MAX_DIM).enumerate() {
-        *v = ((i * 37 % 101) as f32 - 50.0) / 50.0;
-    }
-    let goal = args.goal.then_some(&*goal);
+    // SAFETY: Frame and WorldState are plain old data: all-zero bytes are valid.
+    let (mut frame, mut state): (Box<Frame>, Box<WorldState>) =
+        unsafe { (Box::new(std::mem::zeroed()), Box::new(std::mem::zeroed())) };
+    let fixed = policy.bench_goal();
+    let goal = args.goal.then_some(&*fixed);
     let mut seed = env.seed;
     crafter
         .reset(seed, &mut frame.pixels, &mut state)

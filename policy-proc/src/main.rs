@@ -82,11 +82,10 @@ fn learned(config: &PolicyProcConfig) -> anyhow::Result<Learned> {
 /// The PolicyNet's time per frame in this process (the plugin's `act`: frame and goal to
 /// tensors, one pass, sampling), on a fixed frame and goal; prints the figures as JSON.
 fn bench_frames(config: &PolicyProcConfig, frames: usize) -> anyhow::Result<()> {
-    use coi_protocol::payload::{Frame, GOAL_MAX_DIM, Goal};
+    use coi_protocol::payload::Frame;
     let mut policy = learned(config)?;
-    // SAFETY: Frame and Goal are plain old data: all-zero bytes are valid.
-    let (mut frame, mut goal): (Box<Frame>, Box<Goal>) =
-        unsafe { (Box::new(std::mem::zeroed()), Box::new(std::mem::zeroed())) };
+    // SAFETY: Frame is plain old data: all-zero bytes are valid.
+    let mut frame: Box<Frame> = unsafe { Box::new(std::mem::zeroed()) };
     let mut x = 0x2545_f491_4f6c_dd1du64;
     for p in frame.pixels.iter_mut() {
         x ^= x << 13;
@@ -94,14 +93,11 @@ fn bench_frames(config: &PolicyProcConfig, frames: usize) -> anyhow::Result<()> 
         x ^= x << 17;
         *p = x as u8;
     }
-    goal.dim = policy.goal_dim() as u32;
-    for (i, v) in goal.embedding.iter_mut().take(GOAL_MAX_DIM).enumerate() {
-        *v = ((i * 37 % 101) as f32 - 50.0) / 50.0;
-    }
+    let goal = policy.bench_goal();
     let obs = Observation {
         frame: &frame,
         world: None,
-        goal: Some(&goal),
+        goal: Some(&*goal),
         instruction: None,
     };
     let mut ms = Vec::with_capacity(frames);

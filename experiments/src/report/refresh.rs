@@ -24,7 +24,7 @@ pub const ADAPTIVE: AdaptiveRefresh = AdaptiveRefresh {
 const FPS: f64 = 30.0;
 
 /// How a run refreshes its goal.
-#[derive(Debug, Clone, Copy)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 enum Refresh {
     Fixed(u64),
     Adaptive,
@@ -69,12 +69,16 @@ fn plan(opts: &ReportOptions, refresh: Refresh) -> anyhow::Result<Vec<Planned>> 
                 Refresh::Adaptive => task.imaginator.adaptive = Some(ADAPTIVE),
             }
             Ok(Planned {
-                name: format!("{}-{}", t.slug(), refresh.name()),
+                name: run_name(t, refresh),
                 task,
                 method: Method::Coi,
             })
         })
         .collect()
+}
+
+fn run_name(task: EvalTask, refresh: Refresh) -> String {
+    format!("{}-{}", task.slug(), refresh.name())
 }
 
 fn units(e: &[EpisodeResult]) -> Vec<f64> {
@@ -99,14 +103,11 @@ pub(super) fn refresh(opts: &ReportOptions) -> anyhow::Result<(String, f64)> {
     let mut planned = plan(opts, base)?;
     planned.extend(plan(opts, Refresh::Adaptive)?);
     let mut ran = cells::run_part(opts, "refresh", planned, opts.jobs)?;
-    let of = |ran: &[Ran], refresh: Refresh| -> anyhow::Result<Vec<Ran>> {
-        EvalTask::ALL
-            .iter()
-            .map(|t| cells::named(ran, &format!("{}-{}", t.slug(), refresh.name())).cloned())
-            .collect()
-    };
-    let adaptive = of(&ran, Refresh::Adaptive)?;
-    let matched = Refresh::Fixed(interval(&adaptive.iter().collect::<Vec<_>>()).round() as u64);
+    let adaptive = EvalTask::ALL
+        .iter()
+        .map(|t| cells::named(&ran, &run_name(*t, Refresh::Adaptive)))
+        .collect::<anyhow::Result<Vec<_>>>()?;
+    let matched = Refresh::Fixed(interval(&adaptive).round() as u64);
     ran.extend(cells::run_part(
         opts,
         "refresh",
@@ -115,7 +116,7 @@ pub(super) fn refresh(opts: &ReportOptions) -> anyhow::Result<(String, f64)> {
     )?);
     let p = opts.profile;
     let mut s = format!(
-        "\n## Adaptive refresh\n\n`coi` imaginator at {FPS} frames/s, {} seeds × {} steps per task. Fixed: a new goal every k frames. Adaptive (`imaginator.adaptive`, set before any run): imagine again once ‖φ(newest frame) − goal‖ is at most {} of ‖φ(source frame) − goal‖, or once the goal is {} frames past its source frame; adaptive runs imagine {} frames ahead, fixed ones min(k, {}) frames (the card's longest horizon). The third row of each task refreshes every k frames at the count adaptive refresh made (its frames per imagination over all tasks, rounded: k = {}).\n\n| task | refresh | frames per imagination | units |\n|---|---|---|---|\n",
+        "\n## Adaptive refresh\n\n`coi` imaginator at {FPS} frames/s, {} seeds × {} steps per task. Fixed: a new goal every k frames. Adaptive (`imaginator.adaptive`, set before any run): imagine again once ‖φ(newest frame) − goal‖ is at most {} of ‖φ(source frame) − goal‖, or once the goal is {} frames past its source frame; adaptive runs imagine {} frames ahead, fixed ones min(k, {}) frames (the card's longest horizon). The third row of each task refreshes every k frames at the count adaptive refresh made (its frames per imagination over all tasks, rounded: k = {}; no third row when that is the first row's k).\n\n| task | refresh | frames per imagination | units |\n|---|---|---|---|\n",
         p.async_seeds,
         p.async_steps,
         ADAPTIVE.reach,
@@ -128,8 +129,10 @@ pub(super) fn refresh(opts: &ReportOptions) -> anyhow::Result<(String, f64)> {
         },
     );
     for t in EvalTask::ALL {
-        for refresh in [base, Refresh::Adaptive, matched] {
-            let r = cells::named(&ran, &format!("{}-{}", t.slug(), refresh.name()))?;
+        // At adaptive's count a fixed k may be the base k itself: one row for it.
+        let rows = [base, Refresh::Adaptive, matched];
+        for refresh in rows.into_iter().take(if matched == base { 2 } else { 3 }) {
+            let r = cells::named(&ran, &run_name(t, refresh))?;
             let _ = writeln!(
                 s,
                 "| {} | {} | {:.1} | {} |",

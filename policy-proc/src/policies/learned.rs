@@ -5,7 +5,7 @@ use std::path::Path;
 use candle_core::{Device, Tensor};
 use coi_models::{PolicyNet, WeightsError};
 use coi_protocol::config::{PolicyPlugin, PolicyProcConfig};
-use coi_protocol::payload::{ActionSource, NUM_ACTIONS};
+use coi_protocol::payload::{ActionSource, Goal, NUM_ACTIONS};
 use rand::{Rng, SeedableRng, rngs::SmallRng};
 
 use crate::policy::{Decision, Observation, Policy, PolicyError};
@@ -55,6 +55,18 @@ impl Learned {
             seed: config.seed,
         };
         Self::open(weights, cfg).map(Some)
+    }
+
+    /// A fixed goal of this network's length, for benchmarks: the work of a pass does not
+    /// depend on what the goal says.
+    pub fn bench_goal(&self) -> Box<Goal> {
+        // SAFETY: Goal is plain old data: all-zero bytes are valid.
+        let mut goal: Box<Goal> = unsafe { Box::new(std::mem::zeroed()) };
+        goal.dim = self.goal_dim() as u32;
+        for (i, v) in goal.embedding.iter_mut().enumerate() {
+            *v = ((i * 37 % 101) as f32 - 50.0) / 50.0;
+        }
+        goal
     }
 
     /// Length of the goal embedding this network reads.
