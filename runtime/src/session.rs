@@ -792,6 +792,9 @@ impl Session<'_> {
                 first_output_ms: None,
             });
             let index = ep.result.restarts.len() - 1;
+            // A restarted process that dies before its first output never published: its
+            // restart keeps no first output, rather than the next instance's.
+            self.awaiting_output.retain(|entry| entry.0 != kind);
             // Only these two have an output whose first arrival the session sees.
             if matches!(kind, ProcessKind::Policy | ProcessKind::Imaginator) {
                 self.awaiting_output.push((kind, None, index));
@@ -867,6 +870,9 @@ impl Session<'_> {
                 continue;
             };
             if self.killed_pids.get(&kind) == Some(&pid) {
+                continue;
+            }
+            if fault.after_recovery && self.awaiting_output.iter().any(|entry| entry.0 == kind) {
                 continue;
             }
             *fired = supervisor.signal(kind, libc::SIGKILL);

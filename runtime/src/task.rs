@@ -351,6 +351,12 @@ pub struct Fault {
     pub episode: u64,
     /// Step at (or after) which to inject it: once the session has seen that step's frame.
     pub step: u64,
+    /// Also wait until the process is back from an earlier fault: a restarted `policy-proc` or
+    /// `imaginator-proc` has published its first output. A drill of repeated kills then tests
+    /// recovery however fast the env steps; without it, a kill may strike a process still
+    /// starting.
+    #[serde(default)]
+    pub after_recovery: bool,
 }
 
 impl TaskFile {

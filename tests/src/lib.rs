@@ -227,9 +227,22 @@ text = "collect stone"
 
 /// `[[faults]]` tables of a task file: SIGKILL `process` when the env reaches `step`.
 pub fn faults(kills: &[(&str, u64)]) -> String {
+    fault_tables(kills, false)
+}
+
+/// [`faults`] that each also wait for their process to be back from the one before.
+pub fn faults_after_recovery(kills: &[(&str, u64)]) -> String {
+    fault_tables(kills, true)
+}
+
+fn fault_tables(kills: &[(&str, u64)], after_recovery: bool) -> String {
     kills
         .iter()
-        .map(|(process, step)| format!("[[faults]]\nprocess = \"{process}\"\nstep = {step}\n"))
+        .map(|(process, step)| {
+            format!(
+                "[[faults]]\nprocess = \"{process}\"\nstep = {step}\nafter_recovery = {after_recovery}\n"
+            )
+        })
         .collect()
 }
 

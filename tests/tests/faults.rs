@@ -5,7 +5,10 @@ use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use coi_tests::{bin_dir, deployment, expert_task, faults, pipeline_lock, run_folder, run_task};
+use coi_tests::{
+    bin_dir, deployment, expert_task, faults, faults_after_recovery, pipeline_lock, run_folder,
+    run_task,
+};
 
 #[test]
 fn killing_the_imaginator_five_times_loses_no_frame_and_no_action() {
@@ -13,13 +16,15 @@ fn killing_the_imaginator_five_times_loses_no_frame_and_no_action() {
     let dir = tempfile::tempdir().expect("tempdir");
     let name = deployment("kill-imaginator");
     // A short, flat backoff: the kills come a fraction of a second apart at lockstep speed.
+    // Each kill waits for the restarted imaginator's first goal; the episode leaves the last
+    // one 2000 steps to publish it.
     let extra = format!(
         "[imaginator]\ndelay_ms = 100\nevery = 25\n\n[restart]\nbackoff_ms = 20\nbackoff_max_ms = 100\n\n{}",
-        faults(&[300, 700, 1100, 1500, 1900].map(|s| ("imaginator-proc", s)))
+        faults_after_recovery(&[300, 700, 1100, 1500, 1900].map(|s| ("imaginator-proc", s)))
     );
     let run = run_task(
         dir.path(),
-        &expert_task("kill-imaginator", 1000, 3000, &extra),
+        &expert_task("kill-imaginator", 1000, 4000, &extra),
         &name,
     );
     assert!(run.output.status.success(), "coi failed:\n{}", run.stderr());
@@ -54,7 +59,7 @@ fn killing_the_imaginator_five_times_loses_no_frame_and_no_action() {
     assert_eq!(episodes.len(), 1);
     let rec = Episode::load(&episodes[0]).expect("recording");
     assert!(rec.meta.complete);
-    assert_eq!(rec.len(), 3001);
+    assert_eq!(rec.len(), 4001);
     assert!(rec.step.iter().enumerate().all(|(i, s)| *s == i as u64));
     assert_eq!(rec.action_missed.sum(), 0);
 

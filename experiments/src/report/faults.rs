@@ -93,6 +93,7 @@ fn kills(episodes: u64, steps: u32, every: u64) -> Vec<Fault> {
                     process: "imaginator-proc".into(),
                     episode,
                     step,
+                    after_recovery: false,
                 })
         })
         .collect()
