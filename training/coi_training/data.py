@@ -292,6 +292,16 @@ class PlayData:
             obs = np.concatenate([obs, *earlier], axis=-1)
         return obs, goal_frames, action, has_goal, expert
 
+    def next_frames(self, split: str, pairs: dict[str, np.ndarray], rows: np.ndarray) -> np.ndarray:
+        """For the rows ``hindsight_batch`` returns (the same filter): the frame one step later,
+        the result of the row's action (a goal is always later, so that step is recorded)."""
+        cache = self.frames(split)
+        ep, step = pairs["episode"][rows], pairs["step"][rows]
+        keep = cache.has(ep)
+        ep, step = ep[keep], step[keep]
+        last = np.array([self.episode_list[e].steps - 1 for e in ep], dtype=np.int64)
+        return cache.frames[cache.rows(ep, np.minimum(step + 1, last))]
+
     def lava_batch(self, split: str, pairs: dict[str, np.ndarray], rows: np.ndarray) -> np.ndarray:
         """For the rows ``hindsight_batch`` returns (the same filter): which actions step onto
         lava there, bool [B, actions]."""

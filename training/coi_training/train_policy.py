@@ -44,19 +44,21 @@ def batch_tensors(data: PlayData, split: str, pairs, rows, history: int):
     return to_tensors(*data.hindsight_batch(split, pairs, rows, history))
 
 
-def mixed_batch(data, pairs, rows, dagger, dagger_rows, rng, history: int):
-    """Play-data hindsight rows, then DAgger rows, in one batch; how many rows are play's; and
-    which actions step onto lava at each row (bool [B, actions], privileged: for the loss only)."""
+def mixed_batch(data, pairs, rows, dagger, dagger_rows, rng, history: int, with_next: bool = False):
+    """Play-data hindsight rows, then DAgger rows, in one batch; how many rows are play's;
+    which actions step onto lava at each row (bool [B, actions], privileged: for the loss only);
+    and, ``with_next``, the play rows' frames one step later (else None)."""
     play = data.hindsight_batch("train", pairs, rows, history)
     lava = data.lava_batch("train", pairs, rows)
+    after = torch.from_numpy(data.next_frames("train", pairs, rows)) if with_next else None
     if dagger is None or len(dagger_rows) == 0:
-        return to_tensors(*play), len(play[0]), torch.from_numpy(lava)
+        return to_tensors(*play), len(play[0]), torch.from_numpy(lava), after
     # DAgger states keep their oracle goal: their labels follow five tasks' instructions, which
     # a policy without a goal cannot tell apart, so the unconditional policy learns from play.
     labelled = dagger.batch(dagger_rows, rng, drop_goal=0.0, history=history)
     lava = np.concatenate([lava, dagger.lava_moves[dagger_rows]])
     return (to_tensors(*(np.concatenate([a, b]) for a, b in zip(play, labelled))), len(play[0]),
-            torch.from_numpy(lava))
+            torch.from_numpy(lava), after)
 
 
 def student_logits(net: PolicyNet, obs, goal, has_goal):
@@ -114,13 +116,24 @@ def inventory_changes(obs, goal):
     return (region(obs) != region(goal)).any(1)
 
 
+def decisive_steps(obs, after, goal):
+    """Per row: the row's action made the inventory change its goal shows — the non-vital
+    inventory one step later differs from now and equals the goal's. Such an action is a
+    hindsight label for that goal even where it was a perturbation (planting a sapling, say,
+    which the expert never does)."""
+    return inventory_changes(obs, after) & ~inventory_changes(after, goal)
+
+
 def batch_loss(net: PolicyNet, teacher: PolicyNet | None, scale: float, dagger_labels: bool, batch, n_play: int,
-               lava, lava_weight: float, inventory_weight: float = 0.0):
+               lava, lava_weight: float, inventory_weight: float = 0.0, after=None, decisive_weight: float = 0.0):
     """The loss of one batch: cross-entropy on the labels; with a teacher, distillation — on
     every row, or, with ``dagger_labels``, on the play rows while the DAgger rows learn the
     expert's labels (weighted by their share of the batch); plus ``lava_weight`` × the lava
     loss over every row; plus ``inventory_weight`` × the cross-entropy on the labels of the
-    rows whose goal needs an inventory change (the goals a policy that walks well still misses)."""
+    rows whose goal needs an inventory change (the goals a policy that walks well still misses);
+    plus ``decisive_weight`` × the cross-entropy on the recorded actions, perturbed ones
+    included, of the play rows whose action made the goal's inventory change (``after``: the
+    play rows' next frames)."""
     obs, goal, action, has_goal, expert = batch
     logits = student_logits(net, obs, goal, has_goal)
     if teacher is None:
@@ -138,6 +151,11 @@ def batch_loss(net: PolicyNet, teacher: PolicyNet | None, scale: float, dagger_l
         rows = has_goal & inventory_changes(obs, goal)
         if rows.any():
             loss = loss + inventory_weight * label_loss(logits[rows], action[rows], expert[rows])[0]
+    if decisive_weight:
+        play = slice(0, n_play)
+        rows = has_goal[play] & (action[play] >= 0) & decisive_steps(obs[play, ..., :3], after, goal[play])
+        if rows.any():
+            loss = loss + decisive_weight * F.cross_entropy(logits[play][rows], action[play][rows])
     return loss, acc
 
 
@@ -303,6 +321,9 @@ def main() -> None:
     ap.add_argument("--inventory-weight", type=float, default=0.0, metavar="WEIGHT",
                     help="add WEIGHT × the label cross-entropy of the rows whose goal frame shows another non-vital "
                          "inventory than the current frame")
+    ap.add_argument("--decisive-weight", type=float, default=0.0, metavar="WEIGHT",
+                    help="add WEIGHT × the cross-entropy on the recorded action (perturbed ones too) of the play rows "
+                         "whose action made the non-vital inventory change that their goal frame shows")
     ap.add_argument("--checkpoint-every", type=int, default=250)
     ap.add_argument("--validate-every", type=int, default=500)
     ap.add_argument("--export-only", action="store_true", help="export the checkpoint in --out, train nothing")
@@ -374,11 +395,12 @@ def main() -> None:
             drng = np.random.default_rng([args.seed, 99, step])
             dagger_rows = (np.zeros(0, np.int64) if dagger is None else drng.integers(0, len(dagger), n_dagger)
                            if dagger_p is None else drng.choice(len(dagger), n_dagger, p=dagger_p))
-            batch, rows_play, lava = mixed_batch(data, pairs, order[pos : pos + n_play], dagger, dagger_rows,
-                                                 drng, cfg.history)
+            batch, rows_play, lava, after = mixed_batch(data, pairs, order[pos : pos + n_play], dagger,
+                                                        dagger_rows, drng, cfg.history,
+                                                        with_next=bool(args.decisive_weight))
             pos += n_play
             loss, acc = batch_loss(net, teacher, args.distill_guidance, args.dagger_labels, batch, rows_play, lava,
-                                   args.lava_loss, args.inventory_weight)
+                                   args.lava_loss, args.inventory_weight, after, args.decisive_weight)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
@@ -437,6 +459,9 @@ def main() -> None:
     if args.inventory_weight:
         meta["command"] += f" --inventory-weight {args.inventory_weight}"
         meta["inventory_weight"] = args.inventory_weight
+    if args.decisive_weight:
+        meta["command"] += f" --decisive-weight {args.decisive_weight}"
+        meta["decisive_weight"] = args.decisive_weight
     if dagger is not None:
         meta["command"] += " --dagger-labels" if args.dagger_labels else ""
         meta["command"] += f" --dagger-share {args.dagger_share}"
