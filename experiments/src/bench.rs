@@ -553,9 +553,6 @@ fn learned_agent(config: BenchConfig, bin_dir: &Path) -> anyhow::Result<()> {
         && first != last
     {
         placements.push(("pinned", CpuSpec::split(last, first)));
-        let mut free_supervisor = CpuSpec::split(last, first);
-        free_supervisor.supervisor.clear();
-        placements.push(("pinned, supervisor free", free_supervisor));
     }
     for (i, method) in [Method::Unconditional, Method::TextPrior, Method::Coi]
         .into_iter()
@@ -569,10 +566,10 @@ fn learned_agent(config: BenchConfig, bin_dir: &Path) -> anyhow::Result<()> {
             order.reverse();
         }
         let mut runs = Vec::new();
-        for (placement, (name, cpus)) in order.into_iter().enumerate() {
+        for (name, cpus) in order {
             let mut task_file = learned_task(config, task, method)?;
             task_file.cpus = cpus;
-            let deployment = format!("benchl{}-{}-{placement}", std::process::id(), method.slug());
+            let deployment = format!("benchl{}-{}-{name}", std::process::id(), method.slug());
             runs.push((
                 name,
                 run_episodes(task_file, &out_dir, deployment, bin_dir)?,

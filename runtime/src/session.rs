@@ -28,7 +28,7 @@ use crate::chain_view::ChainView;
 use crate::error::RunError;
 use crate::results::{EpisodeResult, GOAL_AGE_BINS, Restart, Segment, Spread, histogram};
 use crate::schedule::Schedule;
-use crate::supervisor::{Event, PinnedThread, Remote, Supervisor};
+use crate::supervisor::{Event, Remote, Supervisor};
 use crate::task::{InstructionSpec, PolicyKind, TaskFile};
 
 const TICK: Duration = Duration::from_millis(50);
@@ -244,15 +244,9 @@ pub fn run(opts: &RunOptions) -> Result<RunReport, RunError> {
     for (kind, _, cpus) in task.cpus.pins() {
         supervisor.pin(kind, cpus);
     }
-    let failure = match PinnedThread::new(&task.cpus.supervisor) {
-        Ok(_pinned) => match session.supervise(&mut supervisor, opts, &deployment) {
-            Ok(failure) => failure,
-            Err(e) => Some(format!("{e:#}")),
-        },
-        Err(e) => Some(format!(
-            "pinning the supervisor to {:?}: {e}",
-            task.cpus.supervisor
-        )),
+    let failure = match session.supervise(&mut supervisor, opts, &deployment) {
+        Ok(failure) => failure,
+        Err(e) => Some(format!("{e:#}")),
     };
     supervisor.shutdown(SHUTDOWN_GRACE);
     let failure = match (

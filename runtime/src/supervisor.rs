@@ -140,9 +140,6 @@ pub struct Supervisor {
     procs: Vec<Supervised>,
     /// CPUs by kind, for the processes started after [`Supervisor::pin`].
     pins: Vec<(ProcessKind, Vec<usize>)>,
-    /// The CPUs this process could run on when the supervisor was made: an unpinned child's,
-    /// so that it never inherits a pin of the supervising thread ([`PinnedThread`]).
-    any_cpus: Vec<usize>,
 }
 
 impl Supervisor {
@@ -153,7 +150,6 @@ impl Supervisor {
             policy,
             procs: Vec::new(),
             pins: Vec::new(),
-            any_cpus: crate::task::allowed_cpus(),
         }
     }
 
@@ -202,8 +198,9 @@ impl Supervisor {
             cpus: self
                 .pins
                 .iter()
-                .find(|(k, cpus)| *k == kind && !cpus.is_empty())
-                .map_or_else(|| self.any_cpus.clone(), |(_, cpus)| cpus.clone()),
+                .find(|(k, _)| *k == kind)
+                .map(|(_, cpus)| cpus.clone())
+                .unwrap_or_default(),
         };
         p.child = Some(spawn(&self.deployment, &p)?);
         self.procs.push(p);
@@ -461,36 +458,6 @@ fn cpu_set(cpus: &[usize]) -> Option<libc::cpu_set_t> {
     Some(set)
 }
 
-/// The calling thread kept on some CPUs until dropped, then given back the CPUs it had.
-#[derive(Debug)]
-pub struct PinnedThread {
-    before: Option<libc::cpu_set_t>,
-}
-
-impl PinnedThread {
-    /// Pins the calling thread to `cpus` (empty: leaves it as it is).
-    pub fn new(cpus: &[usize]) -> std::io::Result<Self> {
-        let Some(set) = cpu_set(cpus) else {
-            return Ok(Self { before: None });
-        };
-        let before = cpu_set(&crate::task::allowed_cpus());
-        // SAFETY: `set` is a valid cpu_set_t of the size passed; 0 is the calling thread.
-        if unsafe { libc::sched_setaffinity(0, std::mem::size_of_val(&set), &set) } != 0 {
-            return Err(std::io::Error::last_os_error());
-        }
-        Ok(Self { before })
-    }
-}
-
-impl Drop for PinnedThread {
-    fn drop(&mut self) {
-        if let Some(set) = &self.before {
-            // SAFETY: as in `new`. A failure leaves the thread pinned, which only costs speed.
-            unsafe { libc::sched_setaffinity(0, std::mem::size_of_val(set), set) };
-        }
-    }
-}
-
 /// The last lines of a log file.
 pub fn log_tail(path: &Path) -> String {
     let text = std::fs::read_to_string(path).unwrap_or_default();
@@ -600,48 +567,6 @@ mod tests {
         }
         sup.signal(ProcessKind::Imaginator, libc::SIGKILL);
         sup.signal(ProcessKind::Policy, libc::SIGKILL);
-    }
-
-    /// The CPUs the calling thread may run on, as /proc lists them.
-    fn thread_cpus() -> String {
-        let status = std::fs::read_to_string("/proc/thread-self/status").expect("status");
-        status
-            .lines()
-            .find_map(|l| l.strip_prefix("Cpus_allowed_list:"))
-            .expect("Cpus_allowed_list")
-            .trim()
-            .to_string()
-    }
-
-    #[test]
-    fn a_pinned_supervising_thread_keeps_its_pin_from_unpinned_children_and_gets_its_cpus_back() {
-        let cpus = crate::task::allowed_cpus();
-        assert!(
-            cpus.len() > 1,
-            "needs two CPUs to tell a pin apart: {cpus:?}"
-        );
-        let all = thread_cpus();
-        let logs = tempfile::tempdir().expect("tempdir");
-        let mut sup = Supervisor::new("supervisor-pin-test", policy(0));
-        let child = {
-            let _pinned = PinnedThread::new(&[cpus[0]]).expect("pin");
-            assert_eq!(thread_cpus(), cpus[0].to_string());
-            sup.start(
-                ProcessKind::Imaginator,
-                "/bin/sh".into(),
-                vec!["-c".into(), "sleep 5".into()],
-                logs.path(),
-            )
-            .expect("spawn");
-            sup.pid(ProcessKind::Imaginator).expect("running")
-        };
-        assert_eq!(thread_cpus(), all, "the thread kept its pin");
-        assert_eq!(
-            cpus_allowed(child),
-            all,
-            "the child inherited the thread's pin"
-        );
-        sup.signal(ProcessKind::Imaginator, libc::SIGKILL);
     }
 
     #[test]

@@ -223,19 +223,15 @@ pub struct CpuSpec {
     pub policy: Vec<usize>,
     /// imaginator-proc's CPUs (only where it runs here, not with `imaginator.host`).
     pub imaginator: Vec<usize>,
-    /// The CPUs of `coi`'s supervising thread, which wakes for every frame and every action
-    /// (to record them): kept off the acting pair's CPU, it never takes a turn from them.
-    pub supervisor: Vec<usize>,
 }
 
 impl CpuSpec {
-    /// The acting pair on `acting`; the imaginator and the supervisor on `imagining`.
+    /// The acting pair on `acting`, the imaginator on `imagining`.
     pub fn split(acting: usize, imagining: usize) -> Self {
         Self {
             env_bridge: vec![acting],
             policy: vec![acting],
             imaginator: vec![imagining],
-            supervisor: vec![imagining],
         }
     }
 
@@ -450,12 +446,6 @@ impl TaskFile {
                 continue;
             };
             return Err(TaskError::Cpus { process, detail });
-        }
-        if let Some(cpu) = self.cpus.supervisor.iter().find(|c| !allowed.contains(c)) {
-            return Err(TaskError::Cpus {
-                process: "supervisor",
-                detail: format!("CPU {cpu} is not one this process may run on ({allowed:?})"),
-            });
         }
         if let Some(fault) = self
             .faults
