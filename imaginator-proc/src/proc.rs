@@ -139,7 +139,11 @@ pub enum ProcError {
 struct State<'a> {
     ports: &'a ImaginatorPorts,
     schedule: Schedule,
+    /// The frame the schedule counts from: the last one imagined from on schedule.
     last_source: Option<(u64, u64)>,
+    /// The instruction the last goal was imagined under: another one in force imagines at
+    /// once (a goal of the old instruction would lead the policy astray until the next one).
+    imagined_under: Option<u32>,
     in_force: Option<InForce>,
     /// φ of the last frame adaptive refresh measured, with its (episode, step).
     judged: Option<((u64, u64), Vec<f32>)>,
@@ -172,6 +176,7 @@ impl<'a> State<'a> {
             ports,
             schedule,
             last_source: None,
+            imagined_under: None,
             in_force: None,
             judged: None,
             refreshes: Refreshes::default(),
@@ -214,7 +219,7 @@ impl<'a> State<'a> {
         let Some((episode, step)) = self.last_source else {
             return Ok(true);
         };
-        if episode != frame.episode {
+        if episode != frame.episode || self.switched() {
             return Ok(true);
         }
         let age = frame.step.saturating_sub(step);
@@ -247,6 +252,12 @@ impl<'a> State<'a> {
                 }
             }
         })
+    }
+
+    /// Another instruction is in force than the last goal's.
+    fn switched(&self) -> bool {
+        self.imagined_under
+            .is_some_and(|id| Some(id) != self.ports.instructions.current_id())
     }
 
     fn receive_instructions(&mut self) -> Result<(), PortError> {
@@ -308,7 +319,17 @@ impl<'a> State<'a> {
         self.ports.goals.send(goal)?;
         self.ports.imaginations.send(imagination)?;
         self.counters.outputs += 1;
-        self.last_source = Some((frame.episode, frame.step));
+        // A fixed k keeps its grid through a switch: a synchronous policy (Algorithm 2) waits
+        // for the goal of every k-th frame.
+        let off_grid = self.switched()
+            && matches!(self.schedule, Schedule::Every(_))
+            && self
+                .last_source
+                .is_some_and(|(episode, _)| episode == frame.episode);
+        if !off_grid {
+            self.last_source = Some((frame.episode, frame.step));
+        }
+        self.imagined_under = Some(instruction_id);
         // After the goal is out: measuring where it starts must not delay it.
         if let Some(goal) = held {
             self.in_force = self.phi(frame, producer)?.map(|phi| InForce {
@@ -454,6 +475,39 @@ mod tests {
         assert!(!at(&mut st, 1, 2, 10), "a copy, but on its first frame");
         assert!(at(&mut st, 1, 3, 10), "a copy gives way");
         assert_eq!(st.refreshes.copies, 1);
+        drop((instructions, probe, ports));
+        assert_eq!(deployment.release().ok(), Some(true));
+    }
+
+    #[test]
+    fn a_new_instruction_imagines_at_once_and_a_fixed_k_keeps_its_grid() {
+        let (deployment, ports, probe, instructions) = instructed("switch");
+        let mut st = State::new(&ports, Schedule::Every(10), 1);
+        st.receive_instructions().expect("poll");
+        let mut producer = Fixed(GoalProducer::Imaginator, 4);
+        // SAFETY: Frame is plain old data: all-zero bytes are valid.
+        let mut frame: Box<Frame> = unsafe { Box::new(std::mem::zeroed()) };
+        let mut step = |st: &mut State<'_>, step: u64| {
+            frame.step = step;
+            let due = st.due(&frame, &producer).expect("due");
+            if due {
+                st.imagine(&frame, &mut producer).expect("imagine");
+            }
+            due
+        };
+        assert!(step(&mut st, 0));
+        assert!(!step(&mut st, 4), "the same instruction waits for k");
+        let mut ins = instructions.loan().expect("loan");
+        ins.payload_mut()
+            .fill(2, b"collect wood", monotonic_ns())
+            .expect("instruction");
+        instructions.send(ins).expect("send");
+        st.receive_instructions().expect("poll");
+        assert!(step(&mut st, 5), "a new instruction imagines at once");
+        assert_eq!(st.imagined_under, Some(2));
+        assert!(!step(&mut st, 6), "once");
+        assert!(step(&mut st, 10), "the grid of k = 10 stays");
+        assert_eq!(st.counters.outputs, 3);
         drop((instructions, probe, ports));
         assert_eq!(deployment.release().ok(), Some(true));
     }
