@@ -402,7 +402,7 @@ fn chain_rates(chain: Chain, episodes: &[EpisodeResult]) -> (Vec<Vec<f64>>, Vec<
 
 fn chain_tables(ran: &BTreeMap<(&str, Method), Ran>, methods: &[Method], seeds: u64) -> String {
     let mut s = format!(
-        "\n## Prompt chaining\n\nEach instruction gives way to the next once its achievement rose by its count, or after {} frames; success rate of each step and of the whole chain, %, over {seeds} seeds. The instruction switches in the running deployment, as `coi instruct` would switch it.\n",
+        "\n## Prompt chaining\n\nEach instruction gives way to the next once its achievement rose by its count, or after {} frames; success rate of each step and of the whole chain, %, over {seeds} seeds, and the frames the finished chains took from the first instruction to the last step's success (mean ± 95% CI, how many finished). The instruction switches in the running deployment, as `coi instruct` would switch it.\n",
         chains::BUDGET
     );
     for chain in CHAINS {
@@ -415,8 +415,8 @@ fn chain_tables(ran: &BTreeMap<(&str, Method), Ran>, methods: &[Method], seeds: 
             };
             let _ = write!(s, " \"{}\"{count} |", step.text);
         }
-        s += " whole chain |\n|---|";
-        s += &"---|".repeat(chain.steps.len() + 1);
+        s += " whole chain | frames to finish (finished) |\n|---|";
+        s += &"---|".repeat(chain.steps.len() + 2);
         s += "\n";
         for &method in methods {
             let Some(r) = ran.get(&(chain.name, method)) else {
@@ -427,7 +427,19 @@ fn chain_tables(ran: &BTreeMap<(&str, Method), Ran>, methods: &[Method], seeds: 
             for step in steps {
                 let _ = write!(s, " {} |", rate_text(&step));
             }
-            let _ = writeln!(s, " {} |", rate_text(&whole));
+            let frames: Vec<f64> = r
+                .episodes
+                .iter()
+                .filter_map(|e| chain.frames_to_finish(e))
+                .map(|f| f as f64)
+                .collect();
+            let (mean, ci) = mean_ci(&frames);
+            let finish = match frames.len() {
+                0 => "– (0)".to_string(),
+                1 => format!("{mean:.0} (1)"),
+                n => format!("{mean:.0} ± {ci:.0} ({n})"),
+            };
+            let _ = writeln!(s, " {} | {finish} |", rate_text(&whole));
         }
     }
     s

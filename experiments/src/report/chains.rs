@@ -138,6 +138,17 @@ impl Chain {
             })
             .collect()
     }
+
+    /// Frames from the first instruction to the last step's first success, where every step
+    /// succeeded: what separates methods that all finish.
+    pub fn frames_to_finish(&self, episode: &EpisodeResult) -> Option<u64> {
+        if !self.score(episode).iter().all(|&ok| ok) {
+            return None;
+        }
+        let first = episode.segments.first()?;
+        let last = episode.segments.get(self.steps.len() - 1)?;
+        Some(last.start_step - first.start_step + last.steps_to_success?)
+    }
 }
 
 #[cfg(test)]
@@ -187,5 +198,19 @@ mod tests {
         // The episode ended before the second instruction.
         episode.segments.truncate(1);
         assert_eq!(chain.score(&episode), [false, false]);
+    }
+
+    #[test]
+    fn a_finished_chain_takes_its_frames_to_the_last_first_success() {
+        let chain = CHAINS[0];
+        let mut table = segment(1.0, Some(30));
+        table.start_step = 40;
+        let mut episode = EpisodeResult {
+            segments: vec![segment(2.0, Some(12)), table],
+            ..EpisodeResult::default()
+        };
+        assert_eq!(chain.frames_to_finish(&episode), Some(70));
+        episode.segments[0].units = 1.0;
+        assert_eq!(chain.frames_to_finish(&episode), None, "unfinished");
     }
 }
