@@ -25,7 +25,7 @@ import torch
 import torch.nn.functional as F
 from safetensors.torch import load_file, save_file
 
-from .data import PlayData, default_play_root, default_run, display_path
+from .data import VARIANTS, PlayData, default_play_root, default_run, display_path
 from .imagination_data import Phrasings, copy_quality, load_triplets, quality
 from .imaginator import Imaginator, ImaginatorConfig, imagine, shift_class, shifted_canvas
 from .runlog import open_log
@@ -106,6 +106,9 @@ def main() -> None:
     ap.add_argument("--validate-every", type=int, default=500)
     ap.add_argument("--checkpoint-every", type=int, default=250)
     ap.add_argument("--val-size", type=int, default=3000)
+    ap.add_argument("--variant", default="goal_drift", choices=tuple(VARIANTS),
+                    help="the Goal Drift variant of the training triplets (the paper's Table 3 ablation); "
+                         "validation always uses goal_drift's, the target the runtime meets")
     ap.add_argument("--export-only", action="store_true")
     args = ap.parse_args()
 
@@ -118,7 +121,7 @@ def main() -> None:
     cfg = ImaginatorConfig(codes=tok.size, dim=args.dim, mlp=4 * args.dim, motion_layers=args.motion_layers,
                            painter_layers=args.painter_layers)
     phr = Phrasings(data, args.weights)
-    train = load_triplets(data, "train")
+    train = load_triplets(data, "train", args.variant)
     val_all = load_triplets(data, "validation")
     val = val_all.take(np.random.default_rng(1).permutation(len(val_all))[: args.val_size])
     # Chosen on: validation triplets where the expert followed the instruction, imagined as
@@ -200,7 +203,8 @@ def main() -> None:
             p.copy_(p.half().float())
     meta = {"command": (f"--steps {args.steps} --batch {args.batch} --lr {args.lr} --dim {args.dim} "
                         f"--motion-layers {args.motion_layers} --painter-layers {args.painter_layers} "
-                        f"--seed {args.seed}"),
+                        f"--seed {args.seed}" + (f" --variant {args.variant}" if args.variant != "goal_drift" else "")),
+            "variant": args.variant,
             "selected_step": state["step"], "steps": args.steps, "train_wall_s": round(wall, 1), "params": params,
             "threads": args.threads, "data": display_path(args.data), "train_triplets": len(train),
             "horizons": [int(train.k.min()), int(train.k.max())],
