@@ -11,15 +11,15 @@ from __future__ import annotations
 import argparse
 import collections
 
+import crafter.constants
 import numpy as np
 import torch
 
 from .data import PlayData, default_play_root
 from .train_policy import decisive_steps
 
-ACTIONS = ("noop", "left", "right", "up", "down", "do", "sleep", "place_stone", "place_table", "place_furnace",
-           "place_plant", "make_wood_pickaxe", "make_stone_pickaxe", "make_iron_pickaxe", "make_wood_sword",
-           "make_stone_sword", "make_iron_sword")
+# Action names in Crafter's own order (the indices every recording stores).
+ACTIONS = crafter.constants.actions
 
 
 def main():
