@@ -10,7 +10,8 @@ use std::path::Path;
 use candle_core::{Device, Tensor};
 use coi_models::tiles::WORLD_TILES;
 use coi_models::{
-    Decoding, GoalGenerator, Imaginator, PolicyNet, TEXT_DIM, TextEncoder, Tokenizer, WeightsError,
+    Decoding, GoalGenerator, Imaginator, PolicyNet, TEXT_DIM, TextConditioning, TextEncoder,
+    Tokenizer, WeightsError,
 };
 use coi_protocol::config::GoalPath;
 use coi_protocol::payload::GoalProducer;
@@ -105,6 +106,15 @@ impl CoiProducer {
         let horizon = (every as usize).clamp(k_min, k_max);
         let tokenizer = Tokenizer::open(&weights.join("tiles.safetensors"))?;
         let imaginator = Imaginator::open(&weights.join("imaginator.safetensors"))?;
+        if imaginator.config().text_dim != TEXT_DIM {
+            return Err(WeightsError::Model {
+                path: weights.join("imaginator.safetensors"),
+                detail: format!(
+                    "reads texts of {}, MiniLM's have {TEXT_DIM}",
+                    imaginator.config().text_dim
+                ),
+            });
+        }
         if imaginator.config().codes != tokenizer.size() {
             return Err(WeightsError::Model {
                 path: weights.join("imaginator.safetensors"),
@@ -169,7 +179,11 @@ impl FrameImaginator for CoiProducer {
     ) -> Result<(), ProduceError> {
         let failed = |e: candle_core::Error| ProduceError(e.to_string());
         let (mut tokens, lighting) = self.tokenizer.encode(pixels);
-        let text = self.text.embed(instruction).map_err(failed)?;
+        let text = match self.imaginator.config().text_conditioning {
+            TextConditioning::Sentence => self.text.embed(instruction),
+            TextConditioning::GoalQueries => self.text.states(instruction),
+        }
+        .map_err(failed)?;
         let im = self
             .imaginator
             .imagine(

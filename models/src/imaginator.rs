@@ -1,7 +1,8 @@
 //! The `coi` Imaginator: absorbing-state discrete diffusion over Crafter's tile tokens
 //! ([`crate::tiles`]). Mirrors `training/coi_training/imaginator.py` name for name:
 //!
-//! - `motion`: instruction tokens (`text.proj` of the MiniLM sentence embedding, `text.null`
+//! - `motion`: instruction tokens (`text.proj` of the MiniLM sentence embedding, or with
+//!   [`TextConditioning::GoalQueries`] learned queries over its token states; `text.null`
 //!   when dropped), the horizon k (`horizon`: how many steps ahead), whether the instruction
 //!   is followed (`instructed`; the runtime always imagines as instructed), two query tokens and
 //!   the current frame's 81 tokens through `blocks`; the queries give the view's displacement (`shift`, one class per (dx, dy)) and the sub-goal's
@@ -44,6 +45,22 @@ pub struct ImaginatorConfig {
     pub max_shift: usize,
     /// Largest horizon k (steps ahead) the `horizon` embedding knows.
     pub max_horizon: usize,
+    /// How the instruction becomes its `text_tokens` tokens (cards from before the choice
+    /// have none: `sentence`).
+    #[serde(default)]
+    pub text_conditioning: TextConditioning,
+}
+
+/// How the Imaginator reads the instruction.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum TextConditioning {
+    /// MiniLM's sentence embedding `[text_dim]`, projected to the tokens (`text.proj`).
+    #[default]
+    Sentence,
+    /// MiniLM's token states `[tokens, text_dim]` (zero rows pad), read by `text_tokens`
+    /// learned goal queries in one cross-attention block (`text.queries`, `text.attn`, …).
+    GoalQueries,
 }
 
 impl ImaginatorConfig {
@@ -119,34 +136,134 @@ fn blocks(vb: VarBuilder, cfg: &ImaginatorConfig, n: usize) -> Result<Vec<Block>
 /// Instruction → `text_tokens` tokens; the learned `null` when the text is dropped.
 #[derive(Debug)]
 struct Text {
-    proj: Linear,
+    read: TextReader,
     null: Tensor,
-    tokens: usize,
-    dim: usize,
+}
+
+#[derive(Debug)]
+enum TextReader {
+    Sentence {
+        proj: Linear,
+        tokens: usize,
+        dim: usize,
+    },
+    GoalQueries(GoalQueries),
 }
 
 impl Text {
     fn load(vb: VarBuilder, cfg: &ImaginatorConfig) -> Result<Self> {
+        let read = match cfg.text_conditioning {
+            TextConditioning::Sentence => TextReader::Sentence {
+                proj: linear(cfg.text_dim, cfg.text_tokens * cfg.dim, vb.pp("proj"))?,
+                tokens: cfg.text_tokens,
+                dim: cfg.dim,
+            },
+            TextConditioning::GoalQueries => TextReader::GoalQueries(GoalQueries::load(&vb, cfg)?),
+        };
         Ok(Self {
-            proj: linear(cfg.text_dim, cfg.text_tokens * cfg.dim, vb.pp("proj"))?,
+            read,
             null: vb.get((cfg.text_tokens, cfg.dim), "null")?,
-            tokens: cfg.text_tokens,
-            dim: cfg.dim,
         })
     }
 
-    /// `[B, text_tokens, dim]` for embeddings `[B, text_dim]`, row `i` dropped where `!keep[i]`.
+    /// `[B, text_tokens, dim]` for sentence embeddings `[B, text_dim]` or token states
+    /// `[B, L, text_dim]`, row `i` dropped where `!keep[i]`.
     fn forward(&self, text: &Tensor, keep: &[bool]) -> Result<Tensor> {
-        let t = self
-            .proj
-            .forward(text)?
-            .reshape((keep.len(), self.tokens, self.dim))?;
+        let t = match &self.read {
+            TextReader::Sentence { proj, tokens, dim } => {
+                proj.forward(text)?.reshape((keep.len(), *tokens, *dim))?
+            }
+            TextReader::GoalQueries(q) => q.forward(text)?,
+        };
         let rows = keep
             .iter()
             .enumerate()
             .map(|(i, &k)| if k { t.i(i) } else { Ok(self.null.clone()) })
             .collect::<Result<Vec<_>>>()?;
         Tensor::stack(&rows, 0)
+    }
+}
+
+/// Learned goal queries that read MiniLM's token states (PyTorch's `nn.MultiheadAttention`
+/// with a pre-norm on both sides, then an MLP; the paper's [GOAL] tokens and Q-Former, scaled
+/// down).
+#[derive(Debug)]
+struct GoalQueries {
+    heads: usize,
+    proj: Linear,
+    queries: Tensor,
+    norm_q: LayerNorm,
+    norm_kv: LayerNorm,
+    /// Query, key and value projections: the rows of `attn.in_proj_weight`, in thirds.
+    q: Linear,
+    k: Linear,
+    v: Linear,
+    out: Linear,
+    norm_mlp: LayerNorm,
+    fc1: Linear,
+    fc2: Linear,
+}
+
+impl GoalQueries {
+    fn load(vb: &VarBuilder, cfg: &ImaginatorConfig) -> Result<Self> {
+        let d = cfg.dim;
+        let attn = vb.pp("attn");
+        let w = attn.get((3 * d, d), "in_proj_weight")?;
+        let b = attn.get(3 * d, "in_proj_bias")?;
+        let third = |i: usize| -> Result<Linear> {
+            Ok(Linear::new(
+                w.narrow(0, i * d, d)?,
+                Some(b.narrow(0, i * d, d)?),
+            ))
+        };
+        Ok(Self {
+            heads: cfg.heads,
+            proj: linear(cfg.text_dim, d, vb.pp("proj"))?,
+            queries: vb.get((cfg.text_tokens, d), "queries")?,
+            norm_q: layer_norm(d, 1e-5, vb.pp("norm_q"))?,
+            norm_kv: layer_norm(d, 1e-5, vb.pp("norm_kv"))?,
+            q: third(0)?,
+            k: third(1)?,
+            v: third(2)?,
+            out: linear(d, d, attn.pp("out_proj"))?,
+            norm_mlp: layer_norm(d, 1e-5, vb.pp("norm_mlp"))?,
+            fc1: linear(d, cfg.mlp, vb.pp("mlp").pp("0"))?,
+            fc2: linear(cfg.mlp, d, vb.pp("mlp").pp("2"))?,
+        })
+    }
+
+    /// `[B, text_tokens, dim]` for token states `[B, L, text_dim]`; all-zero rows are padding.
+    fn forward(&self, states: &Tensor) -> Result<Tensor> {
+        let (b, l, _) = states.dims3()?;
+        let (t, d) = self.queries.dims2()?;
+        let dh = d / self.heads;
+        // −∞ where a key is padding (PyTorch's key_padding_mask).
+        let pad = states.abs()?.sum(2)?.eq(0f32)?;
+        let bias = pad
+            .where_cond(
+                &Tensor::full(f32::NEG_INFINITY, (b, l), states.device())?,
+                &Tensor::zeros((b, l), DType::F32, states.device())?,
+            )?
+            .reshape((b, 1, 1, l))?;
+        let kv = self.norm_kv.forward(&self.proj.forward(states)?)?;
+        let q = self.queries.unsqueeze(0)?.expand((b, t, d))?;
+        let heads = |x: Tensor, n: usize| -> Result<Tensor> {
+            x.reshape((b, n, self.heads, dh))?
+                .transpose(1, 2)?
+                .contiguous()
+        };
+        let qh = heads(self.q.forward(&self.norm_q.forward(&q)?)?, t)?;
+        let kh = heads(self.k.forward(&kv)?, l)?;
+        let vh = heads(self.v.forward(&kv)?, l)?;
+        let att =
+            (qh.matmul(&kh.t()?.contiguous()?)? / (dh as f64).sqrt())?.broadcast_add(&bias)?;
+        let att = candle_nn::ops::softmax_last_dim(&att)?;
+        let h = att.matmul(&vh)?.transpose(1, 2)?.reshape((b, t, d))?;
+        let x = (q + self.out.forward(&h)?)?;
+        let m = self
+            .fc2
+            .forward(&self.fc1.forward(&self.norm_mlp.forward(&x)?)?.gelu_erf()?)?;
+        x + m
     }
 }
 
@@ -416,8 +533,9 @@ impl Imaginator {
         self.painter.forward(x_t, canvas, text, keep, k, instructed)
     }
 
-    /// Imagines the sub-goal `k` steps ahead of `cur` (81 tokens) for the sentence
-    /// embedding `text`, as the instruction being followed (`instructed` = 1: the runtime's
+    /// Imagines the sub-goal `k` steps ahead of `cur` (81 tokens) for the instruction `text`
+    /// (its sentence embedding, or its token states row after row for
+    /// [`TextConditioning::GoalQueries`]), as the instruction being followed (`instructed` = 1: the runtime's
     /// instruction is the one in force); `cur_counts` are the current frame's inventory counts
     /// (−1: unknown).
     pub fn imagine(
@@ -433,7 +551,14 @@ impl Imaginator {
         let cur_ids: Vec<u32> = cur.iter().map(|&t| t as u32).collect();
         let guide_text = how.text_scale != 1.0;
         let rows = if guide_text { 2 } else { 1 };
-        let text_t = Tensor::from_slice(text, (1, text.len()), &Device::Cpu)?;
+        let text_t = match cfg.text_conditioning {
+            TextConditioning::Sentence => Tensor::from_slice(text, (1, text.len()), &Device::Cpu)?,
+            TextConditioning::GoalQueries => Tensor::from_slice(
+                text,
+                (1, text.len() / cfg.text_dim, cfg.text_dim),
+                &Device::Cpu,
+            )?,
+        };
         let texts = Tensor::cat(&vec![&text_t; rows], 0)?;
         let keep = [true, false];
         let cur_t = Self::ids(&cur_ids.repeat(rows), rows)?;

@@ -16,7 +16,7 @@ pub mod tiles;
 pub mod weights;
 
 pub use goal_generator::{GoalGenerator, GoalGeneratorConfig};
-pub use imaginator::{Decoding, Imaginator, ImaginatorConfig, Imagined};
+pub use imaginator::{Decoding, Imaginator, ImaginatorConfig, Imagined, TextConditioning};
 pub use latent_diffusion::{LatentDiffusion, LatentDiffusionConfig, Sampling};
 pub use memory::Memory;
 pub use policy_net::{PolicyNet, PolicyNetConfig};

@@ -18,11 +18,12 @@ use crate::weights::{Checkpoint, WeightsError};
 /// Size of an embedding.
 pub const TEXT_DIM: usize = 384;
 
-/// The sentence encoder, with its per-instruction cache.
+/// The sentence encoder, with its per-instruction caches.
 pub struct TextEncoder {
     model: BertModel,
     tokenizer: Tokenizer,
     cache: RefCell<HashMap<String, Vec<f32>>>,
+    states_cache: RefCell<HashMap<String, Vec<f32>>>,
 }
 
 impl std::fmt::Debug for TextEncoder {
@@ -84,6 +85,7 @@ impl TextEncoder {
             model,
             tokenizer,
             cache: RefCell::new(HashMap::new()),
+            states_cache: RefCell::new(HashMap::new()),
         })
     }
 
@@ -92,22 +94,39 @@ impl TextEncoder {
         self.cache.borrow().len()
     }
 
-    /// The unit-norm embedding of `text` (cached).
+    /// The unit-norm embedding of `text`: its token states' mean, L2-normalised (cached).
     pub fn embed(&self, text: &str) -> candle_core::Result<Vec<f32>> {
         if let Some(v) = self.cache.borrow().get(text) {
             return Ok(v.clone());
         }
+        let mean = self.hidden(text)?.mean(0)?;
+        let norm = mean.sqr()?.sum_all()?.sqrt()?;
+        let v = mean.broadcast_div(&norm)?.to_vec1::<f32>()?;
+        self.cache.borrow_mut().insert(text.to_string(), v.clone());
+        Ok(v)
+    }
+
+    /// The last layer's token states of `text`, [CLS] and [SEP] included, row after row
+    /// (`[tokens × TEXT_DIM]`; cached).
+    pub fn states(&self, text: &str) -> candle_core::Result<Vec<f32>> {
+        if let Some(v) = self.states_cache.borrow().get(text) {
+            return Ok(v.clone());
+        }
+        let v = self.hidden(text)?.flatten_all()?.to_vec1::<f32>()?;
+        self.states_cache
+            .borrow_mut()
+            .insert(text.to_string(), v.clone());
+        Ok(v)
+    }
+
+    /// `[tokens, TEXT_DIM]`.
+    fn hidden(&self, text: &str) -> candle_core::Result<Tensor> {
         let encoding = self
             .tokenizer
             .encode(text, true)
             .map_err(|e| candle_core::Error::Msg(format!("tokenizing {text:?}: {e}")))?;
         let ids = Tensor::new(encoding.get_ids(), &Device::Cpu)?.unsqueeze(0)?;
         let types = ids.zeros_like()?;
-        let hidden = self.model.forward(&ids, &types, None)?;
-        let mean = hidden.mean(1)?.squeeze(0)?;
-        let norm = mean.sqr()?.sum_all()?.sqrt()?;
-        let v = mean.broadcast_div(&norm)?.to_vec1::<f32>()?;
-        self.cache.borrow_mut().insert(text.to_string(), v.clone());
-        Ok(v)
+        self.model.forward(&ids, &types, None)?.squeeze(0)
     }
 }

@@ -9,7 +9,10 @@ use std::path::{Path, PathBuf};
 use candle_core::{DType, Device, Tensor};
 use coi_models::latent_diffusion::frame_tensor;
 use coi_models::tiles::{TILES, WORLD_TILES, light_world};
-use coi_models::{Decoding, Imaginator, LatentDiffusion, Lighting, PolicyNet, Sampling, Tokenizer};
+use coi_models::{
+    Decoding, Imaginator, LatentDiffusion, Lighting, PolicyNet, Sampling, TextConditioning,
+    Tokenizer,
+};
 
 fn weights(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -257,7 +260,26 @@ fn the_tokenizer_encodes_and_decodes_as_python_does() {
 
 #[test]
 fn the_imaginator_matches_pytorch_golden_vectors() {
-    let dir = imaginator_dir();
+    let net = check_imaginator(&imaginator_dir());
+    assert_eq!(net.config().text_conditioning, TextConditioning::Sentence);
+}
+
+/// A small Imaginator that reads MiniLM's token states through learned goal queries
+/// (`train_imaginator --text-conditioning goal_queries`, 20 steps at width 32: the command is
+/// in its card), so the path is checked even while the committed model reads sentences.
+#[test]
+fn the_goal_query_imaginator_matches_pytorch_golden_vectors() {
+    let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/imaginator-goal-queries");
+    let net = check_imaginator(&dir);
+    assert_eq!(
+        net.config().text_conditioning,
+        TextConditioning::GoalQueries
+    );
+}
+
+/// Checks the Imaginator in `dir` against its golden vectors: logits of both nets, then the
+/// imaginations of both decodings.
+fn check_imaginator(dir: &Path) -> Imaginator {
     let net = Imaginator::open(&dir.join("imaginator.safetensors")).expect("imaginator");
     let g = golden(&dir.join("imaginator.golden.safetensors"));
     let cur = g["cur"].to_dtype(DType::U32).expect("cur");
@@ -288,7 +310,15 @@ fn the_imaginator_matches_pytorch_golden_vectors() {
         assert!(err <= 1e-3, "{name}: max abs error {err}");
     }
     let cur_rows = rows_i64(&g["cur"]);
-    let text = g["text"].to_vec2::<f32>().expect("text");
+    let text: Vec<Vec<f32>> = (0..n)
+        .map(|i| {
+            g["text"]
+                .get(i)
+                .and_then(|t| t.flatten_all())
+                .and_then(|t| t.to_vec1::<f32>())
+                .expect("text row")
+        })
+        .collect();
     let ks = g["k"].to_vec1::<i64>().expect("k");
     let counts = rows_i64(&g["cur_counts"]);
     for (prefix, how) in [
@@ -340,6 +370,7 @@ fn the_imaginator_matches_pytorch_golden_vectors() {
             "{prefix}decoding: {differ} of {tiles} world tiles differ from PyTorch's"
         );
     }
+    net
 }
 
 fn pixels(t: &Tensor, row: usize) -> Vec<u8> {

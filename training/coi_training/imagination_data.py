@@ -83,15 +83,26 @@ def instructed_at(data: PlayData, episode: np.ndarray, step: np.ndarray, event: 
 
 
 class Phrasings:
-    """Sentence embeddings of every phrasing (``models/weights/instruction_embeddings``)."""
+    """Sentence embeddings of every phrasing (``models/weights/instruction_embeddings``), or with
+    ``states`` MiniLM's token states of each, zero-padded to the longest: ``emb`` [N, L, 384]
+    (what an Imaginator with ``text_conditioning = "goal_queries"`` reads)."""
 
-    def __init__(self, data: PlayData, weights_dir):
+    def __init__(self, data: PlayData, weights_dir, states: bool = False):
         import json
         from pathlib import Path
 
         rows = json.loads((Path(weights_dir) / "instruction_embeddings.json").read_text())
-        emb = load_file(str(Path(weights_dir) / "instruction_embeddings.safetensors"))["embeddings"]
-        self.emb = emb.astype(np.float32)
+        if states:
+            from .text_encoder import MiniLM
+
+            model = MiniLM()
+            per = [model.states(r["text"]).numpy() for r in rows]
+            self.emb = np.zeros((len(per), max(len(p) for p in per), per[0].shape[1]), np.float32)
+            for i, p in enumerate(per):
+                self.emb[i, : len(p)] = p
+        else:
+            emb = load_file(str(Path(weights_dir) / "instruction_embeddings.safetensors"))["embeddings"]
+            self.emb = emb.astype(np.float32)
         self.by_event: dict[tuple[int, bool], np.ndarray] = {}
         for i, name in enumerate(data.event_names):
             for held in (False, True):

@@ -54,10 +54,13 @@ def select(args) -> None:
     weights = Path(args.weights)
     tok = Tokenizer.load(weights / "tiles.safetensors")
     net, card = load_net(weights)
-    phr = Phrasings(data, weights)
+    phr = Phrasings(data, weights, states=net.cfg.text_conditioning == "goal_queries")
     val = load_triplets(data, "validation")
-    # Chosen where the expert followed the instruction, imagined as instructed (the runtime's case).
-    val = val.take(np.random.default_rng(2).permutation(np.flatnonzero(val.instructed))[: args.size])
+    # Chosen where the expert followed the instruction, imagined as instructed (the runtime's case),
+    # and never on a family the net was trained without.
+    held = [data.event_names.index(e) for e in card.get("held_out_events", [])]
+    rows = np.flatnonzero(val.instructed & ~np.isin(val.event, held))
+    val = val.take(np.random.default_rng(2).permutation(rows)[: args.size])
     text = phr.emb[phr.draw(val.event, np.random.default_rng(0))]
     grid = [{"steps": 4, "text_scale": ts, "image_scale": 1.0, "change_threshold": t}
             for ts, t in itertools.product((1.0, 2.0), (None, 0.5, 0.7, 0.8, 0.85, 0.9))]
@@ -159,7 +162,7 @@ def report(args) -> None:
     tok = Tokenizer.load(weights / "tiles.safetensors")
     net, card = load_net(weights)
     how = card.get("decoding", {"steps": 4, "text_scale": 1.0, "image_scale": 1.0})
-    phr = Phrasings(data, weights)
+    phr = Phrasings(data, weights, states=net.cfg.text_conditioning == "goal_queries")
     test = load_triplets(data, args.split)
     instructed = np.flatnonzero(test.instructed)
     out: dict = {"split": args.split, "triplets": len(test), "instructed_triplets": int(len(instructed)),

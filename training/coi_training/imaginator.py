@@ -4,7 +4,8 @@ InstructPix2Pix's structure carried into token space (`training/coi_training/til
 tokens). Two transformers, named as the Rust model (`models/src/imaginator.rs`) names them:
 
 - ``motion``: reads the instruction (all-MiniLM-L6-v2's sentence embedding as ``text_tokens``
-  learned tokens), the horizon k (how many steps ahead to imagine: one ``horizon`` token),
+  learned tokens, or with ``text_conditioning = "goal_queries"`` as many learned queries that read
+  its token states), the horizon k (how many steps ahead to imagine: one ``horizon`` token),
   whether the instruction is being followed (one ``instructed`` token: Goal Drift triplets are
   cut around events, and most events of play data came about while the expert followed another
   instruction; the runtime always imagines as instructed) and the current frame's 81 tokens, and from two query tokens predicts
@@ -48,9 +49,15 @@ class ImaginatorConfig:
     text_tokens: int = 4
     max_shift: int = 8
     max_horizon: int = 16  # largest k the horizon embedding knows
+    # How the instruction becomes its ``text_tokens`` tokens: "sentence" (the sentence embedding,
+    # projected) or "goal_queries" (learned queries that read MiniLM's token states).
+    text_conditioning: str = "sentence"
 
     def to_dict(self) -> dict:
-        return asdict(self)
+        d = asdict(self)
+        if d["text_conditioning"] == "sentence":  # the cards and checkpoints from before the choice
+            del d["text_conditioning"]
+        return d
 
     @property
     def shifts(self) -> int:
@@ -105,6 +112,38 @@ class Text(nn.Module):
         return torch.where(keep[:, None, None], t, self.null[None].expand_as(t))
 
 
+class GoalQueries(nn.Module):
+    """MiniLM's token states [B, L, 384] (zero rows pad) → ``text_tokens`` learned goal queries
+    that read them in one cross-attention block: the paper's [GOAL] tokens and Q-Former, scaled
+    to this machine. ``null`` is the dropped text."""
+
+    def __init__(self, cfg: ImaginatorConfig):
+        super().__init__()
+        self.cfg = cfg
+        self.proj = nn.Linear(cfg.text_dim, cfg.dim)
+        self.queries = nn.Parameter(torch.randn(cfg.text_tokens, cfg.dim) * 0.02)
+        self.norm_q = nn.LayerNorm(cfg.dim)
+        self.norm_kv = nn.LayerNorm(cfg.dim)
+        self.attn = nn.MultiheadAttention(cfg.dim, cfg.heads, batch_first=True)
+        self.norm_mlp = nn.LayerNorm(cfg.dim)
+        self.mlp = nn.Sequential(nn.Linear(cfg.dim, cfg.mlp), nn.GELU(), nn.Linear(cfg.mlp, cfg.dim))
+        self.null = nn.Parameter(torch.zeros(cfg.text_tokens, cfg.dim))
+
+    def forward(self, states: torch.Tensor, keep: torch.Tensor) -> torch.Tensor:
+        pad = states.abs().sum(-1) == 0
+        kv = self.norm_kv(self.proj(states))
+        q = self.queries[None].expand(states.shape[0], -1, -1)
+        x = q + self.attn(self.norm_q(q), kv, kv, key_padding_mask=pad, need_weights=False)[0]
+        x = x + self.mlp(self.norm_mlp(x))
+        return torch.where(keep[:, None, None], x, self.null[None].expand_as(x))
+
+
+def text_module(cfg: ImaginatorConfig) -> nn.Module:
+    if cfg.text_conditioning not in ("sentence", "goal_queries"):
+        raise ValueError(f"text_conditioning {cfg.text_conditioning!r}: sentence or goal_queries")
+    return GoalQueries(cfg) if cfg.text_conditioning == "goal_queries" else Text(cfg)
+
+
 def conditions(net: nn.Module, text: torch.Tensor, keep_text: torch.Tensor, k: torch.Tensor,
                instructed: torch.Tensor) -> torch.Tensor:
     """The condition tokens of ``motion`` and ``painter``: instruction, horizon, instructed."""
@@ -114,7 +153,7 @@ def conditions(net: nn.Module, text: torch.Tensor, keep_text: torch.Tensor, k: t
 class Motion(nn.Module):
     def __init__(self, cfg: ImaginatorConfig):
         super().__init__()
-        self.text = Text(cfg)
+        self.text = text_module(cfg)
         self.horizon = nn.Embedding(cfg.max_horizon + 1, cfg.dim)
         self.instructed = nn.Embedding(2, cfg.dim)
         self.tokens = nn.Embedding(cfg.codes + 2, cfg.dim)
@@ -140,7 +179,7 @@ class Motion(nn.Module):
 class Painter(nn.Module):
     def __init__(self, cfg: ImaginatorConfig):
         super().__init__()
-        self.text = Text(cfg)
+        self.text = text_module(cfg)
         self.horizon = nn.Embedding(cfg.max_horizon + 1, cfg.dim)
         self.instructed = nn.Embedding(2, cfg.dim)
         self.tokens = nn.Embedding(cfg.codes + 1, cfg.dim)  # sub-goal tiles + MASK

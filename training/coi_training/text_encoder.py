@@ -45,6 +45,11 @@ class MiniLM:
     @torch.no_grad()
     def embed(self, text: str) -> torch.Tensor:
         """[384] unit-norm embedding of one sentence (no padding, so no mask is needed)."""
+        return F.normalize(self.states(text).mean(dim=0), dim=0)
+
+    @torch.no_grad()
+    def states(self, text: str) -> torch.Tensor:
+        """[tokens, 384]: the last layer's token states of one sentence, [CLS] and [SEP] included."""
         ids = torch.tensor(self.tokenizer.encode(text).ids)[None]
         n = ids.shape[1]
         e = "embeddings"
@@ -62,4 +67,4 @@ class MiniLM:
             x = self._ln(x + self._lin(att, f"{p}.attention.output.dense"), f"{p}.attention.output.LayerNorm")
             h = F.gelu(self._lin(x, f"{p}.intermediate.dense"))
             x = self._ln(x + self._lin(h, f"{p}.output.dense"), f"{p}.output.LayerNorm")
-        return F.normalize(x.mean(dim=1)[0], dim=0)
+        return x[0]

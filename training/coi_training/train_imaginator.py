@@ -109,6 +109,10 @@ def main() -> None:
     ap.add_argument("--variant", default="goal_drift", choices=tuple(VARIANTS),
                     help="the Goal Drift variant of the training triplets (the paper's Table 3 ablation); "
                          "validation always uses goal_drift's, the target the runtime meets")
+    ap.add_argument("--text-conditioning", default="sentence", choices=("sentence", "goal_queries"),
+                    help="the instruction as its projected sentence embedding, or learned goal queries over its token states")
+    ap.add_argument("--hold-out-event", action="append", default=[], metavar="EVENT",
+                    help="train and choose without this event's triplets (and so its phrasings): a family held out")
     ap.add_argument("--export-only", action="store_true")
     args = ap.parse_args()
 
@@ -119,10 +123,16 @@ def main() -> None:
     data = PlayData(args.data)
     tok = Tokenizer.load(Path(args.weights) / "tiles.safetensors")
     cfg = ImaginatorConfig(codes=tok.size, dim=args.dim, mlp=4 * args.dim, motion_layers=args.motion_layers,
-                           painter_layers=args.painter_layers)
-    phr = Phrasings(data, args.weights)
+                           painter_layers=args.painter_layers, text_conditioning=args.text_conditioning)
+    phr = Phrasings(data, args.weights, states=args.text_conditioning == "goal_queries")
+    unknown = set(args.hold_out_event) - set(data.event_names)
+    if unknown:
+        sys.exit(f"train_imaginator: no event {sorted(unknown)} (events: {data.event_names})")
+    held = np.array([data.event_names.index(e) for e in args.hold_out_event], np.int64)
     train = load_triplets(data, "train", args.variant)
     val_all = load_triplets(data, "validation")
+    train = train.take(np.flatnonzero(~np.isin(train.event, held)))
+    val_all = val_all.take(np.flatnonzero(~np.isin(val_all.event, held)))
     val = val_all.take(np.random.default_rng(1).permutation(len(val_all))[: args.val_size])
     # Chosen on: validation triplets where the expert followed the instruction, imagined as
     # instructed (the runtime's case); `val` (all triplets) is reported beside it.
@@ -203,8 +213,12 @@ def main() -> None:
             p.copy_(p.half().float())
     meta = {"command": (f"--steps {args.steps} --batch {args.batch} --lr {args.lr} --dim {args.dim} "
                         f"--motion-layers {args.motion_layers} --painter-layers {args.painter_layers} "
-                        f"--seed {args.seed}" + (f" --variant {args.variant}" if args.variant != "goal_drift" else "")),
-            "variant": args.variant,
+                        f"--seed {args.seed}" + (f" --variant {args.variant}" if args.variant != "goal_drift" else "")
+                        + (f" --validate-every {args.validate_every}" if args.validate_every != 500 else "")
+                        + (f" --val-size {args.val_size}" if args.val_size != 3000 else "")
+                        + (f" --text-conditioning {args.text_conditioning}" if args.text_conditioning != "sentence" else "")
+                        + "".join(f" --hold-out-event {e}" for e in args.hold_out_event)),
+            "variant": args.variant, "held_out_events": args.hold_out_event,
             "selected_step": state["step"], "steps": args.steps, "train_wall_s": round(wall, 1), "params": params,
             "threads": args.threads, "data": display_path(args.data), "train_triplets": len(train),
             "horizons": [int(train.k.min()), int(train.k.max())],
@@ -229,7 +243,8 @@ def export(net: Imaginator, out_dir: Path, meta: dict, val, phr: Phrasings, tok:
     (out_dir / "imaginator.json").write_text(json.dumps({"config": net.cfg.to_dict(), **meta}, indent=2) + "\n")
     # Golden vectors: validation inputs → PyTorch's logits of both nets and the imagined tokens.
     rows = np.arange(6)
-    text = phr.emb[phr.draw(val.event[rows], np.random.default_rng(5))]
+    text_rows = phr.draw(val.event[rows], np.random.default_rng(5))
+    text = phr.emb[text_rows]
     cur, k = val.cur[rows], val.k[rows]
     net.eval()
     with torch.no_grad():
@@ -245,7 +260,7 @@ def export(net: Imaginator, out_dir: Path, meta: dict, val, phr: Phrasings, tok:
     cur_counts = tok.read_inventory(cur)
     imagined = imagine(net, cur, text, k, 4, 1.0, 1.0)
     guided = imagine(net, cur, text, k, 4, 2.0, 1.5, 0.7, cur_counts)
-    g = {"cur": cur, "text": text, "k": k, "instructed": ins.to(torch.uint8), "cur_counts": cur_counts.astype(np.int64), "shift_logits": shift_logits, "inventory_logits": inv_logits,
+    g = {"cur": cur, "text": text, "text_rows": text_rows, "k": k, "instructed": ins.to(torch.uint8), "cur_counts": cur_counts.astype(np.int64), "shift_logits": shift_logits, "inventory_logits": inv_logits,
          "canvas": canvas, "x_t": x_t, "paint_logits": paint, "paint_null_logits": paint_null,
          "world": imagined["world"], "shift": imagined["shift"], "inventory": imagined["inventory"],
          "guided_world": guided["world"], "guided_shift": guided["shift"], "guided_inventory": guided["inventory"]}

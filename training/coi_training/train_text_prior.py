@@ -73,9 +73,10 @@ class TextPrior(nn.Module):
         return recon + beta * kl, recon
 
 
-def event_pairs(data: PlayData, split: str, net, cache: InstructionCache, rng):
-    """(text row per pair, φ(event frame)) for every instruction event in ``split``."""
-    targets = {data.event_names.index(t): t for t in data.report["targets"]}
+def event_pairs(data: PlayData, split: str, net, cache: InstructionCache, rng, held_out: tuple[str, ...] = ()):
+    """(text row per pair, φ(event frame)) for every instruction event in ``split`` (but those
+    of the ``held_out`` events)."""
+    targets = {data.event_names.index(t): t for t in data.report["targets"] if t not in held_out}
     ev = data.events
     split_of = np.array([e.split == split for e in data.episode_list])
     keep = np.isin(ev["kind"], list(targets)) & split_of[ev["episode"]]
@@ -99,6 +100,8 @@ def main() -> None:
     ap.add_argument("--out", default=default_run("text_prior"), help="checkpoint and log.csv")
     ap.add_argument("--checkpoint-every", type=int, default=500)
     ap.add_argument("--validate-every", type=int, default=250)
+    ap.add_argument("--hold-out-event", action="append", default=[], metavar="EVENT",
+                    help="train and validate without this event's pairs (and so its phrasings): a family held out")
     args = ap.parse_args()
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
@@ -106,8 +109,12 @@ def main() -> None:
     folder = Path(args.weights)
     data, net, cache = goal_inputs(args.data, folder)
     rng = np.random.default_rng(args.seed)
-    rows, goal, _ = event_pairs(data, "train", net, cache, rng)
-    vrows, vgoal, _ = event_pairs(data, "validation", net, cache, rng)
+    unknown = set(args.hold_out_event) - set(data.report["targets"])
+    if unknown:
+        sys.exit(f"train_text_prior: no instruction event {sorted(unknown)} (targets: {data.report['targets']})")
+    held = tuple(args.hold_out_event)
+    rows, goal, _ = event_pairs(data, "train", net, cache, rng, held)
+    vrows, vgoal, _ = event_pairs(data, "validation", net, cache, rng, held)
     text, vtext = cache.embeddings[rows], cache.embeddings[vrows]
     prep = time.perf_counter() - started
     model = TextPrior(TextPriorConfig(goal_dim=net.cfg.goal_dim))
@@ -158,7 +165,7 @@ def main() -> None:
     meta = {"config": asdict(model.cfg), "steps": args.steps, "beta": args.beta, "pairs_train": int(len(rows)),
             "pairs_validation": int(len(vrows)), "validation_mse": val_mse, "validation_mse_of_mean_goal": base_mse,
             "validation_cosine": cos, "wall_s": round(wall, 1), "prepare_s": round(prep, 1),
-            "train_s": round(train_s, 1)}
+            "train_s": round(train_s, 1), "held_out_events": args.hold_out_event}
     (folder / "text_prior.json").write_text(json.dumps(meta, indent=2) + "\n")
     with torch.no_grad():
         for p in model.decoder.parameters():

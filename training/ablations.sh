@@ -1,0 +1,72 @@
+#!/usr/bin/env bash
+# The paper's Table 3 ablations and its Fig. 7 generalization, on Crafter: the `coi` Imaginator
+# trained on each Goal Drift variant of the triplets (goal_drift, backward_only, forward_only,
+# backward_once_fixed), with learned goal queries instead of the sentence embedding, and without
+# one family of instructions (with the text prior), all with one equal budget, each choosing its
+# checkpoint and decoding on validation; then scored on the test split's imaginations and on
+# `coi eval` (evaluation seeds) with the committed PolicyNet. Resumable: a variant's
+# training checkpoints under $COI_CACHE/train/goal-drift-ablation/<row>, and a finished stage
+# is kept. The `coi eval` runs come after every training, on a machine left otherwise idle.
+#   training/ablations.sh [steps] [seeds]
+# Needs target/release/coi (cargo build --release), the play data (`coi collect`, `coi drift`)
+# and its token caches (rebuilt here with the committed codebook when missing). Writes
+# docs/results/ablations.{md,json}.
+set -euo pipefail
+cd "$(dirname "$0")/.."
+steps=${1:-800}
+seeds=${2:-20}
+py=.venv/bin/python
+cache=${COI_CACHE:-${XDG_CACHE_HOME:-$HOME/.cache}/coi}
+source training/token_caches.sh
+root=$cache/train/goal-drift-ablation
+variants=(goal_drift backward_only forward_only backward_once_fixed)
+for v in "${variants[@]}"; do
+  dir=$root/$v
+  # The committed weights with this variant's imaginator in place of the committed one.
+  if ! grep -q '"decoding"' "$dir/weights/imaginator.json" 2>/dev/null; then
+    mkdir -p "$dir/weights"
+    cp models/weights/* "$dir/weights/"
+    rm "$dir/weights/imaginator.json"
+    $py -m coi_training.train_imaginator --steps "$steps" --validate-every 250 --checkpoint-every 250 \
+      --batch 128 --lr 0.0006 --dim 128 --motion-layers 3 --painter-layers 3 --seed 0 \
+      --variant "$v" --out "$dir/run" --export "$dir/weights"
+    $py -m coi_training.imagination_report select --weights "$dir/weights"
+  fi
+done
+# Table 3's conditioning row: the committed design reads the sentence embedding (the
+# InstructPix2Pix row); here learned goal queries read MiniLM's token states instead (goal_drift
+# triplets, the same budget). Measured on imaginations: the runtime reads sentence embeddings.
+dir=$root/goal_queries
+if ! grep -q '"decoding"' "$dir/weights/imaginator.json" 2>/dev/null; then
+  mkdir -p "$dir/weights"
+  cp models/weights/* "$dir/weights/"
+  rm "$dir/weights/imaginator.json"
+  $py -m coi_training.train_imaginator --steps "$steps" --validate-every 250 --checkpoint-every 250 \
+    --batch 128 --lr 0.0006 --dim 128 --motion-layers 3 --painter-layers 3 --seed 0 \
+    --text-conditioning goal_queries --out "$dir/run" --export "$dir/weights"
+  $py -m coi_training.imagination_report select --weights "$dir/weights"
+fi
+# A family held out entirely: the imaginator and the text prior trained (and chosen) without any
+# triplet, pair or phrasing of collect_sapling, the task where `coi` leads the text prior most.
+family=collect_sapling
+dir=$root/without_$family
+if ! grep -q '"decoding"' "$dir/weights/imaginator.json" 2>/dev/null; then
+  mkdir -p "$dir/weights"
+  cp models/weights/* "$dir/weights/"
+  rm "$dir/weights/imaginator.json"
+  $py -m coi_training.train_imaginator --steps "$steps" --validate-every 250 --checkpoint-every 250 \
+    --batch 128 --lr 0.0006 --dim 128 --motion-layers 3 --painter-layers 3 --seed 0 \
+    --hold-out-event "$family" --out "$dir/run" --export "$dir/weights"
+  $py -m coi_training.train_text_prior --weights "$dir/weights" --hold-out-event "$family" --out "$dir/text-prior-run"
+  $py -m coi_training.imagination_report select --weights "$dir/weights"
+fi
+# The closed-loop runs after every training: their goals' ages depend on the machine's load.
+for v in "${variants[@]}"; do
+  target/release/coi eval --methods coi --seeds "$seeds" --weights-dir "$root/$v/weights" --out "$root/$v/eval"
+done
+task=${family#collect_}
+target/release/coi eval --methods coi,text-prior --tasks "$task" --seeds "$seeds" --weights-dir "$dir/weights" \
+  --out "$dir/eval"
+target/release/coi eval --methods text-prior --tasks "$task" --seeds "$seeds" --weights-dir models/weights \
+  --out "$root/text_prior_committed/eval"
+$py -m coi_training.ablations --root "$root" --variants "${variants[@]}" --family "$family"
