@@ -1,6 +1,7 @@
 //! env-bridge binary: parse the configuration, open Crafter and the ports, run.
 
 use std::process::ExitCode;
+use std::time::{Duration, Instant};
 
 use anyhow::Context;
 use clap::Parser;
@@ -45,7 +46,7 @@ fn run() -> anyhow::Result<()> {
     // A cold start (interpreter, crafter, numba) takes seconds: the imports run beside this
     // thread, which keeps saying "starting". The interpreter is this thread's (Python's main
     // thread), initialised first.
-    let started = std::time::Instant::now();
+    let started = Instant::now();
     pyo3::Python::initialize();
     let crafter = ports
         .heartbeat()
@@ -76,7 +77,7 @@ fn run() -> anyhow::Result<()> {
 }
 
 /// Raw Crafter speed in this process: render + state extraction, the bridge's per-step work
-/// without shared memory. Actions cycle through the four moves and `do`, the mix a task-following
+/// without shared memory (the resets between episodes apart). Actions cycle through the four moves and `do`, the mix a task-following
 /// policy mostly sends (sleeping renders a darkened, noisier view and would skew the figure).
 fn bench_steps(crafter: &Crafter, seed: u64, steps: u64) -> anyhow::Result<()> {
     use coi_protocol::payload::{FRAME_BYTES, WorldState};
@@ -84,21 +85,27 @@ fn bench_steps(crafter: &Crafter, seed: u64, steps: u64) -> anyhow::Result<()> {
     // SAFETY: WorldState is plain old data.
     let mut state: Box<WorldState> = unsafe { Box::new(std::mem::zeroed()) };
     crafter.reset(seed, &mut pixels, &mut state)?;
-    let start = std::time::Instant::now();
+    let start = Instant::now();
     let rendered_before = crafter.render_time();
     let mut resets = 0;
+    // A reset generates a new world, far slower than a step: kept out of the step figures.
+    let (mut reset_time, mut reset_render) = (Duration::ZERO, Duration::ZERO);
     for i in 0..steps {
         let action = [1, 3, 2, 4, 5][(i % 5) as usize];
         if crafter.step(action, &mut pixels, &mut state)?.done {
+            let (began, rendered) = (Instant::now(), crafter.render_time());
             crafter.reset(seed + i, &mut pixels, &mut state)?;
+            reset_time += began.elapsed();
+            reset_render += crafter.render_time() - rendered;
             resets += 1;
         }
     }
-    let secs = start.elapsed().as_secs_f64();
-    let render_s = (crafter.render_time() - rendered_before).as_secs_f64();
+    let secs = (start.elapsed() - reset_time).as_secs_f64();
+    let render_s = (crafter.render_time() - rendered_before - reset_render).as_secs_f64();
     println!(
         "{}",
         serde_json::json!({"steps": steps, "resets": resets, "seconds": secs,
+            "reset_seconds": reset_time.as_secs_f64(),
             "steps_per_s": steps as f64 / secs, "rust_render_s": render_s})
     );
     Ok(())
