@@ -20,49 +20,43 @@ cache=${COI_CACHE:-${XDG_CACHE_HOME:-$HOME/.cache}/coi}
 source training/token_caches.sh
 root=$cache/train/goal-drift-ablation
 variants=(goal_drift backward_only forward_only backward_once_fixed)
-for v in "${variants[@]}"; do
-  dir=$root/$v
-  # The committed weights with this variant's imaginator in place of the committed one.
-  if ! grep -q '"decoding"' "$dir/weights/imaginator.json" 2>/dev/null; then
-    mkdir -p "$dir/weights"
-    cp models/weights/* "$dir/weights/"
-    rm "$dir/weights/imaginator.json"
-    $py -m coi_training.train_imaginator --steps "$steps" --validate-every 250 --checkpoint-every 250 \
-      --batch 128 --lr 0.0006 --dim 128 --motion-layers 3 --painter-layers 3 --seed 0 \
-      --variant "$v" --out "$dir/run" --export "$dir/weights"
-    $py -m coi_training.imagination_report select --weights "$dir/weights"
+family=collect_sapling
+
+# Trains one row's imaginator (train_imaginator's extra options after the row's name) into
+# $root/<row>/weights, the committed weights with it in place of the committed one, and
+# chooses its decoding on validation; a row that has its decoding is kept.
+imaginator_row() {
+  local dir=$root/$1
+  shift
+  if grep -q '"decoding"' "$dir/weights/imaginator.json" 2>/dev/null; then
+    return
   fi
+  mkdir -p "$dir/weights"
+  cp models/weights/* "$dir/weights/"
+  rm "$dir/weights/imaginator.json"
+  $py -m coi_training.train_imaginator --steps "$steps" --validate-every 250 --checkpoint-every 250 \
+    --batch 128 --lr 0.0006 --dim 128 --motion-layers 3 --painter-layers 3 --seed 0 \
+    --out "$dir/run" --export "$dir/weights" "$@"
+  $py -m coi_training.imagination_report select --weights "$dir/weights"
+}
+
+# Table 3's data rows: the Goal Drift variants.
+for v in "${variants[@]}"; do
+  imaginator_row "$v" --variant "$v"
 done
 # Table 3's conditioning row: the committed design reads the sentence embedding (the
-# InstructPix2Pix row); here learned goal queries read MiniLM's token states instead (goal_drift
-# triplets, the same budget). Measured on imaginations: the runtime reads sentence embeddings.
-dir=$root/goal_queries
-if ! grep -q '"decoding"' "$dir/weights/imaginator.json" 2>/dev/null; then
-  mkdir -p "$dir/weights"
-  cp models/weights/* "$dir/weights/"
-  rm "$dir/weights/imaginator.json"
-  $py -m coi_training.train_imaginator --steps "$steps" --validate-every 250 --checkpoint-every 250 \
-    --batch 128 --lr 0.0006 --dim 128 --motion-layers 3 --painter-layers 3 --seed 0 \
-    --text-conditioning goal_queries --out "$dir/run" --export "$dir/weights"
-  $py -m coi_training.imagination_report select --weights "$dir/weights"
-fi
+# InstructPix2Pix row); here learned goal queries read MiniLM's token states instead.
+imaginator_row goal_queries --text-conditioning goal_queries
 # A family held out entirely: the imaginator and the text prior trained (and chosen) without any
 # triplet, pair or phrasing of collect_sapling, the task where `coi` leads the text prior most.
-family=collect_sapling
+imaginator_row "without_$family" --hold-out-event "$family"
 dir=$root/without_$family
-if ! grep -q '"decoding"' "$dir/weights/imaginator.json" 2>/dev/null; then
-  mkdir -p "$dir/weights"
-  cp models/weights/* "$dir/weights/"
-  rm "$dir/weights/imaginator.json"
-  $py -m coi_training.train_imaginator --steps "$steps" --validate-every 250 --checkpoint-every 250 \
-    --batch 128 --lr 0.0006 --dim 128 --motion-layers 3 --painter-layers 3 --seed 0 \
-    --hold-out-event "$family" --out "$dir/run" --export "$dir/weights"
+if ! grep -q "\"$family\"" "$dir/weights/text_prior.json"; then
   $py -m coi_training.train_text_prior --weights "$dir/weights" --hold-out-event "$family" --out "$dir/text-prior-run"
-  $py -m coi_training.imagination_report select --weights "$dir/weights"
 fi
 # The closed-loop runs after every training: their goals' ages depend on the machine's load.
-for v in "${variants[@]}"; do
-  target/release/coi eval --methods coi --seeds "$seeds" --weights-dir "$root/$v/weights" --out "$root/$v/eval"
+for row in "${variants[@]}" goal_queries; do
+  target/release/coi eval --methods coi --seeds "$seeds" --weights-dir "$root/$row/weights" --out "$root/$row/eval"
 done
 task=${family#collect_}
 target/release/coi eval --methods coi,text-prior --tasks "$task" --seeds "$seeds" --weights-dir "$dir/weights" \

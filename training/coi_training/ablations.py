@@ -8,7 +8,8 @@ test split's Goal Drift triplets (the same for every row) and, where the runtime
 
 Rows: the Goal Drift variants (``<root>/<variant>``), learned goal queries over MiniLM's token
 states instead of the sentence embedding (``<root>/goal_queries``), and the imaginator and text
-prior trained without one family of instructions (``<root>/without_<family>``).
+prior trained without one family of instructions (``<root>/without_<family>``). The reference row
+of each comparison comes first (goal_drift).
 """
 
 from __future__ import annotations
@@ -78,6 +79,19 @@ def imagination_rows(rows: dict, names: list[str]) -> list[str]:
     return s
 
 
+def units_rows(rows: dict, names: list[str], seeds: int, ref_name: str = "goal_drift") -> list[str]:
+    ref = rows[names[0]]
+    s = ["", f"Units gained in 1000 steps, `coi eval --methods coi` (mean ± 95% CI over {seeds} evaluation seeds, a "
+         f"new goal every 10 frames); the last column is the mean over tasks of the ratio to {ref_name}'s row.", "",
+         "| row | " + " | ".join(TASKS) + f" | mean ratio to {ref_name} |", "|---|" + "---|" * (len(TASKS) + 1)]
+    for name in names:
+        u, ru = rows[name]["units"], ref["units"]
+        ratio = np.mean([u[f"{t}/coi"][0] / max(ru[f"{t}/coi"][0], 1e-9) for t in TASKS])
+        cells = " | ".join(f"{u[f'{t}/coi'][0]:.1f} ± {u[f'{t}/coi'][1]:.1f}" for t in TASKS)
+        s.append(f"| {name} | {cells} | {ratio:.2f} |")
+    return s
+
+
 def markdown(rows: dict, variants: list[str], family: str | None, split: str, seeds: int) -> str:
     ref = rows["goal_drift"]
     s = ["# Ablations (the paper's Table 3 and Fig. 7, on Crafter)", "",
@@ -93,25 +107,20 @@ def markdown(rows: dict, variants: list[str], family: str | None, split: str, se
          "train phrasings and with held-out ones.", "",
          "## Goal Drift variants (training data)", ""]
     s += imagination_rows(rows, variants)
-    s += ["", f"Units gained in 1000 steps, `coi eval --methods coi` (mean ± 95% CI over {seeds} evaluation seeds, a "
-          "new goal every 10 frames); the last column is the mean over tasks of the ratio to goal_drift's row.", "",
-          "| variant | " + " | ".join(TASKS) + " | mean ratio to goal_drift |", "|---|" + "---|" * (len(TASKS) + 1)]
-    for name in variants:
-        u, ru = rows[name]["units"], ref["units"]
-        ratio = np.mean([u[f"{t}/coi"][0] / max(ru[f"{t}/coi"][0], 1e-9) for t in TASKS])
-        cells = " | ".join(f"{u[f'{t}/coi'][0]:.1f} ± {u[f'{t}/coi'][1]:.1f}" for t in TASKS)
-        s.append(f"| {name} | {cells} | {ratio:.2f} |")
+    s += units_rows(rows, variants, seeds)
     if "goal_queries" in rows:
+        pair = {"sentence": ref, "goal_queries": rows["goal_queries"]}
         s += ["", "## Conditioning", "",
               "`sentence` (goal_drift's row, the committed design, the paper's InstructPix2Pix row): the instruction's "
               "MiniLM sentence embedding projected to 4 tokens. `goal_queries`: 4 learned queries read MiniLM's token "
-              "states in one cross-attention block (the paper's [GOAL] tokens and Q-Former, scaled down). "
-              "Imaginations only: the runtime's text encoder gives sentence embeddings.", ""]
-        s += imagination_rows({"sentence": ref, "goal_queries": rows["goal_queries"]}, ["sentence", "goal_queries"])
+              "states in one cross-attention block (the paper's [GOAL] tokens and Q-Former, scaled down); "
+              "imaginator-proc gives such a model the token states.", ""]
+        s += imagination_rows(pair, list(pair))
+        s += units_rows(pair, list(pair), seeds, ref_name="sentence")
     if family:
         fam = rows[f"without_{family}"]
         task = family.removeprefix("collect_")
-        committed_prior = rows.get("text_prior_committed", {})
+        committed_prior = rows.get("text_prior_committed", {}).get("units", {})
         s += ["", f"## A family held out: {family}", "",
               f"The imaginator (and the text prior) trained and chosen without any triplet, pair or phrasing of "
               f"{family}; its test triplets and the `{task}` task are then new to them. Test triplets of "

@@ -3,7 +3,7 @@
     python -m coi_training.imagination_report select   # validation: decoding → imaginator.json
     python -m coi_training.imagination_report report   # test: docs/results/imagination.{md,json,png}
 
-``select`` tries unmasking rounds and the two guidance scales on the validation split and writes
+``select`` tries text guidance and the count-change threshold on the validation split and writes
 the best (mean of the changed / unchanged next-event accuracies) into the card as ``decoding``;
 ``report`` measures that decoding on the test split, with train and held-out phrasings, next to
 copying the current frame, and draws a contact sheet (frame | imagination | true sub-goal).
@@ -37,10 +37,11 @@ def load_net(weights: Path) -> tuple[Imaginator, dict]:
     return net.eval(), card
 
 
-def run(net, tok, trip, text, how: dict, batch: int = 512) -> dict[str, np.ndarray]:
+def run(net, tok, trip, text, how: dict, batch: int = 512, paint: bool = True) -> dict[str, np.ndarray]:
     counts = tok.read_inventory(trip.cur)
     parts = [imagine(net, trip.cur[i : i + batch], text[i : i + batch], trip.k[i : i + batch], how["steps"],
-                     how["text_scale"], how["image_scale"], how.get("change_threshold"), counts[i : i + batch])
+                     how["text_scale"], how["image_scale"], how.get("change_threshold"), counts[i : i + batch],
+                     paint=paint)
              for i in range(0, len(trip), batch)]
     return {k: np.concatenate([p[k] for p in parts]) for k in parts[0]}
 
@@ -66,22 +67,14 @@ def select(args) -> None:
             for ts, t in itertools.product((1.0, 2.0), (None, 0.5, 0.7, 0.8, 0.85, 0.9))]
     rows = []
 
-    def measure(how: dict) -> None:
-        r = run(net, tok, val, text, how)
+    # The score reads only the motion head (the imagined counts), so the painter is not run:
+    # unmasking rounds and image guidance cannot move it and stay at 4 rounds and 1.0.
+    for how in grid:
+        r = run(net, tok, val, text, how, paint=False)
         q = quality(tok, val, r["world"], r["shift"], r["inventory"], data.event_names)
         rows.append((score(q), how, q))
         print(f"{how}: score {score(q):.4f} changed {q['next_event_changed']:.3f} unchanged "
-              f"{q['next_event_unchanged']:.3f} shift {q['shift_accuracy']:.3f} tiles {q['tile_accuracy']:.3f}",
-              file=sys.stderr)
-
-    for how in grid:
-        measure(how)
-    # Then rounds and image guidance around the best text guidance and threshold.
-    best = max(rows, key=lambda r: r[0])
-    for steps, im in itertools.product((2, 4, 8), (1.0, 1.5)):
-        how = {**best[1], "steps": steps, "image_scale": im}
-        if how not in [h for _, h, _ in rows]:
-            measure(how)
+              f"{q['next_event_unchanged']:.3f} shift {q['shift_accuracy']:.3f}", file=sys.stderr)
     best = max(rows, key=lambda r: r[0])
     card["decoding"] = best[1]
     card["decoding_selection"] = {

@@ -239,10 +239,12 @@ def unmask_schedule(steps: int) -> list[int]:
 @torch.no_grad()
 def imagine(net: Imaginator, cur: np.ndarray, text: np.ndarray, k: np.ndarray, steps: int = 4,
             text_scale: float = 1.0, image_scale: float = 1.0, change_threshold: float | None = None,
-            cur_counts: np.ndarray | None = None, instructed: np.ndarray | None = None) -> dict[str, np.ndarray]:
+            cur_counts: np.ndarray | None = None, instructed: np.ndarray | None = None,
+            paint: bool = True) -> dict[str, np.ndarray]:
     """Deterministic imagination for a batch: current tokens [N, 81], sentence embeddings
     [N, 384], horizons [N] (steps ahead) → world tokens [N, 63], shift [N, 2], inventory
-    counts [N, 16].
+    counts [N, 16]. Without ``paint`` only ``motion`` runs and the world is the shifted canvas
+    (``UNKNOWN`` where revealed): shift and counts are the same.
 
     With ``change_threshold`` τ and the current counts (``cur_counts`` [N, 16], −1 where
     unknown), an item's count changes only where the predicted probability that it differs
@@ -270,6 +272,8 @@ def imagine(net: Imaginator, cur: np.ndarray, text: np.ndarray, k: np.ndarray, s
         other = np.where(np.arange(MAX_COUNT + 1) == cc[..., None], -np.inf, inv_logits.numpy()).argmax(-1)
         counts = np.where(known, np.where(1 - stay >= change_threshold, other, cc), counts)
     canvas = torch.as_tensor(shifted_canvas(cur, shift, cfg.unknown_id), dtype=torch.long)
+    if not paint:
+        return {"world": canvas.numpy(), "shift": shift, "inventory": counts}
     null = torch.full_like(canvas, cfg.null_id)
     x = torch.full((n, WORLD_TILES), cfg.mask_id, dtype=torch.long)
     for left in unmask_schedule(steps):
