@@ -6,7 +6,7 @@
 # checkpoint and decoding on validation; then scored on the test split's imaginations and on
 # `coi eval` (evaluation seeds) with the committed PolicyNet. Resumable: a variant's
 # training checkpoints under $COI_CACHE/train/goal-drift-ablation/<row>, and a finished stage
-# is kept. The `coi eval` runs come after every training, on a machine left otherwise idle.
+# is kept.
 #   training/ablations.sh [steps] [seeds]
 # Needs target/release/coi (cargo build --release), the play data (`coi collect`, `coi drift`)
 # and its token caches (rebuilt here with the committed codebook when missing). Writes
@@ -40,27 +40,36 @@ imaginator_row() {
   $py -m coi_training.imagination_report select --weights "$dir/weights"
 }
 
-# Table 3's data rows: the Goal Drift variants.
+# Each stage's closed-loop runs come after its trainings: the goals' ages depend on the
+# machine's load. The report is written after each stage.
+report() {
+  $py -m coi_training.ablations --root "$root" --variants "${variants[@]}" --family "$family"
+}
+
+# Stage 1: Table 3's data rows, the Goal Drift variants; and a family held out entirely: the
+# imaginator and the text prior trained (and chosen) without any triplet, pair or phrasing of
+# collect_sapling, the task where `coi` leads the text prior most.
 for v in "${variants[@]}"; do
   imaginator_row "$v" --variant "$v"
 done
-# Table 3's conditioning row: the committed design reads the sentence embedding (the
-# InstructPix2Pix row); here learned goal queries read MiniLM's token states instead.
-imaginator_row goal_queries --text-conditioning goal_queries
-# A family held out entirely: the imaginator and the text prior trained (and chosen) without any
-# triplet, pair or phrasing of collect_sapling, the task where `coi` leads the text prior most.
 imaginator_row "without_$family" --hold-out-event "$family"
 dir=$root/without_$family
 if ! grep -q "\"$family\"" "$dir/weights/text_prior.json"; then
   $py -m coi_training.train_text_prior --weights "$dir/weights" --hold-out-event "$family" --out "$dir/text-prior-run"
 fi
-# The closed-loop runs after every training: their goals' ages depend on the machine's load.
-for row in "${variants[@]}" goal_queries; do
-  target/release/coi eval --methods coi --seeds "$seeds" --weights-dir "$root/$row/weights" --out "$root/$row/eval"
+for v in "${variants[@]}"; do
+  target/release/coi eval --methods coi --seeds "$seeds" --weights-dir "$root/$v/weights" --out "$root/$v/eval"
 done
 task=${family#collect_}
 target/release/coi eval --methods coi,text-prior --tasks "$task" --seeds "$seeds" --weights-dir "$dir/weights" \
   --out "$dir/eval"
 target/release/coi eval --methods text-prior --tasks "$task" --seeds "$seeds" --weights-dir models/weights \
   --out "$root/text_prior_committed/eval"
-$py -m coi_training.ablations --root "$root" --variants "${variants[@]}" --family "$family"
+report
+
+# Stage 2: Table 3's conditioning row. The committed design reads the sentence embedding (the
+# InstructPix2Pix row); here learned goal queries read MiniLM's token states instead.
+imaginator_row goal_queries --text-conditioning goal_queries
+target/release/coi eval --methods coi --seeds "$seeds" --weights-dir "$root/goal_queries/weights" \
+  --out "$root/goal_queries/eval"
+report

@@ -189,7 +189,7 @@ pub fn report(opts: &ReportOptions) -> anyhow::Result<String> {
         }
     }
     if opts.only.is_empty() {
-        md += NOT_YET;
+        md += RETRAINED;
     }
     let _ = writeln!(
         md,
@@ -209,12 +209,11 @@ pub fn report(opts: &ReportOptions) -> anyhow::Result<String> {
 /// A part that runs its sessions and returns its text and their time.
 type PartFn = fn(&ReportOptions, &Path) -> anyhow::Result<(String, f64)>;
 
-/// What the report does not measure yet, said where a reader looks for it.
-const NOT_YET: &str = "
-## Not measured yet
+/// Where the ablations that retrain models are, said where a reader looks for them.
+const RETRAINED: &str = "
+## Ablations that retrain models
 
-- Goal Drift variants (goal_drift, backward_only, forward_only, backward_once_fixed) as the `coi` imaginator's training data, and conditioning without the learned goal queries: each needs the imaginator retrained on its variant (`coi train imaginator`), not yet run.
-- A family held out entirely (the imaginator and the text prior retrained without any phrasing or event of one family).
+The Goal Drift variants as the `coi` imaginator's training data, learned goal queries against the sentence embedding, and a family of instructions held out entirely (the imaginator and the text prior trained without it) each train a model, so they run apart from this report: `training/ablations.sh` writes [ablations.md](ablations.md).
 ";
 
 fn task_config(opts: &ReportOptions, held_out: bool, methods: &[Method]) -> EvalConfig {

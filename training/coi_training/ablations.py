@@ -160,7 +160,7 @@ def main() -> None:
     torch.set_num_threads(args.threads)
     data = PlayData(args.data)
     root = Path(args.root)
-    names = list(args.variants) + [n for n in ("goal_queries",) if (root / n / "weights").exists()]
+    names = list(args.variants) + [n for n in ("goal_queries",) if (root / n / "eval" / "eval.json").exists()]
     if args.family:
         names.append(f"without_{args.family}")
     rows = {n: measure(data, root / n, args.split) for n in names}
