@@ -4,9 +4,10 @@
 //!
 //! Parts: the programmatic tasks (every method), prompt chains, held-out phrasings, asynchrony
 //! on outcomes (asynchronous against synchronous imagination, slowed imaginations, real-time
-//! pacing), imaginator kills during chains, adaptive refresh against fixed k, and one GIF and
-//! strip per method.
+//! pacing), imaginator kills during chains, adaptive refresh against fixed k, one GIF and
+//! strip per method, and the ablations that retrain models (`training/ablations.sh`).
 
+mod ablations;
 mod age_chart;
 mod asynchrony;
 mod cells;
@@ -47,6 +48,10 @@ pub struct Profile {
     pub async_steps: u32,
     /// The imaginator is SIGKILLed every this many frames in the fault part.
     pub kill_every: u64,
+    /// Training steps of each ablation's imaginator.
+    pub ablation_steps: u32,
+    /// Seeds per task of each ablation's closed-loop runs.
+    pub ablation_seeds: u64,
 }
 
 impl Profile {
@@ -59,6 +64,8 @@ impl Profile {
         async_seeds: 20,
         async_steps: 500,
         kill_every: 100,
+        ablation_steps: 800,
+        ablation_seeds: 20,
     };
     /// The same parts with few seeds and short episodes, in CI-sized time.
     pub const QUICK: Profile = Profile {
@@ -69,6 +76,8 @@ impl Profile {
         async_seeds: 2,
         async_steps: 300,
         kill_every: 100,
+        ablation_steps: 20,
+        ablation_seeds: 2,
     };
 }
 
@@ -87,6 +96,9 @@ pub enum Part {
     Refresh,
     /// One GIF and strip per method.
     Showcase,
+    /// The ablations that retrain models: Goal Drift variants, learned goal queries, a family
+    /// held out (`training/ablations.sh`; installs PyTorch into `.venv` when it is missing).
+    Ablations,
 }
 
 /// One invocation.
@@ -175,11 +187,12 @@ pub fn report(opts: &ReportOptions) -> anyhow::Result<String> {
         md += &chain_tables(&chained, &CHAIN_METHODS, p.chain_seeds);
         sessions_s += chained.values().map(|r| r.wall_s).sum::<f64>();
     }
-    let parts: [(Part, PartFn); 4] = [
+    let parts: [(Part, PartFn); 5] = [
         (Part::Asynchrony, asynchrony::asynchrony),
         (Part::Faults, |opts, _| faults::faults(opts)),
         (Part::Refresh, |opts, _| refresh::refresh(opts)),
         (Part::Showcase, showcase),
+        (Part::Ablations, ablations::ablations),
     ];
     for (part, run) in parts {
         if runs(part) {
@@ -187,9 +200,6 @@ pub fn report(opts: &ReportOptions) -> anyhow::Result<String> {
             md += &text;
             sessions_s += s;
         }
-    }
-    if opts.only.is_empty() {
-        md += RETRAINED;
     }
     let _ = writeln!(
         md,
@@ -208,13 +218,6 @@ pub fn report(opts: &ReportOptions) -> anyhow::Result<String> {
 
 /// A part that runs its sessions and returns its text and their time.
 type PartFn = fn(&ReportOptions, &Path) -> anyhow::Result<(String, f64)>;
-
-/// Where the ablations that retrain models are, said where a reader looks for them.
-const RETRAINED: &str = "
-## Ablations that retrain models
-
-The Goal Drift variants as the `coi` imaginator's training data, learned goal queries against the sentence embedding, and a family of instructions held out entirely (the imaginator and the text prior trained without it) each train a model, so they run apart from this report: `training/ablations.sh` writes [ablations.md](ablations.md).
-";
 
 fn task_config(opts: &ReportOptions, held_out: bool, methods: &[Method]) -> EvalConfig {
     EvalConfig {

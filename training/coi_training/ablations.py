@@ -104,7 +104,9 @@ def markdown(rows: dict, variants: list[str], family: str | None, split: str, se
          f"Imaginations: every {split}-split Goal Drift triplet (the same for every row, whatever it was trained "
          "on), imagined as instructed; strict next-event accuracy where the instructed item's count changes / does "
          "not, over all triplets and over the instructed ones (the expert was following the instruction), with "
-         "train phrasings and with held-out ones.", "",
+         "train phrasings and with held-out ones. Training: "
+         f"{sum(r['train_wall_s'] for r in rows.values() if 'train_wall_s' in r) / 60:.0f} min of step time over the "
+         "rows on this machine.", "",
          "## Goal Drift variants (training data)", ""]
     s += imagination_rows(rows, variants)
     s += units_rows(rows, variants, seeds)
