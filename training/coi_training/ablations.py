@@ -15,6 +15,7 @@ of each comparison comes first (goal_drift).
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 from pathlib import Path
 
@@ -39,6 +40,26 @@ def units(folder: Path) -> dict:
     return {f"{c['task']}/{c['method']}": (c["mean"], c["ci95"]) for c in json.loads(path.read_text())}
 
 
+# What `measure` reads of a row's weights: a row whose files are unchanged is not measured again.
+MEASURED_FROM = ("imaginator.json", "imaginator.safetensors", "tiles.safetensors", "instruction_embeddings.json",
+                 "instruction_embeddings.safetensors")
+
+
+def measured(data: PlayData, row: Path, split: str) -> dict:
+    """`measure` of a row, kept in ``<row>/measured.json`` with a hash of the files it read (its
+    weights, the triplets) and the split; the units are read fresh (its `coi eval` may be newer)."""
+    h = hashlib.sha256(split.encode())
+    h.update((data.root / "index" / "triplets.npz").read_bytes())
+    for name in MEASURED_FROM:
+        h.update((row / "weights" / name).read_bytes())
+    key, path = h.hexdigest(), row / "measured.json"
+    kept = json.loads(path.read_text()) if path.exists() else {}
+    if kept.get("key") != key:
+        kept = {"key": key, "measured": measure(data, row, split)}
+        path.write_text(json.dumps(kept) + "\n")
+    return kept["measured"] | {"units": units(row / "eval")}
+
+
 def measure(data: PlayData, row: Path, split: str) -> dict:
     """A row's imaginations of every test triplet, as instructed, with train and held-out phrasings."""
     weights = row / "weights"
@@ -49,7 +70,7 @@ def measure(data: PlayData, row: Path, split: str) -> dict:
     instructed = np.flatnonzero(test.instructed)
     out = {"train_triplets": card["train_triplets"], "steps": card["steps"], "selected_step": card["selected_step"],
            "train_wall_s": card["train_wall_s"], "decoding": card["decoding"], "command": card["command"],
-           "validation_score": round(score(card["validation"]), 4), "units": units(row / "eval")}
+           "validation_score": round(score(card["validation"]), 4)}
     for name, held in (("test", False), ("test_held_out_phrasings", True)):
         text = phr.emb[phr.draw(test.event, np.random.default_rng(0), held_out=held)]
         r = run(net, tok, test, text, card["decoding"])
@@ -165,7 +186,7 @@ def main() -> None:
     names = list(args.variants) + [n for n in ("goal_queries",) if (root / n / "eval" / "eval.json").exists()]
     if args.family:
         names.append(f"without_{args.family}")
-    rows = {n: measure(data, root / n, args.split) for n in names}
+    rows = {n: measured(data, root / n, args.split) for n in names}
     if args.family:
         rows["text_prior_committed"] = {"units": units(root / "text_prior_committed" / "eval")}
     seeds = json.loads((root / args.variants[0] / "eval" / "config.json").read_text())["seeds"]
