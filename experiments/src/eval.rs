@@ -413,6 +413,10 @@ pub struct Cell {
     /// fingerprint is not the current one.
     #[serde(default)]
     pub weights: Option<String>,
+    /// Fingerprint of the process binaries it ran on ([`binaries_fingerprint`]). A resumed
+    /// evaluation reruns a cell that ran on other binaries, or on unrecorded ones.
+    #[serde(default)]
+    pub binaries: Option<String>,
 }
 
 impl Cell {
@@ -453,6 +457,49 @@ pub fn weights_fingerprint(method: Method, weights_dir: &Path) -> anyhow::Result
         hasher.update(&bytes);
     }
     Ok(Some(format!("crc32:{:08x}", hasher.finalize())))
+}
+
+/// CRC-32 over the binaries of the processes a session starts: a rebuilt process makes the
+/// stored cells and report runs that ran on the old one stale.
+pub fn binaries_fingerprint(bin_dir: &Path) -> anyhow::Result<String> {
+    let mut hasher = crc32fast::Hasher::new();
+    for name in ["env-bridge", "policy-proc", "imaginator-proc"] {
+        let path = bin_dir.join(name);
+        hasher
+            .update(&std::fs::read(&path).with_context(|| format!("reading {}", path.display()))?);
+    }
+    Ok(format!("crc32:{:08x}", hasher.finalize()))
+}
+
+/// The stored cells of `pairs` under `out` that ran with the current weights of their method
+/// (`current`) and on the current `binaries`; the others, with why, are to run again.
+fn stored_cells(
+    out: &Path,
+    pairs: &[(EvalTask, Method)],
+    current: &[(Method, Option<String>)],
+    binaries: &str,
+) -> (Vec<Cell>, Vec<String>) {
+    let mut done = Vec::new();
+    let mut stale = Vec::new();
+    for (task, method) in pairs {
+        let Ok(cell) = read_json::<Cell>(&cell_dir(out, *task, *method).join("cell.json")) else {
+            continue;
+        };
+        let now = current
+            .iter()
+            .find(|(m, _)| m == method)
+            .and_then(|(_, w)| w.as_ref());
+        let why = if cell.weights.as_ref() != now {
+            "ran with other weights"
+        } else if cell.binaries.as_deref() != Some(binaries) {
+            "ran on other process binaries"
+        } else {
+            done.push(cell);
+            continue;
+        };
+        stale.push(format!("{} / {} {why}", task.name(), method.name()));
+    }
+    (done, stale)
 }
 
 fn cell_dir(out: &Path, task: EvalTask, method: Method) -> PathBuf {
@@ -555,6 +602,7 @@ fn run_cell(
     opts: &EvalOptions,
     task: EvalTask,
     method: Method,
+    binaries: &str,
     worker: usize,
     counter: &Arc<AtomicU64>,
 ) -> anyhow::Result<Cell> {
@@ -645,6 +693,7 @@ fn run_cell(
         largest_distance,
         wall_s: started.elapsed().as_secs_f64(),
         weights: weights_fingerprint(method, &opts.weights_dir)?,
+        binaries: Some(binaries.to_owned()),
     };
     write_json(&dir.join("cell.json"), &cell)?;
     Ok(cell)
@@ -732,25 +781,10 @@ pub fn eval(opts: &EvalOptions) -> anyhow::Result<Vec<Cell>> {
     for method in &cfg.methods {
         current.push((*method, weights_fingerprint(*method, &opts.weights_dir)?));
     }
-    let mut done: Vec<Cell> = Vec::new();
-    for (task, method) in &pairs {
-        let Ok(cell) = read_json::<Cell>(&cell_dir(&opts.out, *task, *method).join("cell.json"))
-        else {
-            continue;
-        };
-        let now = current
-            .iter()
-            .find(|(m, _)| m == method)
-            .and_then(|(_, w)| w.as_ref());
-        if cell.weights.as_ref() == now {
-            done.push(cell);
-        } else {
-            eprintln!(
-                "eval: {} / {} ran with other weights; running it again",
-                task.name(),
-                method.name()
-            );
-        }
+    let binaries = binaries_fingerprint(&opts.bin_dir)?;
+    let (done, stale) = stored_cells(&opts.out, &pairs, &current, &binaries);
+    for why in stale {
+        eprintln!("eval: {why}; running it again");
     }
     let todo: Vec<(EvalTask, Method)> = pairs
         .iter()
@@ -763,7 +797,7 @@ pub fn eval(opts: &EvalOptions) -> anyhow::Result<Vec<Cell>> {
     let ran = workers::run_queue(
         todo,
         opts.jobs,
-        |(task, method), worker| run_cell(opts, task, method, worker, &counter),
+        |(task, method), worker| run_cell(opts, task, method, &binaries, worker, &counter),
         |cell| {
             let mut line = format!(
                 "{} / {}: {:.2} ± {:.2} in {:.0} s",
@@ -1039,7 +1073,61 @@ mod tests {
             missed_deadlines: vec![0, misses],
             wall_s: 1.0,
             weights: None,
+            binaries: None,
         }
+    }
+
+    #[test]
+    fn a_stored_cell_runs_again_after_its_weights_or_a_process_binary_change() {
+        let bins = tempfile::tempdir().expect("tempdir");
+        for name in ["env-bridge", "policy-proc", "imaginator-proc"] {
+            std::fs::write(bins.path().join(name), name).expect("write");
+        }
+        let before = binaries_fingerprint(bins.path()).expect("fingerprint");
+        let out = tempfile::tempdir().expect("tempdir");
+        let store = |task, method, weights: Option<&str>, binaries: Option<&str>| {
+            let mut c = cell(task, method, 0);
+            (c.weights, c.binaries) = (weights.map(str::to_owned), binaries.map(str::to_owned));
+            let dir = cell_dir(out.path(), task, method);
+            std::fs::create_dir_all(&dir).expect("mkdir");
+            write_json(&dir.join("cell.json"), &c).expect("write");
+        };
+        store(EvalTask::Wood, Method::Coi, Some("w"), Some(&before));
+        store(EvalTask::Wood, Method::Expert, None, Some(&before));
+        store(EvalTask::Stone, Method::Coi, Some("old"), Some(&before));
+        // A cell stored before cells recorded their binaries.
+        store(EvalTask::Stone, Method::Expert, None, None);
+        let pairs = [EvalTask::Wood, EvalTask::Stone, EvalTask::Drink]
+            .into_iter()
+            .flat_map(|t| [(t, Method::Coi), (t, Method::Expert)])
+            .collect::<Vec<_>>();
+        let current = [(Method::Coi, Some("w".to_owned())), (Method::Expert, None)];
+        let kept = |binaries: &str| {
+            let (done, stale) = stored_cells(out.path(), &pairs, &current, binaries);
+            let done: Vec<_> = done.iter().map(|c| (c.task, c.method)).collect();
+            (done, stale)
+        };
+        let (done, stale) = kept(&before);
+        assert_eq!(
+            done,
+            [
+                (EvalTask::Wood, Method::Coi),
+                (EvalTask::Wood, Method::Expert)
+            ]
+        );
+        assert_eq!(
+            stale,
+            [
+                "collect stone / policy-net + coi ran with other weights",
+                "collect stone / expert ran on other process binaries"
+            ]
+        );
+        std::fs::write(bins.path().join("env-bridge"), "rebuilt").expect("write");
+        let after = binaries_fingerprint(bins.path()).expect("fingerprint");
+        assert_ne!(after, before);
+        let (done, stale) = kept(&after);
+        assert!(done.is_empty(), "{done:?} kept across a rebuilt env-bridge");
+        assert_eq!(stale.len(), 4);
     }
 
     #[test]

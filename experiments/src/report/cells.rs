@@ -15,7 +15,7 @@ use coi_runtime::session::{self, RunOptions};
 use coi_runtime::task::TaskFile;
 use serde::{Deserialize, Serialize};
 
-use crate::eval::{Method, weights_fingerprint};
+use crate::eval::{Method, binaries_fingerprint, weights_fingerprint};
 use crate::workers;
 
 /// One run to make: its name (its folder), its task and the method it evaluates.
@@ -113,17 +113,6 @@ fn run_all(
     bar.finish_and_clear();
     done.extend(ran?);
     Ok(done)
-}
-
-/// CRC-32 over the binaries of the processes a run starts.
-fn binaries_fingerprint(bin_dir: &Path) -> anyhow::Result<String> {
-    let mut hasher = crc32fast::Hasher::new();
-    for name in ["env-bridge", "policy-proc", "imaginator-proc"] {
-        let path = bin_dir.join(name);
-        hasher
-            .update(&std::fs::read(&path).with_context(|| format!("reading {}", path.display()))?);
-    }
-    Ok(format!("crc32:{:08x}", hasher.finalize()))
 }
 
 fn stored(dir: &Path, name: &str) -> PathBuf {
