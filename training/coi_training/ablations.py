@@ -40,18 +40,22 @@ def units(folder: Path) -> dict:
     return {f"{c['task']}/{c['method']}": (c["mean"], c["ci95"]) for c in json.loads(path.read_text())}
 
 
-# What `measure` reads of a row's weights: a row whose files are unchanged is not measured again.
+# What `measure` reads of a row's weights, and the modules that compute it: a row whose files
+# and measuring code are unchanged is not measured again.
 MEASURED_FROM = ("imaginator.json", "imaginator.safetensors", "tiles.safetensors", "instruction_embeddings.json",
                  "instruction_embeddings.safetensors")
+MEASURED_BY = ("imagination_data.py", "imagination_report.py", "imaginator.py", "tiles.py")
 
 
 def measured(data: PlayData, row: Path, split: str) -> dict:
     """`measure` of a row, kept in ``<row>/measured.json`` with a hash of the files it read (its
-    weights, the triplets) and the split; the units are read fresh (its `coi eval` may be newer)."""
+    weights, the triplets), of the code that measures and of the split; the units are read fresh (its `coi eval` may be newer)."""
     h = hashlib.sha256(split.encode())
     h.update((data.root / "index" / "triplets.npz").read_bytes())
     for name in MEASURED_FROM:
         h.update((row / "weights" / name).read_bytes())
+    for name in MEASURED_BY:
+        h.update((Path(__file__).parent / name).read_bytes())
     key, path = h.hexdigest(), row / "measured.json"
     kept = json.loads(path.read_text()) if path.exists() else {}
     if kept.get("key") != key:
