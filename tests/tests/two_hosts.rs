@@ -16,6 +16,9 @@ use coi_tests::{Run, deployment, pipeline_lock, start_task};
 /// Frames per second of the real-time run: the link's outage is measured in frames.
 const FPS: f64 = 50.0;
 
+/// Missed deadlines the real-time run may have: 2% of its 900 frames, a tenth of the outage.
+const MISSED_IN_REAL_TIME: u64 = 18;
+
 /// Each frame waits for its action (up to 250 ms): a process restarting beside the policy on
 /// 2 cores cannot make it miss one by stealing a few milliseconds.
 const LOCKSTEP: &str = "mode = \"lockstep\"\ndeadline_ms = 250";
@@ -143,11 +146,17 @@ impl Watch {
     }
 }
 
-fn assert_clean_run(run: &Run, name: &str) {
+/// Checks a run ended cleanly and left nothing behind; at most `missed_allowed` actions came
+/// after their frame's deadline.
+fn assert_clean_run(run: &Run, name: &str, missed_allowed: u64) {
     let summary = run.summary.as_ref().expect("summary.json");
     assert!(summary["failure"].is_null(), "{}", run.stderr());
     let episode = run.episode(0);
-    assert_eq!(episode["missed_actions"], 0, "{episode}");
+    let missed = episode["missed_actions"].as_u64().expect("missed_actions");
+    assert!(
+        missed <= missed_allowed,
+        "{missed} missed actions: {episode}"
+    );
     assert_eq!(episode["actions_that_lost_their_goal"], 0, "{episode}");
     assert_eq!(episode["goal_producers"], serde_json::json!(["text-prior"]));
     run.assert_nothing_left(name);
@@ -240,7 +249,10 @@ fn acting_goes_on_with_the_last_goal_while_the_link_is_down_and_imagination_resu
     let back = back.expect("no imagination for the new instruction after the link came back");
     eprintln!("imagination resumed {back:?} after the link came back");
 
-    assert_clean_run(&run, &name);
+    // Real time on 2 cores shared with both links: a busy moment may cost an action its 20 ms
+    // deadline now and then (CI saw 4 of 900). A policy that waited for the link would miss the
+    // whole outage, 150 frames.
+    assert_clean_run(&run, &name, MISSED_IN_REAL_TIME);
     assert!(restarts(&run).is_empty(), "restarts: {:?}", restarts(&run));
     // The drop shows in the goal's age: about 3 s of frames acted on one old goal.
     let age = run.episode(0)["goal_age_frames"]["max"]
@@ -274,7 +286,7 @@ fn a_killed_remote_imaginator_and_a_killed_remote_link_are_restarted_across_the_
         after_second.is_some(),
         "no goal after the remote link's restart"
     );
-    assert_clean_run(&run, &name);
+    assert_clean_run(&run, &name, 0);
     assert_eq!(restarts(&run), ["imaginator-proc", "remote-link"]);
     let first_output = &run.episode(0)["restarts"][0]["first_output_ms"];
     assert!(
