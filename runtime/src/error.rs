@@ -55,6 +55,14 @@ pub enum TaskError {
         /// What is wrong with it.
         detail: String,
     },
+    /// `[nice]` sets a level out of range, or one for a remote process.
+    #[error("nice.{process}: {detail}")]
+    Nice {
+        /// The key (`env_bridge`, `policy`, `imaginator`).
+        process: &'static str,
+        /// What is wrong with it.
+        detail: String,
+    },
     /// `imaginator.adaptive` for a producer without a frame imaginator, or out of range.
     #[error(
         "imaginator.adaptive needs producer = \"coi\", \"latent-diffusion\" or \"oracle\", not continuous, 0 < reach < 1 and stale ≥ 1"

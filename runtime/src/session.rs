@@ -244,6 +244,9 @@ pub fn run(opts: &RunOptions) -> Result<RunReport, RunError> {
     for (kind, _, cpus) in task.cpus.pins() {
         supervisor.pin(kind, cpus);
     }
+    for (kind, _, level) in task.nice.levels() {
+        supervisor.nice(kind, level);
+    }
     let failure = match session.supervise(&mut supervisor, opts, &deployment) {
         Ok(failure) => failure,
         Err(e) => Some(format!("{e:#}")),

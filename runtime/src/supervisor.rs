@@ -130,6 +130,8 @@ struct Supervised {
     ready: bool,
     /// The CPUs it may run on (empty: the scheduler's choice), at every start.
     cpus: Vec<usize>,
+    /// Its nice level at every start (0: the supervisor's own).
+    nice: i32,
 }
 
 /// The supervised processes of one deployment.
@@ -140,6 +142,8 @@ pub struct Supervisor {
     procs: Vec<Supervised>,
     /// CPUs by kind, for the processes started after [`Supervisor::pin`].
     pins: Vec<(ProcessKind, Vec<usize>)>,
+    /// Nice levels by kind, for the processes started after [`Supervisor::nice`].
+    nice: Vec<(ProcessKind, i32)>,
 }
 
 impl Supervisor {
@@ -150,6 +154,7 @@ impl Supervisor {
             policy,
             procs: Vec::new(),
             pins: Vec::new(),
+            nice: Vec::new(),
         }
     }
 
@@ -158,6 +163,13 @@ impl Supervisor {
     pub fn pin(&mut self, kind: ProcessKind, cpus: &[usize]) {
         self.pins.retain(|(k, _)| *k != kind);
         self.pins.push((kind, cpus.to_vec()));
+    }
+
+    /// Runs `kind`, if started after this call, at nice level `level`, at that start and
+    /// every restart.
+    pub fn nice(&mut self, kind: ProcessKind, level: i32) {
+        self.nice.retain(|(k, _)| *k != kind);
+        self.nice.push((kind, level));
     }
 
     /// Starts `kind` as `program args...`.
@@ -201,6 +213,11 @@ impl Supervisor {
                 .find(|(k, _)| *k == kind)
                 .map(|(_, cpus)| cpus.clone())
                 .unwrap_or_default(),
+            nice: self
+                .nice
+                .iter()
+                .find(|(k, _)| *k == kind)
+                .map_or(0, |(_, level)| *level),
         };
         p.child = Some(spawn(&self.deployment, &p)?);
         self.procs.push(p);
@@ -419,8 +436,9 @@ fn spawn(deployment: &str, p: &Supervised) -> Result<Child, RunError> {
         }
     };
     let cpus = cpu_set(&p.cpus);
-    // SAFETY: prctl(2) and sched_setaffinity(2) only, async-signal-safe, between fork and
-    // exec, on a set built before the fork. A child must not outlive the thread that
+    let nice = p.nice;
+    // SAFETY: prctl(2), sched_setaffinity(2) and setpriority(2) only, async-signal-safe,
+    // between fork and exec, on a set built before the fork. A child must not outlive the thread that
     // supervises it (a killed `coi` would leave it acting).
     unsafe {
         command.pre_exec(move || {
@@ -430,6 +448,10 @@ fn spawn(deployment: &str, p: &Supervised) -> Result<Child, RunError> {
             if let Some(set) = &cpus
                 && libc::sched_setaffinity(0, std::mem::size_of_val(set), set) != 0
             {
+                return Err(std::io::Error::last_os_error());
+            }
+            // The child is single-threaded here; the threads it starts inherit the level.
+            if nice != 0 && libc::setpriority(libc::PRIO_PROCESS, 0, nice) != 0 {
                 return Err(std::io::Error::last_os_error());
             }
             Ok(())
@@ -565,6 +587,68 @@ mod tests {
                 "the unpinned process was pinned too"
             );
         }
+        sup.signal(ProcessKind::Imaginator, libc::SIGKILL);
+        sup.signal(ProcessKind::Policy, libc::SIGKILL);
+    }
+
+    /// The nice level of `pid` ("self" for this process), as /proc/<pid>/stat gives it.
+    fn nice_of(pid: &str) -> i32 {
+        let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).expect("stat");
+        // Fields after the command's closing parenthesis start at field 3; nice is field 19.
+        let (_, rest) = stat.rsplit_once(')').expect("comm");
+        rest.split_whitespace()
+            .nth(19 - 3)
+            .expect("nice field")
+            .parse()
+            .expect("a number")
+    }
+
+    #[test]
+    fn a_niced_process_keeps_its_level_after_every_restart() {
+        let own = nice_of("self");
+        let level = (own + 7).min(19);
+        assert_ne!(level, own, "this test runs at the lowest priority already");
+        let logs = tempfile::tempdir().expect("tempdir");
+        let mut sup = Supervisor::new("supervisor-test", policy(2));
+        sup.nice(ProcessKind::Imaginator, level);
+        let script = |s: &str| vec!["-c".into(), s.into()];
+        sup.start(
+            ProcessKind::Imaginator,
+            "/bin/sh".into(),
+            script("sleep 0.3; exit 3"),
+            logs.path(),
+        )
+        .expect("spawn");
+        sup.start(
+            ProcessKind::Policy,
+            "/bin/sh".into(),
+            script("sleep 5"),
+            logs.path(),
+        )
+        .expect("spawn");
+        let first = sup.pid(ProcessKind::Imaginator).expect("running");
+        assert_eq!(nice_of(&first.to_string()), level);
+        let policy_pid = sup.pid(ProcessKind::Policy).expect("running");
+        assert_eq!(
+            nice_of(&policy_pid.to_string()),
+            own,
+            "the other process was niced"
+        );
+        let deadline = Instant::now() + Duration::from_secs(20);
+        while sup
+            .pid(ProcessKind::Imaginator)
+            .is_none_or(|pid| pid == first)
+        {
+            assert!(Instant::now() < deadline, "never restarted");
+            sup.poll().expect("poll");
+            std::thread::sleep(Duration::from_millis(2));
+        }
+        let restarted = sup.pid(ProcessKind::Imaginator).expect("running");
+        assert_eq!(
+            nice_of(&restarted.to_string()),
+            level,
+            "the restart lost its level"
+        );
         sup.signal(ProcessKind::Imaginator, libc::SIGKILL);
         sup.signal(ProcessKind::Policy, libc::SIGKILL);
     }

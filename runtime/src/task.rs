@@ -70,6 +70,10 @@ pub struct TaskFile {
     /// Which CPUs each process of this host may run on.
     #[serde(default)]
     pub cpus: CpuSpec,
+    /// The scheduling priority (nice) of each process of this host. Absent from a task's
+    /// JSON while every level is 0, so runs stored before the table existed still match.
+    #[serde(default, skip_serializing_if = "NiceSpec::is_default")]
+    pub nice: NiceSpec,
     /// Restart policy of the supervised processes.
     #[serde(default)]
     pub restart: RestartPolicy,
@@ -241,6 +245,37 @@ impl CpuSpec {
             (ProcessKind::EnvBridge, "env_bridge", &self.env_bridge),
             (ProcessKind::Policy, "policy", &self.policy),
             (ProcessKind::Imaginator, "imaginator", &self.imaginator),
+        ]
+    }
+}
+
+/// The nice level of each process of this host (Linux `setpriority`, applied at every start
+/// and restart; 0: the level `coi` runs at). On a machine with as many cores as processes
+/// that compete, a higher level for the imaginator leaves the acting pair the CPU first
+/// whenever both want it, e.g. while a restarted imaginator loads its model.
+#[derive(Debug, Clone, Default, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct NiceSpec {
+    /// env-bridge's nice level.
+    pub env_bridge: i32,
+    /// policy-proc's nice level.
+    pub policy: i32,
+    /// imaginator-proc's nice level (only where it runs here, not with `imaginator.host`).
+    pub imaginator: i32,
+}
+
+impl NiceSpec {
+    /// Every process at 0.
+    pub fn is_default(&self) -> bool {
+        *self == Self::default()
+    }
+
+    /// Each process with its key and nice level.
+    pub fn levels(&self) -> [(ProcessKind, &'static str, i32); 3] {
+        [
+            (ProcessKind::EnvBridge, "env_bridge", self.env_bridge),
+            (ProcessKind::Policy, "policy", self.policy),
+            (ProcessKind::Imaginator, "imaginator", self.imaginator),
         ]
     }
 }
@@ -447,6 +482,17 @@ impl TaskFile {
             };
             return Err(TaskError::Cpus { process, detail });
         }
+        for (kind, process, level) in self.nice.levels() {
+            let remote = kind == ProcessKind::Imaginator && self.imaginator.host.is_some();
+            let detail = if remote && level != 0 {
+                "sets the level of a process that runs on another host".to_string()
+            } else if !(-20..=19).contains(&level) {
+                format!("{level} is not a nice level (-20 to 19)")
+            } else {
+                continue;
+            };
+            return Err(TaskError::Nice { process, detail });
+        }
         if let Some(fault) = self
             .faults
             .iter()
@@ -528,6 +574,9 @@ endpoint = "REQUIRED"
         let mut out = BTreeMap::new();
         let task: TaskFile = toml::from_str(MINIMAL).expect("the minimal task file parses");
         flatten("", &serde_json::to_value(&task).expect("json"), &mut out);
+        // `[nice]` leaves the JSON while every level is at its default.
+        let nice = serde_json::to_value(NiceSpec::default()).expect("json");
+        flatten("nice", &nice, &mut out);
         // The other pacing mode's keys exist only when it is chosen.
         let real_time = format!("{MINIMAL}\n[pacing]\nmode = \"real-time\"\nfps = 20.0\n");
         let task: TaskFile = toml::from_str(&real_time).expect("real-time parses");
@@ -623,6 +672,13 @@ endpoint = "REQUIRED"
         checked(&pinned).expect("a CPU this process may run on");
         let absent = "[[instructions]]\ntext = \"a\"\n[cpus]\nenv_bridge = [100000]\n";
         assert!(refusal(absent).contains("cpus.env_bridge: CPU 100000 is not"));
+        let nice_remote = format!("{remote}[nice]\nimaginator = 10\n");
+        assert!(refusal(&nice_remote).contains("nice.imaginator: sets the level of a process"));
+        let niced = checked("[[instructions]]\ntext = \"a\"\n[nice]\nimaginator = 10\n")
+            .expect("a nice level in range");
+        assert_eq!(niced.nice.imaginator, 10);
+        let out_of_range = "[[instructions]]\ntext = \"a\"\n[nice]\npolicy = 20\n";
+        assert!(refusal(out_of_range).contains("nice.policy: 20 is not a nice level"));
         // A misspelt key is refused by the parser, not ignored.
         assert!(refusal("[[instructions]]\ntext = \"a\"\nframs = 3\n").contains("frams"));
     }

@@ -2,6 +2,8 @@
 //! chain, against the same chain on the same seeds without faults. Both run at 30 frames/s, so
 //! that the imaginator, restarted in about a second, lives between two kills (in lockstep the
 //! env outruns a restart by hundreds of frames, and the next kill would find it still loading).
+//! They run one at a time, as the asynchrony part's sessions: a deadline missed is then the
+//! deployment's own, not another session's on the same cores.
 
 use std::fmt::Write as _;
 
@@ -16,6 +18,10 @@ use crate::eval::Method;
 /// Frames per second of both runs.
 const FPS: f64 = 30.0;
 
+/// The imaginator's nice level in both runs (`[nice]`): on 2 cores a restarted imaginator
+/// loading its model competes with the acting pair, and acting must win.
+const IMAGINATOR_NICE: i32 = 10;
+
 /// Runs the part and returns its table and the sessions' time.
 pub(super) fn faults(opts: &ReportOptions) -> anyhow::Result<(String, f64)> {
     let p = opts.profile;
@@ -25,6 +31,7 @@ pub(super) fn faults(opts: &ReportOptions) -> anyhow::Result<(String, f64)> {
     for killed in [false, true] {
         let mut task = chain_task(opts, chain, Method::Coi, p.chain_seeds)?;
         task.pacing = Pacing::RealTime { fps: FPS };
+        task.nice.imaginator = IMAGINATOR_NICE;
         if killed {
             task.faults = planned_kills.clone();
             // Every kill is a restart, and the next kill may come soon after one.
@@ -37,9 +44,9 @@ pub(super) fn faults(opts: &ReportOptions) -> anyhow::Result<(String, f64)> {
             method: Method::Coi,
         });
     }
-    let ran = cells::run_part(opts, "faults", planned, opts.jobs)?;
+    let ran = cells::run_part(opts, "faults", planned, 1)?;
     let mut s = format!(
-        "\n## Faults measured on outcomes\n\nThe `coi` imaginator SIGKILLed at every {}th frame of the {} chain ({} seeds, {FPS} frames/s; the supervisor restarts it, the policy keeps its last goal meanwhile), against the same chain without faults. A kill due while the imaginator is still restarting waits for it: kills landed counts the imaginator's restarts.\n\n| run | kills planned | kills landed | whole chain, % | steps done (of {}) | deaths | frames short, deaths aside | missed actions | actions without a goal after the first |\n|---|---|---|---|---|---|---|---|---|\n",
+        "\n## Faults measured on outcomes\n\nThe `coi` imaginator SIGKILLed at every {}th frame of the {} chain ({} seeds, {FPS} frames/s, one session at a time, the imaginator at nice level {IMAGINATOR_NICE} in both runs; the supervisor restarts it, the policy keeps its last goal meanwhile), against the same chain without faults. A kill due while the imaginator is still restarting waits for it: kills landed counts the imaginator's restarts.\n\n| run | kills planned | kills landed | whole chain, % | steps done (of {}) | deaths | frames short, deaths aside | missed actions | actions without a goal after the first |\n|---|---|---|---|---|---|---|---|---|\n",
         p.kill_every,
         chain.name,
         p.chain_seeds,
