@@ -13,6 +13,7 @@ pub mod live_view;
 pub mod results;
 pub mod schedule;
 pub mod session;
+pub mod stalls;
 pub mod supervisor;
 pub mod task;
 pub mod two_hosts;

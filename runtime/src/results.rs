@@ -89,6 +89,15 @@ pub struct EpisodeResult {
     pub steps: u64,
     /// Frames whose action missed the lockstep deadline (noop applied).
     pub missed_actions: u64,
+    /// Real-time runs: stalls of the machine during the episode, the times a watch thread
+    /// (one per CPU) woke at least [`crate::stalls::THRESHOLD`] late, overlapping ones once;
+    /// `None` in lockstep.
+    #[serde(default)]
+    pub machine_stalls: Option<u64>,
+    /// Real-time runs: of `missed_actions`, those env-bridge reported in a status window
+    /// (from its previous status to this one) that held a machine stall.
+    #[serde(default)]
+    pub missed_actions_in_stalls: Option<u64>,
     /// Actions the policy sent.
     pub actions: u64,
     /// Actions sent before the policy held any goal (acting never waits for the first one).

@@ -28,11 +28,22 @@ use crate::chain_view::ChainView;
 use crate::error::RunError;
 use crate::results::{EpisodeResult, GOAL_AGE_BINS, Restart, Segment, Spread, histogram};
 use crate::schedule::Schedule;
+use crate::stalls::StallWatch;
 use crate::supervisor::{Event, Remote, Supervisor};
 use crate::task::{InstructionSpec, PolicyKind, TaskFile};
 
 const TICK: Duration = Duration::from_millis(50);
 const SHUTDOWN_GRACE: Duration = Duration::from_secs(3);
+/// A miss window reaches this far before the status that preceded it: the stall that cost
+/// the miss may have begun while that status was on its way.
+const MISS_WINDOW_SLACK: Duration = Duration::from_millis(50);
+
+/// A status of env-bridge that reported new misses, and the window since its previous one.
+struct MissWindow {
+    from: Instant,
+    to: Instant,
+    misses: u64,
+}
 
 /// Set once any session of this process saw SIGINT/SIGTERM. iceoryx2 turns the signal into
 /// a wake-up of one waitset; this carries it to the sessions running beside it (`coi eval`,
@@ -143,6 +154,8 @@ struct SegmentState {
 struct EpisodeState {
     result: EpisodeResult,
     misses_at_start: u64,
+    /// When the session saw its first frame (the machine's stalls are counted from here).
+    started_at: Instant,
     strip: ChainView,
     segment: SegmentState,
     last_state: Option<Box<WorldState>>,
@@ -167,6 +180,12 @@ struct Session<'a> {
     resume_from: u64,
     done: Vec<EpisodeResult>,
     env_misses: u64,
+    /// When env-bridge's last status arrived.
+    last_env_status: Option<Instant>,
+    /// Real-time runs: the watch on the machine's stalls.
+    stalls: Option<StallWatch>,
+    /// Real-time runs: the status windows in which env-bridge reported new misses.
+    miss_windows: Vec<MissWindow>,
     frames_seen: u64,
     faults_fired: Vec<bool>,
     /// The pid each fault injection last killed, per process.
@@ -225,6 +244,10 @@ pub fn run(opts: &RunOptions) -> Result<RunReport, RunError> {
         resume_from: task.first_episode,
         done: Vec::new(),
         env_misses: 0,
+        last_env_status: None,
+        stalls: matches!(task.pacing, coi_world::Pacing::RealTime { .. })
+            .then(|| StallWatch::start(&crate::task::allowed_cpus())),
+        miss_windows: Vec::new(),
         frames_seen: 0,
         faults_fired: vec![false; task.faults.len()],
         killed_pids: HashMap::new(),
@@ -677,7 +700,17 @@ impl Session<'_> {
                 supervisor.heartbeat(kind, s.pid, state);
             }
             if s.process == ProcessKind::EnvBridge as u32 {
+                let now = Instant::now();
+                if s.missed_deadlines > self.env_misses {
+                    let from = self.last_env_status.unwrap_or(now);
+                    self.miss_windows.push(MissWindow {
+                        from: from.checked_sub(MISS_WINDOW_SLACK).unwrap_or(from),
+                        to: now,
+                        misses: s.missed_deadlines - self.env_misses,
+                    });
+                }
                 self.env_misses = s.missed_deadlines;
+                self.last_env_status = Some(now);
             }
             if MessageKind::from_u32(s.message_kind) == Some(MessageKind::Refusal) {
                 let who = ProcessKind::from_u32(s.process).map_or("?", |k| k.name());
@@ -943,6 +976,8 @@ impl Session<'_> {
                 frames_seen: 0,
                 steps: state.step,
                 missed_actions: 0,
+                machine_stalls: None,
+                missed_actions_in_stalls: None,
                 actions: 0,
                 actions_before_first_goal: 0,
                 actions_that_lost_their_goal: 0,
@@ -965,6 +1000,7 @@ impl Session<'_> {
                 strip: None,
             },
             misses_at_start: self.env_misses,
+            started_at: Instant::now(),
             strip: ChainView::new(
                 self.task.strip_every,
                 self.task.imaginator.every,
@@ -1075,6 +1111,19 @@ impl Session<'_> {
             return Ok(());
         };
         ep.result.missed_actions = self.env_misses.saturating_sub(ep.misses_at_start);
+        if let Some(watch) = &self.stalls {
+            let now = Instant::now();
+            let stalls = watch.between(ep.started_at, now);
+            let windows = std::mem::take(&mut self.miss_windows);
+            let in_stalls = windows
+                .iter()
+                .filter(|w| stalls.iter().any(|s| s.overlaps(w.from, w.to)))
+                .map(|w| w.misses)
+                .sum();
+            ep.result.machine_stalls = Some(stalls.len() as u64);
+            ep.result.missed_actions_in_stalls = Some(in_stalls);
+            watch.forget_before(now);
+        }
         ep.result.goal_age_counts = histogram(&ep.goal_ages, GOAL_AGE_BINS);
         ep.result.goal_age_frames = Spread::of(std::mem::take(&mut ep.goal_ages));
         ep.result.goal_latency_ms = Spread::of(std::mem::take(&mut ep.goal_latencies_ms));

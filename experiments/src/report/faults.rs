@@ -7,6 +7,7 @@
 
 use std::fmt::Write as _;
 
+use coi_runtime::stalls;
 use coi_runtime::task::Fault;
 use coi_world::Pacing;
 
@@ -46,10 +47,12 @@ pub(super) fn faults(opts: &ReportOptions) -> anyhow::Result<(String, f64)> {
     }
     let ran = cells::run_part(opts, "faults", planned, 1)?;
     let mut s = format!(
-        "\n## Faults measured on outcomes\n\nThe `coi` imaginator SIGKILLed at every {}th frame of the {} chain ({} seeds, {FPS} frames/s, one session at a time, the imaginator at nice level {IMAGINATOR_NICE} in both runs; the supervisor restarts it, the policy keeps its last goal meanwhile), against the same chain without faults. A kill due while the imaginator is still restarting waits for it: kills landed counts the imaginator's restarts.\n\n| run | kills planned | kills landed | whole chain, % | steps done (of {}) | deaths | frames short, deaths aside | missed actions | actions without a goal after the first |\n|---|---|---|---|---|---|---|---|---|\n",
+        "\n## Faults measured on outcomes\n\nThe `coi` imaginator SIGKILLed at every {}th frame of the {} chain ({} seeds, {FPS} frames/s, one session at a time, the imaginator at nice level {IMAGINATOR_NICE} in both runs; the supervisor restarts it, the policy keeps its last goal meanwhile), against the same chain without faults. A kill due while the imaginator is still restarting waits for it: kills landed counts the imaginator's restarts. Machine stalls: the times a watch thread on each CPU (in `coi`, sleeping 5 ms at a time) woke at least {} ms late, overlapping ones once: the machine ran nothing of ours for that long, and a frame has {:.0} ms. A missed action is counted in a stall when env-bridge reported it in a status window (about 250 ms) that held one.\n\n| run | kills planned | kills landed | whole chain, % | steps done (of {}) | deaths | frames short, deaths aside | missed actions | of them in a machine stall | machine stalls | actions without a goal after the first |\n|---|---|---|---|---|---|---|---|---|---|---|\n",
         p.kill_every,
         chain.name,
         p.chain_seeds,
+        stalls::THRESHOLD.as_millis(),
+        1000.0 / FPS,
         chain.steps.len(),
     );
     let mut session_s = 0.0;
@@ -76,17 +79,27 @@ pub(super) fn faults(opts: &ReportOptions) -> anyhow::Result<(String, f64)> {
             .sum();
         let _ = writeln!(
             s,
-            "| {what} | {kills} | {landed} | {} | {} | {} | {short} | {} | {} |",
+            "| {what} | {kills} | {landed} | {} | {} | {} | {short} | {} | {} | {} | {} |",
             rate_text(&whole),
             mean_ci_text(&done),
             e.iter().filter(|x| x.died).count(),
             e.iter().map(|x| x.missed_actions).sum::<u64>(),
+            measured_sum(e.iter().map(|x| x.missed_actions_in_stalls)),
+            measured_sum(e.iter().map(|x| x.machine_stalls)),
             e.iter()
                 .map(|x| x.actions_that_lost_their_goal)
                 .sum::<u64>(),
         );
     }
     Ok((s, session_s))
+}
+
+/// The sum of a count every episode measured, or "not measured" (a run from before the
+/// count existed).
+fn measured_sum(counts: impl Iterator<Item = Option<u64>>) -> String {
+    counts
+        .sum::<Option<u64>>()
+        .map_or_else(|| "not measured".into(), |n| n.to_string())
 }
 
 /// imaginator-proc SIGKILLed at every `every`-th frame of every episode.
@@ -119,6 +132,12 @@ mod tests {
             [(0, 100), (0, 200), (0, 300), (1, 100), (1, 200), (1, 300)]
         );
         assert!(faults.iter().all(|f| f.process == "imaginator-proc"));
+    }
+
+    #[test]
+    fn a_count_sums_only_where_every_episode_measured_it() {
+        assert_eq!(measured_sum([Some(2), Some(0), Some(3)].into_iter()), "5");
+        assert_eq!(measured_sum([Some(2), None].into_iter()), "not measured");
     }
 
     #[test]
