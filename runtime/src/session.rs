@@ -28,7 +28,7 @@ use crate::chain_view::ChainView;
 use crate::error::RunError;
 use crate::results::{EpisodeResult, GOAL_AGE_BINS, Restart, Segment, Spread, histogram};
 use crate::schedule::Schedule;
-use crate::stalls::StallWatch;
+use crate::stalls::{MissWindow, StallWatch};
 use crate::supervisor::{Event, Remote, Supervisor};
 use crate::task::{InstructionSpec, PolicyKind, TaskFile};
 
@@ -37,13 +37,6 @@ const SHUTDOWN_GRACE: Duration = Duration::from_secs(3);
 /// A miss window reaches this far before the status that preceded it: the stall that cost
 /// the miss may have begun while that status was on its way.
 const MISS_WINDOW_SLACK: Duration = Duration::from_millis(50);
-
-/// A status of env-bridge that reported new misses, and the window since its previous one.
-struct MissWindow {
-    from: Instant,
-    to: Instant,
-    misses: u64,
-}
 
 /// Set once any session of this process saw SIGINT/SIGTERM. iceoryx2 turns the signal into
 /// a wake-up of one waitset; this carries it to the sessions running beside it (`coi eval`,
@@ -1115,13 +1108,8 @@ impl Session<'_> {
             let now = Instant::now();
             let stalls = watch.between(ep.started_at, now);
             let windows = std::mem::take(&mut self.miss_windows);
-            let in_stalls = windows
-                .iter()
-                .filter(|w| stalls.iter().any(|s| s.overlaps(w.from, w.to)))
-                .map(|w| w.misses)
-                .sum();
             ep.result.machine_stalls = Some(stalls.len() as u64);
-            ep.result.missed_actions_in_stalls = Some(in_stalls);
+            ep.result.missed_actions_in_stalls = Some(crate::stalls::misses_in(&windows, &stalls));
             watch.forget_before(now);
         }
         ep.result.goal_age_counts = histogram(&ep.goal_ages, GOAL_AGE_BINS);

@@ -38,6 +38,26 @@ impl Stall {
     }
 }
 
+/// A status of env-bridge that reported new misses, and the window since its previous one.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct MissWindow {
+    /// A little before the previous status arrived.
+    pub from: Instant,
+    /// When this status arrived.
+    pub to: Instant,
+    /// The misses it added.
+    pub misses: u64,
+}
+
+/// Of the misses reported in `windows`, those whose window held one of `stalls`.
+pub fn misses_in(windows: &[MissWindow], stalls: &[Stall]) -> u64 {
+    windows
+        .iter()
+        .filter(|w| stalls.iter().any(|s| s.overlaps(w.from, w.to)))
+        .map(|w| w.misses)
+        .sum()
+}
+
 /// The running watch; dropping it stops its threads.
 #[derive(Debug)]
 pub struct StallWatch {
@@ -157,6 +177,24 @@ mod tests {
         };
         let merged = merge(vec![at(0, 30), at(10, 40), at(100, 130)]);
         assert_eq!(merged, [at(0, 40), at(100, 130)]);
+    }
+
+    #[test]
+    fn a_miss_is_the_machines_only_when_its_window_held_a_stall() {
+        let t0 = Instant::now();
+        let ms = |m: u64| t0 + Duration::from_millis(m);
+        let window = |a: u64, b: u64, misses: u64| MissWindow {
+            from: ms(a),
+            to: ms(b),
+            misses,
+        };
+        let stalls = [Stall {
+            from: ms(400),
+            to: ms(440),
+        }];
+        let windows = [window(0, 250, 1), window(250, 500, 2), window(500, 750, 3)];
+        assert_eq!(misses_in(&windows, &stalls), 2);
+        assert_eq!(misses_in(&windows, &[]), 0);
     }
 
     #[test]
