@@ -2,7 +2,7 @@
 //! run on, pinned there, sleeping [`TICK`] at a time. A wake-up at least [`THRESHOLD`] late is
 //! a stall: that CPU (or the whole virtual machine) ran nothing of ours for that long, so a
 //! process on it could not keep a frame's deadline whatever it did. The threads wake 200
-//! times a second each and do nothing else, so they take no turn the acting pair needs.
+//! times a second each and do nothing else, a few microseconds of CPU per wake-up.
 //!
 //! With it, a missed action can be told from one the deployment caused: env-bridge reports
 //! its misses in its status, the session notes the window in which each arrived, and a miss
@@ -114,7 +114,7 @@ impl Drop for StallWatch {
     fn drop(&mut self) {
         self.stop.store(true, Ordering::Relaxed);
         for t in self.threads.drain(..) {
-            // A watch thread only sleeps and pushes; it cannot panic but on a poisoned heap.
+            // A watch thread only sleeps and records; a panic there leaves nothing to clean up.
             let _ = t.join();
         }
     }
@@ -140,15 +140,9 @@ fn watch(cpu: Option<usize>, stalls: &Mutex<Vec<Stall>>, stop: &AtomicBool) {
 
 /// Pins the calling thread to `cpu` (best effort: unpinned, it still sees whole-machine stalls).
 fn pin_this_thread(cpu: usize) {
-    if cpu >= libc::CPU_SETSIZE as usize {
-        return;
-    }
-    // SAFETY: a zeroed cpu_set_t is the empty set; `cpu` is below CPU_SETSIZE; pid 0 is the
-    // calling thread.
-    unsafe {
-        let mut set: libc::cpu_set_t = std::mem::zeroed();
-        libc::CPU_SET(cpu, &mut set);
-        libc::sched_setaffinity(0, std::mem::size_of_val(&set), &set);
+    if let Some(set) = crate::supervisor::cpu_set(&[cpu]) {
+        // SAFETY: `set` is a valid cpu_set_t of the size passed; pid 0 is the calling thread.
+        unsafe { libc::sched_setaffinity(0, std::mem::size_of_val(&set), &set) };
     }
 }
 

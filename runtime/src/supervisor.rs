@@ -467,7 +467,7 @@ fn spawn(deployment: &str, p: &Supervised) -> Result<Child, RunError> {
 }
 
 /// `cpus` as a CPU set; `None` for an empty list (no pinning).
-fn cpu_set(cpus: &[usize]) -> Option<libc::cpu_set_t> {
+pub(crate) fn cpu_set(cpus: &[usize]) -> Option<libc::cpu_set_t> {
     if cpus.is_empty() {
         return None;
     }
