@@ -15,14 +15,17 @@ fi
 cargo fmt --all -- --check
 cargo clippy --all-targets --quiet -- -D warnings
 # Every deployment the tests open must be gone afterwards: nothing new in /dev/shm, in
-# iceoryx2's root folder or in coi's registry of deployment owners.
+# iceoryx2's root folder or in coi's registry of deployment owners. Both lists go through one
+# sort in one collation: comm fails on unsorted input.
 shared_files() {
-  find /dev/shm /tmp/iceoryx2 -name 'coi_*' 2>/dev/null | sort
-  find /tmp/iceoryx2/coi-deployments -type f 2>/dev/null | sort
+  {
+    find /dev/shm /tmp/iceoryx2 -name 'coi_*' 2>/dev/null
+    find /tmp/iceoryx2/coi-deployments -type f 2>/dev/null
+  } | LC_ALL=C sort
 }
 before=$(shared_files)
 cargo test --workspace --release
-left=$(comm -13 <(echo "$before") <(shared_files))
+left=$(LC_ALL=C comm -13 <(echo "$before") <(shared_files))
 if [ -n "$left" ]; then
   echo "test.sh: the test suite left $(echo "$left" | wc -l) shared-memory files behind, e.g.:" >&2
   echo "$left" | head -5 >&2
