@@ -8,7 +8,9 @@
 //! Sizes are what the deployment needs plus room for two outside observers per service, no
 //! more: each publisher reserves `max_subscribers × (buffer + 2 borrowed) + history + 2 loaned`
 //! payloads of shared memory, so memory grows with `max_subscribers × buffer` (for `coi/frame`,
-//! 6 × (4 + 2) + 2 = 38 frames, about 470 KB per publisher).
+//! 6 × (32 + 2) + 2 = 206 frames, about 2.5 MB per publisher). Frames, world states and actions
+//! get a buffer of 32: the supervisor reads them in batches, every few milliseconds, rather than
+//! being woken by each (a wake-up of its CPU per frame costs the acting pair).
 
 use core::fmt::Debug;
 
@@ -44,12 +46,12 @@ pub trait Topic: Debug + ZeroCopySend + PlacementDefault + 'static {
 
 impl Topic for Frame {
     const SERVICE: &'static str = "frame";
-    const MAX_BUFFER: usize = 4;
+    const MAX_BUFFER: usize = 32;
 }
 
 impl Topic for WorldState {
     const SERVICE: &'static str = "world_state";
-    const MAX_BUFFER: usize = 4;
+    const MAX_BUFFER: usize = 32;
     const WAKES: bool = false;
 }
 
@@ -77,7 +79,7 @@ impl Topic for OracleFrame {
 
 impl Topic for Action {
     const SERVICE: &'static str = "action";
-    const MAX_BUFFER: usize = 8;
+    const MAX_BUFFER: usize = 32;
 }
 
 impl Topic for Status {

@@ -37,7 +37,7 @@ class Payload(ctypes.Structure):
 
 class Frame(Payload):
     """One rendered Crafter observation."""
-    TYPE_NAME, SERVICE, MAX_BUFFER = "coi::Frame", "frame", 4
+    TYPE_NAME, SERVICE, MAX_BUFFER = "coi::Frame", "frame", 32
     EPISODE_START, EPISODE_END, PLAYER_DIED = 1, 2, 4
     _fields_ = [("episode", u64), ("step", u64), ("seed", u64), ("rendered_ns", u64),
                 ("sent_ns", u64), ("flags", u32), ("instruction_id", u32),
@@ -46,7 +46,7 @@ class Frame(Payload):
 
 class WorldState(Payload):
     """Privileged Crafter state of the frame with the same episode and step."""
-    TYPE_NAME, SERVICE, MAX_BUFFER, WAKES = "coi::WorldState", "world_state", 4, False
+    TYPE_NAME, SERVICE, MAX_BUFFER, WAKES = "coi::WorldState", "world_state", 32, False
     _fields_ = [("episode", u64), ("step", u64), ("player_x", i32), ("player_y", i32),
                 ("world_width", u32), ("world_height", u32), ("daylight", f32),
                 ("facing_x", i8), ("facing_y", i8), ("sleeping", u8), ("dead", u8),
@@ -56,7 +56,7 @@ class WorldState(Payload):
 
 class Action(Payload):
     """The policy's answer to one frame."""
-    TYPE_NAME, SERVICE, MAX_BUFFER = "coi::Action", "action", 8
+    TYPE_NAME, SERVICE, MAX_BUFFER = "coi::Action", "action", 32
     _fields_ = [("episode", u64), ("step", u64), ("goal_seq", u64), ("goal_step", u64),
                 ("decide_ns", u64), ("action", u8), ("source", u8), ("flags", u8),
                 ("reserved", u8 * 5)]

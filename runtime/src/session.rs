@@ -1,7 +1,7 @@
 //! One `coi run`: open the supervisor's ports, start the processes, publish the instruction
 //! schedule, watch everything, write results.
 
-use std::collections::{BTreeMap, BTreeSet, HashMap};
+use std::collections::{BTreeMap, BTreeSet, HashMap, VecDeque};
 use std::ffi::OsString;
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
@@ -33,6 +33,13 @@ use crate::supervisor::{Event, Remote, Supervisor};
 use crate::task::{InstructionSpec, PolicyKind, TaskFile};
 
 const TICK: Duration = Duration::from_millis(50);
+/// How often a supervisor that frames and actions do not wake reads them: a few frames at the
+/// fastest lockstep rates, so the receivers' buffers ([`OBSERVED_BACKLOG`]) hold every frame
+/// between two reads with a wide margin.
+const OBSERVE_PERIOD: Duration = Duration::from_millis(5);
+/// Frames, states and actions the supervisor's receivers hold between two reads (32 frames
+/// in 5 ms is 6,400 frames/s; a sample lost all the same shows as frames short of the steps).
+const OBSERVED_BACKLOG: usize = 32;
 const SHUTDOWN_GRACE: Duration = Duration::from_secs(3);
 /// A miss window reaches this far before the status that preceded it: the stall that cost
 /// the miss may have begun while that status was on its way.
@@ -42,6 +49,18 @@ const MISS_WINDOW_SLACK: Duration = Duration::from_millis(50);
 /// a wake-up of one waitset; this carries it to the sessions running beside it (`coi eval`,
 /// `coi collect`), so they all shut their processes down instead of finishing their work.
 static INTERRUPTED: AtomicBool = AtomicBool::new(false);
+
+/// Whether frames and actions must wake the supervisor, each as it comes: where the env waits
+/// for its tick of every frame (`sync_schedule`), where a fault is planned at a step (and a
+/// restart's first action is timed), and where the schedule switches instructions within an
+/// episode; each must land on the frame it is keyed to. Elsewhere the supervisor only counts
+/// frames and actions, and reads them every [`OBSERVE_PERIOD`].
+fn frames_must_wake(task: &TaskFile) -> bool {
+    task.sync_schedule
+        || !task.faults.is_empty()
+        || task.random_schedule.is_some()
+        || task.instructions.len() > 1
+}
 
 /// Whether `wake` or an earlier wake-up of another session was a termination request.
 fn interrupted(wake: Wake) -> bool {
@@ -121,11 +140,11 @@ impl Ports {
             all_instructions: deployment.receiver(&node, 4)?,
             ticks: deployment.sender(&node)?,
             status: deployment.receiver(&node, 16)?,
-            frames: deployment.receiver(&node, 4)?,
-            states: deployment.receiver(&node, 4)?,
+            frames: deployment.receiver(&node, OBSERVED_BACKLOG)?,
+            states: deployment.receiver(&node, OBSERVED_BACKLOG)?,
             goals: deployment.receiver(&node, 2)?,
             imaginations: deployment.receiver(&node, 2)?,
-            actions: deployment.receiver(&node, 8)?,
+            actions: deployment.receiver(&node, OBSERVED_BACKLOG)?,
             _node: node,
         })
     }
@@ -196,6 +215,9 @@ struct Session<'a> {
     outside_instructions: BTreeMap<u32, String>,
     /// The newest goal seen (sequence numbers only grow).
     last_goal_seq: Option<u64>,
+    /// Actions received whose frames are not handled yet: an action is counted after the
+    /// frame it answers, in that frame's episode, however the two were batched.
+    pending_actions: VecDeque<Action>,
 }
 
 /// Runs a task to the end (all episodes) and returns the report.
@@ -251,6 +273,7 @@ pub fn run(opts: &RunOptions) -> Result<RunReport, RunError> {
         first_published_for: None,
         outside_instructions: BTreeMap::new(),
         last_goal_seq: None,
+        pending_actions: VecDeque::new(),
         frame_counter: opts.frame_counter.clone(),
         log_episodes: opts.log_episodes,
     };
@@ -552,15 +575,17 @@ impl Session<'_> {
         }
         let ports = self.ports;
         // States are not attached: a state always comes just before its frame, and every wake
-        // handles states first, so waking for them too would only cost a wake-up per frame.
-        let inputs: [&dyn Wakes; 5] = [
-            &ports.status,
-            &ports.frames,
-            &ports.goals,
-            &ports.imaginations,
-            &ports.actions,
-        ];
-        Worker::ticking(TICK)?.drive(&inputs, |worker| {
+        // handles states first. Frames and actions wake the supervisor only where something
+        // must land on its frame; otherwise it reads them every OBSERVE_PERIOD. A wake-up per
+        // frame and per action costs the acting pair the wake of another CPU each time
+        // (measured on this project's 2-core VM: 0.085 ms of a 1.4 ms lockstep frame).
+        let frames_wake = frames_must_wake(self.task);
+        let mut inputs: Vec<&dyn Wakes> = vec![&ports.status, &ports.goals, &ports.imaginations];
+        if frames_wake {
+            inputs.extend([&ports.frames as &dyn Wakes, &ports.actions]);
+        }
+        let tick = if frames_wake { TICK } else { OBSERVE_PERIOD };
+        Worker::ticking(tick)?.drive(&inputs, |worker| {
             self.supervise_started(worker, supervisor, opts, deployment, kinds.len(), &logs)
         })
     }
@@ -727,12 +752,17 @@ impl Session<'_> {
                     .insert(instruction.id, text.to_string());
             }
         }
+        // Before the frames: every action taken now answers a frame already sent.
+        while let Some(action) = self.ports.actions.receive()? {
+            self.pending_actions.push_back(*action);
+        }
         while let Some(frame) = self.ports.frames.receive()? {
             // The env sends a step's state before its frame: handle any state that arrived
             // meanwhile first, so the frame's tick follows its state's instruction switch.
             while let Some(state) = self.ports.states.receive()? {
                 self.on_state(&state)?;
             }
+            self.count_actions_before(&frame);
             self.on_frame(&frame)?;
             // After the frame: a kill at an episode's last step comes once its end was seen.
             self.inject_faults(&frame, supervisor);
@@ -771,27 +801,47 @@ impl Session<'_> {
             };
             self.first_output(ProcessKind::Imaginator, published);
         }
-        while let Some(action) = self.ports.actions.receive()? {
-            if let Some(ep) = self.episode.as_mut() {
-                ep.result.actions += 1;
-                // A running mean, so that the figure needs no list of every action.
-                let n = ep.result.actions as f64;
-                ep.result.decide_ms += (action.decide_ns as f64 / 1e6 - ep.result.decide_ms) / n;
-                if action.goal_seq == NO_GOAL && ep.last_goal_seq.is_none() {
-                    ep.result.actions_before_first_goal += 1;
-                } else if action.goal_seq == NO_GOAL {
-                    ep.result.actions_that_lost_their_goal += 1;
-                } else if ep.last_goal_seq != Some(action.goal_seq) {
-                    ep.result.goals_acted_on += 1;
-                    ep.last_goal_seq = Some(action.goal_seq);
-                }
-                if action.goal_seq != NO_GOAL && action.goal_step <= action.step {
-                    ep.goal_ages.push((action.step - action.goal_step) as f64);
-                }
-            }
-            self.first_output(ProcessKind::Policy, monotonic_ns());
+        while let Some(action) = self.pending_actions.pop_front() {
+            self.count_action(&action);
         }
         Ok(())
+    }
+
+    /// Counts the pending actions that answer frames before `frame` (an episode's actions
+    /// before its end frame closes it).
+    fn count_actions_before(&mut self, frame: &Frame) {
+        while let Some(action) = self
+            .pending_actions
+            .pop_front_if(|a| (a.episode, a.step) < (frame.episode, frame.step))
+        {
+            self.count_action(&action);
+        }
+    }
+
+    /// Counts `action` into its episode (one already closed counts it no more).
+    fn count_action(&mut self, action: &Action) {
+        if let Some(ep) = self
+            .episode
+            .as_mut()
+            .filter(|e| e.result.episode == action.episode)
+        {
+            ep.result.actions += 1;
+            // A running mean, so that the figure needs no list of every action.
+            let n = ep.result.actions as f64;
+            ep.result.decide_ms += (action.decide_ns as f64 / 1e6 - ep.result.decide_ms) / n;
+            if action.goal_seq == NO_GOAL && ep.last_goal_seq.is_none() {
+                ep.result.actions_before_first_goal += 1;
+            } else if action.goal_seq == NO_GOAL {
+                ep.result.actions_that_lost_their_goal += 1;
+            } else if ep.last_goal_seq != Some(action.goal_seq) {
+                ep.result.goals_acted_on += 1;
+                ep.last_goal_seq = Some(action.goal_seq);
+            }
+            if action.goal_seq != NO_GOAL && action.goal_step <= action.step {
+                ep.goal_ages.push((action.step - action.goal_step) as f64);
+            }
+        }
+        self.first_output(ProcessKind::Policy, monotonic_ns());
     }
 
     fn first_output(&mut self, kind: ProcessKind, at_ns: u64) {
@@ -1311,5 +1361,31 @@ goal_generator = "cvae"
             policy.sync_timeout_ms,
             PolicyProcConfig::default().sync_timeout_ms
         );
+    }
+
+    #[test]
+    fn frames_wake_the_supervisor_only_where_something_lands_on_a_frame() {
+        let task = |extra: &str| -> TaskFile {
+            toml::from_str(&format!(
+                "name = \"t\"\n{extra}\n[[instructions]]\ntext = \"chop a tree\"\n"
+            ))
+            .expect("task")
+        };
+        assert!(
+            !frames_must_wake(&task("")),
+            "one instruction, nothing keyed to a frame"
+        );
+        assert!(frames_must_wake(&task("sync_schedule = true")));
+        assert!(frames_must_wake(&task(
+            "[[faults]]\nprocess = \"imaginator-proc\"\nstep = 5"
+        )));
+        assert!(frames_must_wake(&task(
+            "[[instructions]]\ntext = \"drink water\"\nframes = 10"
+        )));
+        let mut random = task("");
+        random.instructions.clear();
+        random.random_schedule = toml::from_str("events = [\"collect_wood\"]").ok();
+        assert!(random.random_schedule.is_some());
+        assert!(frames_must_wake(&random));
     }
 }
