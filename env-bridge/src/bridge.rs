@@ -11,8 +11,8 @@ use coi_protocol::payload::{
     WorldState, semantic,
 };
 use coi_protocol::{
-    Counters, Deployment, Heartbeat, InstructionInbox, PortError, Receiver, Role, Sender,
-    WaitError, Wake, Worker,
+    Counters, Deployment, FRAME_DUE, Heartbeat, InstructionInbox, PortError, Receiver, Role,
+    Sender, WaitError, Wake, WakeNotifier, Worker,
 };
 use coi_recording::{EpisodeMeta, EpisodeWriter, StepRow, WriteError};
 use serde::{Deserialize, Serialize};
@@ -84,18 +84,26 @@ pub struct BridgePorts {
     instructions: InstructionInbox,
     heartbeat: Heartbeat,
     oracle: Option<Sender<OracleFrame>>,
+    /// Wakes the imaginator for its due frames (with `frame_due_every`).
+    due: Option<WakeNotifier>,
 }
 
 impl BridgePorts {
-    /// Opens the bridge's node and ports in `deployment` (the oracle's only with `oracle`).
+    /// Opens the bridge's node and ports in `deployment`: the oracle's only with `oracle`, the
+    /// due frames' wake-up only with `frame_due_every`.
     pub fn open(
         deployment: &Deployment,
-        oracle: bool,
+        config: &EnvBridgeConfig,
     ) -> Result<Self, coi_protocol::DeploymentError> {
         let node = deployment.node(Role::Process(ProcessKind::EnvBridge))?;
         Ok(Self {
-            oracle: if oracle {
+            oracle: if config.oracle.is_some() {
                 Some(deployment.sender(&node)?)
+            } else {
+                None
+            },
+            due: if config.frame_due_every > 0 {
+                Some(deployment.wake_notifier::<Frame>(&node, FRAME_DUE)?)
             } else {
                 None
             },
@@ -427,7 +435,13 @@ impl Loop<'_> {
         // The state goes first: a policy woken by the frame finds the state already there.
         self.ports.states.send(world)?;
         frame.payload_mut().sent_ns = monotonic_ns();
+        let step = frame.payload_mut().step;
         self.ports.frames.send(frame)?;
+        if let Some(due) = &self.ports.due
+            && is_due(step, flags, self.config.frame_due_every)
+        {
+            due.notify()?;
+        }
         self.summary.frames += 1;
         if !end && self.ports.heartbeat.due() {
             self.heartbeat(ProcessState::Running, "")?;
@@ -591,6 +605,13 @@ fn fresh_dir(root: &std::path::Path, name: &str) -> std::path::PathBuf {
         .unwrap_or(first)
 }
 
+/// Whether the frame of `step` (with `flags`) wakes an imaginator imagining every `every`
+/// frames: the k-th frames it imagines from, an episode's first (a new world to imagine in)
+/// and last (so it sees the episode end).
+fn is_due(step: u64, flags: u32, every: u64) -> bool {
+    flags & (Frame::EPISODE_START | Frame::EPISODE_END) != 0 || step.is_multiple_of(every.max(1))
+}
+
 fn sanitize(action: u8) -> u8 {
     if usize::from(action) < NUM_ACTIONS {
         action
@@ -612,6 +633,15 @@ fn boxed_frame() -> Box<Frame> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn due_frames_are_every_kth_and_each_episodes_first_and_last() {
+        let due: Vec<u64> = (0..25).filter(|&s| is_due(s, 0, 10)).collect();
+        assert_eq!(due, vec![0, 10, 20]);
+        assert!(is_due(7, Frame::EPISODE_START, 10));
+        assert!(is_due(13, Frame::EPISODE_END, 10));
+        assert!((0..5).all(|s| is_due(s, 0, 1)), "k = 1: every frame");
+    }
 
     #[test]
     fn only_a_move_into_the_lava_tile_steps_onto_lava() {

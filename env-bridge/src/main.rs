@@ -41,8 +41,7 @@ fn run() -> anyhow::Result<()> {
         return bench_steps(&crafter, config.seed, steps);
     }
     let deployment = Deployment::from_env().context("opening the deployment")?;
-    let ports = BridgePorts::open(&deployment, config.oracle.is_some())
-        .context("opening the bridge's ports")?;
+    let ports = BridgePorts::open(&deployment, &config).context("opening the bridge's ports")?;
     // A cold start (interpreter, crafter, numba) takes seconds: the imports run beside this
     // thread, which keeps saying "starting". The interpreter is this thread's (Python's main
     // thread), initialised first.

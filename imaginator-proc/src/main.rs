@@ -92,7 +92,8 @@ fn run() -> anyhow::Result<()> {
     // SAFETY: nothing but this thread runs yet.
     unsafe { coi_models::set_cpu_threads(config.threads) };
     let deployment = Deployment::from_env().context("opening the deployment")?;
-    let ports = ImaginatorPorts::open(&deployment).context("opening the imaginator's ports")?;
+    let ports = ImaginatorPorts::open(&deployment, config.wake_on_due_frames)
+        .context("opening the imaginator's ports")?;
     ports
         .heartbeat()
         .starting("loading the goal producer")

@@ -93,11 +93,16 @@ pub struct ImaginatorPorts {
 }
 
 impl ImaginatorPorts {
-    /// Opens the node and ports in `deployment`.
-    pub fn open(deployment: &Deployment) -> Result<Self, DeploymentError> {
+    /// Opens the node and ports in `deployment`; with `due_frames_only`, frames wake it only
+    /// when env-bridge marks them due ([`coi_protocol::FRAME_DUE`]).
+    pub fn open(deployment: &Deployment, due_frames_only: bool) -> Result<Self, DeploymentError> {
         let node = deployment.node(Role::Process(ProcessKind::Imaginator))?;
         Ok(Self {
-            frames: deployment.receiver(&node, 1)?,
+            frames: if due_frames_only {
+                deployment.receiver_woken_by(&node, 1, coi_protocol::FRAME_DUE)?
+            } else {
+                deployment.receiver(&node, 1)?
+            },
             instructions: InstructionInbox::new(deployment.receiver(&node, 4)?),
             imaginations: deployment.sender(&node)?,
             goals: deployment.sender(&node)?,
@@ -405,7 +410,7 @@ mod tests {
     ) {
         let deployment =
             Deployment::new(&format!("im{}-{name}", std::process::id())).expect("deployment");
-        let ports = ImaginatorPorts::open(&deployment).expect("ports");
+        let ports = ImaginatorPorts::open(&deployment, false).expect("ports");
         let probe = deployment.node(Role::Probe).expect("node");
         let instructions: Sender<Instruction> = deployment.sender(&probe).expect("sender");
         let mut ins = instructions.loan().expect("loan");

@@ -111,6 +111,11 @@ pub struct EnvBridgeConfig {
     pub guard_lava: bool,
     /// Who draws the frames.
     pub render: Render,
+    /// Also wake receivers on [`crate::FRAME_DUE`] for the frame of every this many steps and
+    /// each episode's first and last: the frames an imaginator-proc imagining every k frames
+    /// takes, so it sleeps through the rest. 0: nobody waits on it (no imaginator, one on
+    /// another host, one that looks at every frame).
+    pub frame_due_every: u64,
 }
 
 impl Default for EnvBridgeConfig {
@@ -128,6 +133,7 @@ impl Default for EnvBridgeConfig {
             labels: false,
             guard_lava: false,
             render: Render::default(),
+            frame_due_every: 0,
         }
     }
 }
@@ -250,6 +256,9 @@ pub struct ImaginatorProcConfig {
     /// Make every imagination this many times slower (at least 1: as measured), by sleeping
     /// after it: what a slower imaginator would cost the agent.
     pub slowdown: f64,
+    /// Wake for the frames env-bridge marks due ([`EnvBridgeConfig::frame_due_every`]) instead
+    /// of for every frame: with a fixed k and env-bridge on this host.
+    pub wake_on_due_frames: bool,
 }
 
 /// Adaptive refresh: imagine again once the policy has reached the goal in force (by the
@@ -284,6 +293,7 @@ impl Default for ImaginatorProcConfig {
             change_threshold: None,
             plugin: None,
             slowdown: 1.0,
+            wake_on_due_frames: false,
         }
     }
 }

@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use iceoryx2::prelude::*;
 
-use crate::ports::{PortError, Receiver, Sender};
+use crate::ports::{PortError, Receiver, Sender, WakeNotifier};
 use crate::topic::Topic;
 
 /// Environment variable through which the supervisor hands the deployment name to children.
@@ -151,6 +151,44 @@ impl Deployment {
         self.open_receiver(node, buffer, Open::OrCreate)
     }
 
+    /// A receiver of `T`'s samples that `T`'s own notifications do not wake: it wakes on the
+    /// event service `coi/<wake>` (sized as `T`'s), which a sender notifies for the samples
+    /// that receiver is due to take ([`Self::wake_notifier`]).
+    pub fn receiver_woken_by<T: Topic>(
+        &self,
+        node: &Node<ipc::Service>,
+        buffer: usize,
+        wake: &'static str,
+    ) -> Result<Receiver<T>, PortError> {
+        let pubsub = open_pubsub::<T>(node, &service_name::<T>()?, Open::OrCreate)?;
+        let event = open_event::<T>(node, &event_name(wake)?, Open::OrCreate)?;
+        let subscriber = pubsub
+            .subscriber_builder()
+            .buffer_size(buffer.clamp(1, T::MAX_BUFFER))
+            .create()
+            .map_err(|e| PortError::new("create subscriber", T::SERVICE, e))?;
+        let listener = event
+            .listener_builder()
+            .create()
+            .map_err(|e| PortError::new("create listener", wake, e))?;
+        Ok(Receiver::new(subscriber, listener, pubsub))
+    }
+
+    /// A notifier on the event service `coi/<wake>` that [`Self::receiver_woken_by`] receivers
+    /// of `T` wake on.
+    pub fn wake_notifier<T: Topic>(
+        &self,
+        node: &Node<ipc::Service>,
+        wake: &'static str,
+    ) -> Result<WakeNotifier, PortError> {
+        let event = open_event::<T>(node, &event_name(wake)?, Open::OrCreate)?;
+        let notifier = event
+            .notifier_builder()
+            .create()
+            .map_err(|e| PortError::new("create notifier", wake, e))?;
+        Ok(WakeNotifier::new(notifier, wake))
+    }
+
     /// A receiver on `T`'s service only if the deployment has created it already: an outside
     /// observer (`coi watch`) must not create the services of a deployment not yet started.
     pub fn observer<T: Topic>(
@@ -263,6 +301,10 @@ fn collect_prefixed(dir: PathBuf, prefix: &str, found: &mut Vec<PathBuf>) {
             collect_prefixed(path, prefix, found);
         }
     }
+}
+
+fn event_name(wake: &'static str) -> Result<ServiceName, PortError> {
+    ServiceName::new(&format!("coi/{wake}")).map_err(|e| PortError::new("name service", wake, e))
 }
 
 fn service_name<T: Topic>() -> Result<ServiceName, PortError> {

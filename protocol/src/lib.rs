@@ -22,10 +22,10 @@ mod worker;
 pub use deployment::{DEPLOYMENT_ENV, Deployment, DeploymentError, Role};
 pub use heartbeat::{Counters, Heartbeat};
 pub use inbox::InstructionInbox;
-pub use ports::{PortError, Receiver, Sender};
+pub use ports::{PortError, Receiver, Sender, WakeNotifier};
 pub use python_env::{PythonEnv, SETUP_COMMAND, VENV_ENV};
 pub use registry::{Registration, StillAlive, Swept, sweep_stale_deployments};
-pub use topic::Topic;
+pub use topic::{FRAME_DUE, Topic};
 pub use worker::{WaitError, Wake, Wakes, Worker};
 
 /// Re-exported so that processes use the same iceoryx2 as the contract.

@@ -123,6 +123,27 @@ impl<T: Topic> Sender<T> {
     }
 }
 
+/// Wakes the receivers of a wake event of its own ([`crate::Deployment::receiver_woken_by`]).
+#[derive(Debug)]
+pub struct WakeNotifier {
+    notifier: Notifier<ipc::Service>,
+    wake: &'static str,
+}
+
+impl WakeNotifier {
+    pub(crate) fn new(notifier: Notifier<ipc::Service>, wake: &'static str) -> Self {
+        Self { notifier, wake }
+    }
+
+    /// Wakes every receiver listening on this event.
+    pub fn notify(&self) -> Result<(), PortError> {
+        self.notifier
+            .notify()
+            .map(|_| ())
+            .map_err(|e| PortError::new("notify", self.wake, e))
+    }
+}
+
 /// Receives samples of `T`; attach it to a WaitSet to sleep until a sender notifies.
 #[derive(Debug)]
 pub struct Receiver<T: Topic> {
@@ -149,12 +170,13 @@ impl<T: Topic> Receiver<T> {
         self.service.dynamic_config().number_of_publishers()
     }
 
-    /// Consumes pending wake-ups; call it whenever the WaitSet reports this receiver, or the
-    /// WaitSet fires again at once.
-    pub fn drain_events(&self) -> Result<(), PortError> {
+    /// Consumes pending wake-ups and says whether there was one; call it whenever the WaitSet
+    /// reports this receiver, or the WaitSet fires again at once.
+    pub fn drain_events(&self) -> Result<bool, PortError> {
+        let mut pending = false;
         self.listener
-            .try_wait(|_| {})
-            .map(|_| ())
+            .try_wait(|_| pending = true)
+            .map(|_| pending)
             .map_err(|e| PortError::new("drain events", T::SERVICE, e))
     }
 

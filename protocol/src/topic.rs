@@ -44,6 +44,12 @@ pub trait Topic: Debug + ZeroCopySend + PlacementDefault + 'static {
     const WAKES: bool = true;
 }
 
+/// The event service (`coi/frame_due`, sized as `coi/frame`'s, no samples of its own) on which
+/// env-bridge wakes an imaginator-proc for the frames it is due to imagine from
+/// ([`crate::config::EnvBridgeConfig::frame_due_every`]). A fast imaginator then sleeps through
+/// the frames between, each of which would wake its idle CPU: a cost the acting pair pays.
+pub const FRAME_DUE: &str = "frame_due";
+
 impl Topic for Frame {
     const SERVICE: &'static str = "frame";
     const MAX_BUFFER: usize = 32;

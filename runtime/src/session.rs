@@ -62,6 +62,21 @@ fn frames_must_wake(task: &TaskFile) -> bool {
         || task.instructions.len() > 1
 }
 
+/// The k for which env-bridge wakes imaginator-proc only on its due frames (every k-th, and
+/// each episode's first and last), where those are the only frames it imagines from: it runs
+/// on env-bridge's host as imaginator-proc (not the Python worker) and imagines every k frames
+/// (not back to back, not adaptively: both look at every frame). A slower imaginator finds
+/// the due frames that came while it imagined pending, and goes on at once as before.
+fn frame_due_every(task: &TaskFile) -> Option<u64> {
+    let spec = &task.imaginator;
+    (spec.enabled
+        && spec.host.is_none()
+        && spec.producer != GoalProducer::Python
+        && !spec.continuous
+        && spec.adaptive.is_none())
+    .then_some(spec.every.max(1))
+}
+
 /// Whether `wake` or an earlier wake-up of another session was a termination request.
 fn interrupted(wake: Wake) -> bool {
     if wake == Wake::Stop {
@@ -386,6 +401,7 @@ fn proc_args(
                 labels: task.labels,
                 guard_lava: task.guard_lava,
                 render: task.render,
+                frame_due_every: frame_due_every(task).unwrap_or(0),
                 ..EnvBridgeConfig::default()
             })?,
             ProcessKind::Policy => {
@@ -429,6 +445,7 @@ fn proc_args(
                     goal_generator: spec.goal_generator,
                     plugin: spec.plugin.clone(),
                     slowdown: spec.slowdown,
+                    wake_on_due_frames: frame_due_every(task).is_some(),
                     ..defaults
                 })?
             }
@@ -1387,5 +1404,32 @@ goal_generator = "cvae"
         random.random_schedule = toml::from_str("events = [\"collect_wood\"]").ok();
         assert!(random.random_schedule.is_some());
         assert!(frames_must_wake(&random));
+    }
+
+    #[test]
+    fn only_a_local_imaginator_with_a_fixed_k_wakes_on_due_frames() {
+        let task = |imaginator: &str| -> TaskFile {
+            toml::from_str(&format!(
+                "name = \"t\"\n[[instructions]]\ntext = \"chop a tree\"\n[imaginator]\n{imaginator}\n"
+            ))
+            .expect("task")
+        };
+        let fixed = task("producer = \"text-prior\"\nevery = 10");
+        assert_eq!(frame_due_every(&fixed), Some(10));
+        let env: EnvBridgeConfig = handed(&fixed, ProcessKind::EnvBridge, 0);
+        let imaginator: ImaginatorProcConfig = handed(&fixed, ProcessKind::Imaginator, 0);
+        assert_eq!(env.frame_due_every, 10);
+        assert!(imaginator.wake_on_due_frames);
+        for looks_at_every_frame in [
+            "producer = \"coi\"\ncontinuous = true",
+            "producer = \"coi\"\n[imaginator.adaptive]\nreach = 0.5\nstale = 30",
+            "producer = \"python\"\nplugin = \"m:C\"",
+            "enabled = false",
+        ] {
+            let t = task(looks_at_every_frame);
+            assert_eq!(frame_due_every(&t), None, "{looks_at_every_frame}");
+            let env: EnvBridgeConfig = handed(&t, ProcessKind::EnvBridge, 0);
+            assert_eq!(env.frame_due_every, 0);
+        }
     }
 }
