@@ -144,7 +144,8 @@ pub enum ProcError {
 struct State<'a> {
     ports: &'a ImaginatorPorts,
     schedule: Schedule,
-    /// The frame the schedule counts from: the last one imagined from on schedule.
+    /// The frame the schedule counts from: the last one imagined from on schedule (with a
+    /// fixed k, the k-th frame at or before it).
     last_source: Option<(u64, u64)>,
     /// The instruction the last goal was imagined under: another one in force imagines at
     /// once (a goal of the old instruction would lead the policy astray until the next one).
@@ -332,7 +333,13 @@ impl<'a> State<'a> {
                 .last_source
                 .is_some_and(|(episode, _)| episode == frame.episode);
         if !off_grid {
-            self.last_source = Some((frame.episode, frame.step));
+            // A fixed k counts from its grid: after a first imagination off it (a restarted
+            // imaginator's), the next is due on the next k-th frame, one env-bridge marks due.
+            let step = match self.schedule {
+                Schedule::Every(k) if k > 0 => frame.step - frame.step % k,
+                _ => frame.step,
+            };
+            self.last_source = Some((frame.episode, step));
         }
         self.imagined_under = Some(instruction_id);
         // After the goal is out: measuring where it starts must not delay it.
@@ -513,6 +520,12 @@ mod tests {
         assert!(!step(&mut st, 6), "once");
         assert!(step(&mut st, 10), "the grid of k = 10 stays");
         assert_eq!(st.counters.outputs, 3);
+        // A restarted imaginator starts wherever the env is, and returns to the grid.
+        let mut restarted = State::new(&ports, Schedule::Every(10), 9);
+        restarted.receive_instructions().expect("poll");
+        assert!(step(&mut restarted, 503), "a first frame imagines at once");
+        assert!(!step(&mut restarted, 509));
+        assert!(step(&mut restarted, 510), "the next k-th frame, not 513");
         drop((instructions, probe, ports));
         assert_eq!(deployment.release().ok(), Some(true));
     }

@@ -594,8 +594,8 @@ impl Session<'_> {
         // States are not attached: a state always comes just before its frame, and every wake
         // handles states first. Frames and actions wake the supervisor only where something
         // must land on its frame; otherwise it reads them every OBSERVE_PERIOD. A wake-up per
-        // frame and per action costs the acting pair the wake of another CPU each time
-        // (measured on this project's 2-core VM: 0.085 ms of a 1.4 ms lockstep frame).
+        // frame and per action costs the acting pair the wake of another CPU each time (`coi
+        // bench`, pinned, no goal: "IPC and waiting" 0.19 ms of a 1.4 ms frame before, 0.09 after).
         let frames_wake = frames_must_wake(self.task);
         let mut inputs: Vec<&dyn Wakes> = vec![&ports.status, &ports.goals, &ports.imaginations];
         if frames_wake {
