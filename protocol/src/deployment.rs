@@ -148,7 +148,7 @@ impl Deployment {
         node: &Node<ipc::Service>,
         buffer: usize,
     ) -> Result<Receiver<T>, PortError> {
-        self.open_receiver(node, buffer, Open::OrCreate)
+        self.open_receiver(node, buffer, Open::OrCreate, T::SERVICE)
     }
 
     /// A receiver of `T`'s samples that `T`'s own notifications do not wake: it wakes on the
@@ -160,18 +160,7 @@ impl Deployment {
         buffer: usize,
         wake: &'static str,
     ) -> Result<Receiver<T>, PortError> {
-        let pubsub = open_pubsub::<T>(node, &service_name::<T>()?, Open::OrCreate)?;
-        let event = open_event::<T>(node, &event_name(wake)?, Open::OrCreate)?;
-        let subscriber = pubsub
-            .subscriber_builder()
-            .buffer_size(buffer.clamp(1, T::MAX_BUFFER))
-            .create()
-            .map_err(|e| PortError::new("create subscriber", T::SERVICE, e))?;
-        let listener = event
-            .listener_builder()
-            .create()
-            .map_err(|e| PortError::new("create listener", wake, e))?;
-        Ok(Receiver::new(subscriber, listener, pubsub))
+        self.open_receiver(node, buffer, Open::OrCreate, wake)
     }
 
     /// A notifier on the event service `coi/<wake>` that [`Self::receiver_woken_by`] receivers
@@ -196,7 +185,7 @@ impl Deployment {
         node: &Node<ipc::Service>,
         buffer: usize,
     ) -> Result<Receiver<T>, PortError> {
-        self.open_receiver(node, buffer, Open::Existing)
+        self.open_receiver(node, buffer, Open::Existing, T::SERVICE)
     }
 
     fn open_receiver<T: Topic>(
@@ -204,10 +193,11 @@ impl Deployment {
         node: &Node<ipc::Service>,
         buffer: usize,
         open: Open,
+        wake: &'static str,
     ) -> Result<Receiver<T>, PortError> {
-        let name = service_name::<T>()?;
-        let pubsub = open_pubsub::<T>(node, &name, open)?;
-        let event = open_event::<T>(node, &name, open)?;
+        let pubsub = open_pubsub::<T>(node, &service_name::<T>()?, open)?;
+        // The topic's own event service, or a wake event of its own (`coi/<wake>`).
+        let event = open_event::<T>(node, &event_name(wake)?, open)?;
         let subscriber = pubsub
             .subscriber_builder()
             .buffer_size(buffer.clamp(1, T::MAX_BUFFER))
@@ -216,7 +206,7 @@ impl Deployment {
         let listener = event
             .listener_builder()
             .create()
-            .map_err(|e| PortError::new("create listener", T::SERVICE, e))?;
+            .map_err(|e| PortError::new("create listener", wake, e))?;
         Ok(Receiver::new(subscriber, listener, pubsub))
     }
 
