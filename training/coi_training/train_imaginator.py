@@ -61,11 +61,16 @@ def batch(trip, phr: Phrasings, rows, cfg: ImaginatorConfig, rng: np.random.Gene
                 x_t=T(x_t), canvas=T(canvas), target=T(target), weight=T(weight, torch.float32))
 
 
-def losses(net: Imaginator, b: dict) -> dict:
+def losses(net: Imaginator, b: dict, paint: bool = True) -> dict:
+    """The painter's masked-token loss (``paint``: else 0, the painter untouched), the shift's and the
+    inventory's."""
     shift_logits, inv_logits = net.motion(b["motion_in"], b["text"], b["keep_text"], b["k"], b["instructed"])
-    logits = net.painter(b["x_t"], b["canvas"], b["text"], b["keep_text"], b["k"], b["instructed"])
-    ce = F.cross_entropy(logits.flatten(0, 1), b["target"].flatten(), reduction="none").view_as(b["weight"])
-    paint = (ce * b["weight"]).sum() / b["weight"].sum()
+    if paint:
+        logits = net.painter(b["x_t"], b["canvas"], b["text"], b["keep_text"], b["k"], b["instructed"])
+        ce = F.cross_entropy(logits.flatten(0, 1), b["target"].flatten(), reduction="none").view_as(b["weight"])
+        paint = (ce * b["weight"]).sum() / b["weight"].sum()
+    else:
+        paint = torch.zeros(())
     shift = F.cross_entropy(shift_logits, b["shift"])
     inv_ce = F.cross_entropy(inv_logits.flatten(0, 1), b["inventory"].flatten(), reduction="none")
     inv = (inv_ce * b["inv_weight"].flatten()).sum() / b["inv_weight"].sum()
@@ -113,8 +118,13 @@ def main() -> None:
                     help="the instruction as its projected sentence embedding, or learned goal queries over its token states")
     ap.add_argument("--hold-out-event", action="append", default=[], metavar="EVENT",
                     help="train and choose without this event's triplets (and so its phrasings): a family held out")
+    ap.add_argument("--init", help="start from these weights (an imaginator.safetensors of the same config)")
+    ap.add_argument("--motion-only", action="store_true",
+                    help="train `motion` alone (shift and inventory); the painter keeps --init's weights")
     ap.add_argument("--export-only", action="store_true")
     args = ap.parse_args()
+    if args.motion_only and not args.init:
+        sys.exit("train_imaginator: --motion-only needs --init (the painter's weights)")
 
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
@@ -142,7 +152,10 @@ def main() -> None:
     weight = 1.0 / counts[train.event]
     weight /= weight.sum()
     net = Imaginator(cfg)
-    opt = torch.optim.AdamW(net.parameters(), lr=args.lr, weight_decay=1e-4, betas=(0.9, 0.98))
+    if args.init:
+        net.load_state_dict({k: v.float() for k, v in load_file(args.init).items()})
+    trained = net.motion.parameters() if args.motion_only else net.parameters()
+    opt = torch.optim.AdamW(trained, lr=args.lr, weight_decay=1e-4, betas=(0.9, 0.98))
     step, wall, best = 0, 0.0, -1.0
     ckpt, best_path = out / "checkpoint.pt", out / "best.pt"
     if ckpt.exists():
@@ -168,7 +181,7 @@ def main() -> None:
         rows = rng.choice(len(train), size=args.batch, p=weight)
         for g in opt.param_groups:
             g["lr"] = args.lr * sched(step)
-        ls = losses(net, batch(train, phr, rows, cfg, rng))
+        ls = losses(net, batch(train, phr, rows, cfg, rng), paint=not args.motion_only)
         opt.zero_grad(set_to_none=True)
         ls["loss"].backward()
         torch.nn.utils.clip_grad_norm_(net.parameters(), 1.0)
@@ -217,7 +230,9 @@ def main() -> None:
                         + (f" --validate-every {args.validate_every}" if args.validate_every != 500 else "")
                         + (f" --val-size {args.val_size}" if args.val_size != 3000 else "")
                         + (f" --text-conditioning {args.text_conditioning}" if args.text_conditioning != "sentence" else "")
-                        + "".join(f" --hold-out-event {e}" for e in args.hold_out_event)),
+                        + "".join(f" --hold-out-event {e}" for e in args.hold_out_event)
+                        + (f" --init {display_path(args.init)}" if args.init else "")
+                        + (" --motion-only" if args.motion_only else "")),
             "variant": args.variant, "held_out_events": args.hold_out_event,
             "selected_step": state["step"], "steps": args.steps, "train_wall_s": round(wall, 1), "params": params,
             "threads": args.threads, "data": display_path(args.data), "train_triplets": len(train),
