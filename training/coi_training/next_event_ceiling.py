@@ -160,7 +160,8 @@ def coi_points(path: Path) -> dict[str, dict[str, float]]:
 
 def markdown(result: dict) -> str:
     sees = ("what the frame shows: the recorded semantic map of the 9×7 view, the exact inventory, k and the "
-            "event, imagined as instructed" if result["frame only"] else
+            "event, which stands for the instruction in force in every triplet, as the runtime's does"
+            if result["frame only"] else
             "the recorded semantic map 12 tiles around the player, the exact inventory, k, the event and the "
             "instruction really in force, none of which an Imaginator gets beyond its one frame")
     title = "what a frame says" if result["frame only"] else "a privileged ceiling"
@@ -171,8 +172,8 @@ def markdown(result: dict) -> str:
              f"(AUC {result['validation AUC']:.3f}); the test split only reports. TPR: right where the instructed "
              "item's count changes within k (the done-when asks ≥ 0.8); TNR: where it does not (≥ 0.9). "
              "`coi`: the committed Imaginator on the same triplets (`docs/results/imagination.json`).", "",
-             "| triplets | n | changed share | ceiling AUC | ceiling: best TNR at TPR ≥ 0.8 | best TPR at TNR ≥ 0.9 "
-             "| both at once | `coi` TPR / TNR | ceiling's best TPR at `coi`'s TNR |", "|---|---|---|---|---|---|---|---|---|"]
+             "| triplets | n | changed share | classifier's AUC | its best TNR at TPR ≥ 0.8 | best TPR at TNR ≥ 0.9 "
+             "| both at once | `coi` TPR / TNR | classifier's best TPR at `coi`'s TNR |", "|---|---|---|---|---|---|---|---|---|"]
     rows = [(part, result["test"][part]) for part in ("all", "instructed")]
     rows += [(e, r) for e, r in result["test per event"].items()]
     coi = result.get("coi", {})
@@ -242,7 +243,7 @@ def main() -> None:
         r = result["test"][part]
         print(f"test {part}: n {r['n']:,}, AUC {r['auc']:.3f}; best TNR at TPR ≥ 0.8: {r['best TNR at TPR >= 0.8']:.3f}; "
               f"best TPR at TNR ≥ 0.9: {r['best TPR at TNR >= 0.9']:.3f}; both: {r['both reached']}")
-    print(f"wrote {args.out}")
+    print(f"wrote {out} and {out.with_suffix('.md')}")
 
 
 if __name__ == "__main__":
