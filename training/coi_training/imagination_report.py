@@ -188,11 +188,31 @@ def report(args) -> None:
     contact_sheet(tok, test.take(pick), imagined[pick], [phr.texts[j] for j in text_rows[pick]],
                   dest / "imagination.png")
     (dest / "imagination.md").write_text(markdown(out, card, data.event_names))
-    write_card(weights, card, out)
+    write_card(weights, card, out, dest)
     print((dest / "imagination.md").read_text())
 
 
-def write_card(weights: Path, card: dict, out: dict) -> None:
+def ceiling_bullet(results: Path, q: dict) -> str:
+    """The card's lines on what the metric allows (`coi_training.next_event_ceiling`), where both runs exist."""
+    files = [results / f"next_event_{n}.json" for n in ("ceiling", "frame_only")]
+    if not all(f.is_file() for f in files):
+        return ""
+    priv, frame = (json.loads(f.read_text())["test"] for f in files)
+    unchanged = q["next_event_unchanged"]
+    at = frame["all"].get("best TPR at coi's TNR")
+    room = (f" At this Imaginator's own unchanged accuracy ({unchanged:.3f}) the frame-only classifier finds "
+            f"{at:.3f} of the changes against its {q['next_event_changed']:.3f}." if at is not None else "")
+    return f"""- **What the metric allows** (`python -m coi_training.next_event_ceiling`, with and without
+  `--frame-only`; `docs/results/next_event_ceiling.md`, `next_event_frame_only.md`): a classifier
+  of "the instructed item's count changes within k", trained on the train split and chosen on
+  validation, reaches on the test split at most {priv['all']['best TPR at TNR >= 0.9']:.3f} of the changes at 0.9 of the unchanged
+  (privileged: the semantic map 12 tiles around, the exact inventory, the instruction really in
+  force; instructed triplets {priv['instructed']['best TPR at TNR >= 0.9']:.3f}), and {frame['all']['best TPR at TNR >= 0.9']:.3f} from what a frame shows: ≥ 0.8 / ≥ 0.9
+  at once is out of reach of any imagination of these triplets.{room}
+"""
+
+
+def write_card(weights: Path, card: dict, out: dict, results: Path) -> None:
     """``imaginator.md``: what the weights are, how they were trained and chosen, what they score."""
     c, q, cp = card["config"], out["coi"], out["copy"]
     qi, ci = out["instructed"]["coi"], out["instructed"]["copy"]
@@ -229,7 +249,7 @@ chose on validation (imaginator-proc's `coi` producer). The figures below are th
   |---|---|---|---|---|---|
   | all {out['triplets']:,} | {q['next_event_changed']:.3f} (copy 0) | {q['next_event_unchanged']:.3f} (copy 1) | {q['next_event']:.3f} (copy {cp['next_event']:.3f}) | {q['shift_accuracy']:.3f} (copy {cp['shift_accuracy']:.3f}) | {q['tile_accuracy']:.3f} (copy {cp['tile_accuracy']:.3f}) |
   | instructed {out['instructed_triplets']:,} | {qi['next_event_changed']:.3f} | {qi['next_event_unchanged']:.3f} | {qi['next_event']:.3f} (copy {ci['next_event']:.3f}) | {qi['shift_accuracy']:.3f} (copy {ci['shift_accuracy']:.3f}) | {qi['tile_accuracy']:.3f} (copy {ci['tile_accuracy']:.3f}) |
-- **Latency**: {lat}.
+{ceiling_bullet(results, q)}- **Latency**: {lat}.
 - **Parity**: `imaginator.golden.safetensors` (validation inputs → PyTorch's logits and imagined tokens,
   unguided and guided); `cargo test -p coi-models --test parity` checks candle against it.
 """
