@@ -2,10 +2,12 @@
 count changes within a Goal Drift triplet's k steps? A privileged estimate of the ceiling of strict
 next-event accuracy:
 
-    python -m coi_training.next_event_ceiling [--epochs 4] [--out docs/results/next_event_ceiling.json]
+    python -m coi_training.next_event_ceiling [--frame-only] [--epochs 4] [--out FILE.json]
 
-(about 20 min on 2 cores; it also writes the ``.md`` beside ``--out``, with the `coi` Imaginator's
-own operating point from ``docs/results/imagination.json`` on the same test triplets).
+(about 16 min on 2 cores after `coi collect` and `coi drift`; it writes
+``docs/results/next_event_ceiling.json``, or ``next_event_frame_only.json`` with ``--frame-only``,
+and the ``.md`` beside it, with the `coi` Imaginator's own operating point from
+``docs/results/imagination.json`` on the same test triplets).
 
 A small CNN reads, for every triplet's observation, what no Imaginator gets: the recorded semantic
 map 12 tiles around the player (25×25, Crafter's ids one-hot, more than the 9×7 view a frame
@@ -17,6 +19,9 @@ threshold the share right where the count changes (TPR) and where it does not (T
 operating points it can reach are the whole ROC. If no threshold of this privileged classifier
 reaches (≥ 0.8, ≥ 0.9), no Imaginator that sees one frame can reach it on these triplets either,
 short of a classifier that extracts more from a frame than this one from a superset of it.
+
+``--frame-only`` gives the same classifier only what a frame shows (the 9×7 view of the map, the
+inventory, k, the event as the instruction in force): what an Imaginator's input allows.
 """
 
 from __future__ import annotations
@@ -230,7 +235,8 @@ def main() -> None:
     coi = coi_points(Path(args.imagination))
     tnr_of = lambda name: coi[name]["TNR"] if name in coi else None  # noqa: E731
     ins = te["instructed"]
-    result = {"frame only": args.frame_only, "chosen epoch (validation AUC)": best[2], "validation AUC": best[0], "wall_s": round(time.time() - started),
+    result = {"frame only": args.frame_only, "chosen epoch (validation AUC)": best[2], "validation AUC": best[0],
+              "wall_s": round(time.time() - started),
               "test": {"all": operating_points(p, te["label"], tnr_of("all")),
                        "instructed": operating_points(p[ins], te["label"][ins], tnr_of("instructed"))},
               "test per event": {e: operating_points(p[te["event"] == i], te["label"][te["event"] == i], tnr_of(e))
