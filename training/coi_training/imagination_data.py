@@ -64,10 +64,11 @@ def load_triplets(data: PlayData, split: str, variant: str = "goal_drift") -> Tr
                     obs_step=t["obs"].astype(np.int64))
 
 
-def instructed_at(data: PlayData, episode: np.ndarray, step: np.ndarray, event: np.ndarray) -> np.ndarray:
-    """Whether the instruction in force at (episode, step) is a phrasing of ``event``."""
+def event_in_force(data: PlayData, episode: np.ndarray, step: np.ndarray) -> np.ndarray:
+    """The event whose phrasing is the instruction in force at each (episode, step); None where
+    the instruction is no event's."""
     events_of = {text: name for name, d in phrasings().items() for k in ("train", "held_out") for text in d.get(k, [])}
-    out = np.zeros(len(episode), bool)
+    out = np.full(len(episode), None, object)
     for ep in np.unique(episode):
         e = data.episode_list[ep]
         folder = data.root / e.path
@@ -77,9 +78,14 @@ def instructed_at(data: PlayData, episode: np.ndarray, step: np.ndarray, event: 
             raise DatasetError(f"{folder / 'meta.json'}: {err}") from err
         ids = load_episode_arrays(folder, ("instruction_id",))["instruction_id"]
         rows = np.flatnonzero(episode == ep)
-        names = [events_of.get(texts.get(str(int(i)), "")) for i in ids[step[rows]]]
-        out[rows] = [n == data.event_names[ev] for n, ev in zip(names, event[rows])]
+        out[rows] = [events_of.get(texts.get(str(int(i)), "")) for i in ids[step[rows]]]
     return out
+
+
+def instructed_at(data: PlayData, episode: np.ndarray, step: np.ndarray, event: np.ndarray) -> np.ndarray:
+    """Whether the instruction in force at (episode, step) is a phrasing of ``event``."""
+    names = event_in_force(data, episode, step)
+    return np.array([n == data.event_names[ev] for n, ev in zip(names, event)], bool)
 
 
 class Phrasings:

@@ -36,9 +36,9 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .data import PlayData, default_play_root, load_episode_arrays, phrasings
+from .data import PlayData, default_play_root, load_episode_arrays
 from .event_timing import auc
-from .imagination_data import EVENT_ITEM
+from .imagination_data import EVENT_ITEM, event_in_force
 from .semantic import CENTRE
 from .tiles import ITEMS, MAX_COUNT
 
@@ -57,17 +57,14 @@ def split_features(data: PlayData, split: str, frame_only: bool) -> dict[str, np
     keep = np.isin(names, list(EVENT_ITEM))
     t = {k: v[keep] for k, v in t.items()}
     events = sorted(EVENT_ITEM)
-    events_of = {text: name for name, d in phrasings().items() for k in ("train", "held_out") for text in d.get(k, [])}
     n = len(t["episode"])
     crop = np.zeros((n, 2 * RADIUS + 1, 2 * RADIUS + 1), np.uint8)
     inv = np.zeros((n, len(ITEMS)), np.float32)
-    in_force = np.zeros(n, np.int64)  # 0: none of the item events, else 1 + index in ``events``
     label = np.zeros(n, np.float32)
     for ep in np.unique(t["episode"]):
         rows = np.flatnonzero(t["episode"] == ep)
         folder = data.root / data.episode_list[ep].path
-        a = load_episode_arrays(folder, ("semantic", "inventory", "instruction_id"))
-        texts = json.loads((folder / "meta.json").read_text())["instructions"]
+        a = load_episode_arrays(folder, ("semantic", "inventory"))
         obs, goal = t["obs"][rows], t["goal"][rows]
         crop[rows] = a["semantic"][obs, CENTRE - RADIUS : CENTRE + RADIUS + 1, CENTRE - RADIUS : CENTRE + RADIUS + 1]
         cur_inv = np.minimum(a["inventory"][obs], MAX_COUNT)
@@ -75,9 +72,8 @@ def split_features(data: PlayData, split: str, frame_only: bool) -> dict[str, np
         inv[rows] = cur_inv
         item = np.array([ITEMS.index(EVENT_ITEM[data.event_names[e]]) for e in t["event"][rows]])
         label[rows] = cur_inv[np.arange(len(rows)), item] != goal_inv[np.arange(len(rows)), item]
-        for r, s in zip(rows, obs):
-            name = events_of.get(texts.get(str(int(a["instruction_id"][s])), ""))
-            in_force[r] = 1 + events.index(name) if name in events else 0
+    in_force = np.array([1 + events.index(name) if name in events else 0
+                         for name in event_in_force(data, t["episode"], t["obs"])], np.int64)
     event = np.array([events.index(data.event_names[e]) for e in t["event"]])
     instructed = in_force == 1 + event
     if frame_only:
@@ -146,7 +142,7 @@ def operating_points(p: np.ndarray, label: np.ndarray, coi_tnr: float | None = N
 
 def coi_points(path: Path) -> dict[str, dict[str, float]]:
     """The `coi` Imaginator's (TPR, TNR) = next event where the count changes / does not, per
-    part and per event, from the imagination report (the same test triplets)."""
+    part and per event, from the imagination report (the test split)."""
     if not path.is_file():
         return {}
     r = json.loads(path.read_text())
@@ -176,7 +172,9 @@ def markdown(result: dict) -> str:
              f"Trained on the train split, epoch {result['chosen epoch (validation AUC)']} chosen on validation "
              f"(AUC {result['validation AUC']:.3f}); the test split only reports. TPR: right where the instructed "
              "item's count changes within k (the done-when asks ≥ 0.8); TNR: where it does not (≥ 0.9). "
-             "`coi`: the committed Imaginator on the same triplets (`docs/results/imagination.json`).", "",
+             "`coi`: the committed Imaginator on the test split as its report measured it "
+             "(`docs/results/imagination.json`; the play data is rebuilt from the same seeds, so the triplets are the "
+             "same up to a handful).", "",
              "| triplets | n | changed share | classifier's AUC | its best TNR at TPR ≥ 0.8 | best TPR at TNR ≥ 0.9 "
              "| both at once | `coi` TPR / TNR | classifier's best TPR at `coi`'s TNR |", "|---|---|---|---|---|---|---|---|---|"]
     rows = [(part, result["test"][part]) for part in ("all", "instructed")]
