@@ -173,8 +173,8 @@ def markdown(result: dict) -> str:
              f"(AUC {result['validation AUC']:.3f}); the test split only reports. TPR: right where the instructed "
              "item's count changes within k (the done-when asks ≥ 0.8); TNR: where it does not (≥ 0.9). "
              "`coi`: the committed Imaginator on the test split as its report measured it "
-             "(`docs/results/imagination.json`; the play data is rebuilt from the same seeds, so the triplets are the "
-             "same up to a handful).", "",
+             f"(`docs/results/imagination.json`: {result['coi triplets']:,} test triplets with explore's, "
+             f"here {result['test triplets']:,}; the two runs may have met different collections of the play data).", "",
              "| triplets | n | changed share | classifier's AUC | its best TNR at TPR ≥ 0.8 | best TPR at TNR ≥ 0.9 "
              "| both at once | `coi` TPR / TNR | classifier's best TPR at `coi`'s TNR |", "|---|---|---|---|---|---|---|---|---|"]
     rows = [(part, result["test"][part]) for part in ("all", "instructed")]
@@ -234,7 +234,8 @@ def main() -> None:
     tnr_of = lambda name: coi[name]["TNR"] if name in coi else None  # noqa: E731
     ins = te["instructed"]
     result = {"frame only": args.frame_only, "chosen epoch (validation AUC)": best[2], "validation AUC": best[0],
-              "wall_s": round(time.time() - started),
+              "wall_s": round(time.time() - started), "test triplets": len(data.triplets("goal_drift", "test")["episode"]),
+              "coi triplets": json.loads(Path(args.imagination).read_text())["triplets"] if coi else None,
               "test": {"all": operating_points(p, te["label"], tnr_of("all")),
                        "instructed": operating_points(p[ins], te["label"][ins], tnr_of("instructed"))},
               "test per event": {e: operating_points(p[te["event"] == i], te["label"][te["event"] == i], tnr_of(e))
