@@ -172,9 +172,10 @@ def markdown(result: dict) -> str:
              f"Trained on the train split, epoch {result['chosen epoch (validation AUC)']} chosen on validation "
              f"(AUC {result['validation AUC']:.3f}); the test split only reports. TPR: right where the instructed "
              "item's count changes within k (the done-when asks ≥ 0.8); TNR: where it does not (≥ 0.9). "
-             "`coi`: the committed Imaginator on the test split as its report measured it "
-             f"(`docs/results/imagination.json`: {result['coi triplets']:,} test triplets with explore's, "
-             f"here {result['test triplets']:,}; the two runs may have met different collections of the play data).", "",
+             (f"`coi`: the committed Imaginator on the test split as its report measured it "
+              f"(`docs/results/imagination.json`: {result['coi triplets']:,} test triplets with explore's, "
+              f"here {result['test triplets']:,}; the two runs may have met different collections of the play data)."
+              if result.get("coi triplets") else "No imagination report was found for `coi`'s points."), "",
              "| triplets | n | changed share | classifier's AUC | its best TNR at TPR ≥ 0.8 | best TPR at TNR ≥ 0.9 "
              "| both at once | `coi` TPR / TNR | classifier's best TPR at `coi`'s TNR |", "|---|---|---|---|---|---|---|---|---|"]
     rows = [(part, result["test"][part]) for part in ("all", "instructed")]
