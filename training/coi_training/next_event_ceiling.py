@@ -172,7 +172,7 @@ def markdown(result: dict) -> str:
              f"Trained on the train split, epoch {result['chosen epoch (validation AUC)']} chosen on validation "
              f"(AUC {result['validation AUC']:.3f}); the test split only reports. TPR: right where the instructed "
              "item's count changes within k (the done-when asks ≥ 0.8); TNR: where it does not (≥ 0.9). "
-             (f"`coi`: the committed Imaginator on the test split as its report measured it "
+             + (f"`coi`: the committed Imaginator on the test split as its report measured it "
               f"(`docs/results/imagination.json`: {result['coi triplets']:,} test triplets with explore's, "
               f"here {result['test triplets']:,}; the two runs may have met different collections of the play data)."
               if result.get("coi triplets") else "No imagination report was found for `coi`'s points."), "",
