@@ -61,16 +61,15 @@ def batch(trip, phr: Phrasings, rows, cfg: ImaginatorConfig, rng: np.random.Gene
                 x_t=T(x_t), canvas=T(canvas), target=T(target), weight=T(weight, torch.float32))
 
 
-def losses(net: Imaginator, b: dict, paint: bool = True) -> dict:
-    """The painter's masked-token loss (``paint``: else 0, the painter untouched), the shift's and the
-    inventory's."""
+def losses(net: Imaginator, b: dict, with_painter: bool = True) -> dict:
+    """The painter's masked-token loss (0 without ``with_painter``: the painter untouched), the
+    shift's and the inventory's."""
     shift_logits, inv_logits = net.motion(b["motion_in"], b["text"], b["keep_text"], b["k"], b["instructed"])
-    if paint:
+    paint = torch.zeros(())
+    if with_painter:
         logits = net.painter(b["x_t"], b["canvas"], b["text"], b["keep_text"], b["k"], b["instructed"])
         ce = F.cross_entropy(logits.flatten(0, 1), b["target"].flatten(), reduction="none").view_as(b["weight"])
         paint = (ce * b["weight"]).sum() / b["weight"].sum()
-    else:
-        paint = torch.zeros(())
     shift = F.cross_entropy(shift_logits, b["shift"])
     inv_ce = F.cross_entropy(inv_logits.flatten(0, 1), b["inventory"].flatten(), reduction="none")
     inv = (inv_ce * b["inv_weight"].flatten()).sum() / b["inv_weight"].sum()
@@ -181,7 +180,7 @@ def main() -> None:
         rows = rng.choice(len(train), size=args.batch, p=weight)
         for g in opt.param_groups:
             g["lr"] = args.lr * sched(step)
-        ls = losses(net, batch(train, phr, rows, cfg, rng), paint=not args.motion_only)
+        ls = losses(net, batch(train, phr, rows, cfg, rng), with_painter=not args.motion_only)
         opt.zero_grad(set_to_none=True)
         ls["loss"].backward()
         torch.nn.utils.clip_grad_norm_(net.parameters(), 1.0)
