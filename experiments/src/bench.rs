@@ -515,6 +515,8 @@ fn learned_task(config: BenchConfig, task: EvalTask, method: Method) -> anyhow::
         labels: false,
         guard_lava: false,
         held_out: false,
+        // The bench times the deployment's pipeline: goals never hold the policy.
+        synchronous: false,
     };
     let mut task_file = crate::eval::task_file(&cfg, task, method, Path::new("models/weights"))?;
     task_file.record = false;

@@ -18,7 +18,7 @@ use coi_dataset::{DAGGER_SEEDS, EVALUATION_SEEDS};
 use coi_protocol::config::{GoalPath, OracleConfig};
 use coi_protocol::payload::GoalProducer;
 use coi_recording::{Episode, list_episodes};
-use coi_world::{Rules, Task, WorldView};
+use coi_world::{Pacing, Rules, Task, WorldView};
 use ndarray::ArrayView2;
 use serde::{Deserialize, Serialize};
 
@@ -214,6 +214,10 @@ pub const ORACLE_EVERY: u64 = 2;
 /// {2, 4, 10} on the training seeds).
 pub const EVERY: u64 = 10;
 
+/// A lockstep deadline longer than the policy's wait for a synchronous goal (5 s), so that a
+/// frame waits for its action however slow the imagination: Algorithm 2, never a noop.
+pub const SYNC_DEADLINE_MS: u64 = 6000;
+
 /// A method: who acts, and who makes its goals.
 #[derive(
     Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord, Serialize, Deserialize, clap::ValueEnum,
@@ -358,6 +362,13 @@ pub struct EvalConfig {
     /// of its train phrasing (generalization).
     #[serde(default)]
     pub held_out: bool,
+    /// Synchronous goals (the paper's Algorithm 2): at every k-th frame the policy waits for
+    /// the goal made from that frame, so a goal is 0..k frames old when acted on, whatever
+    /// the machine's speed and however many sessions share its cores. Asynchronous (`false`,
+    /// what evaluations made before this existed ran): the newest goal, never waiting; in
+    /// lockstep the env then runs far faster than real time and outruns a slow imaginator.
+    #[serde(default)]
+    pub synchronous: bool,
 }
 
 impl EvalConfig {
@@ -417,12 +428,31 @@ pub struct Cell {
     /// evaluation reruns a cell that ran on other binaries, or on unrecorded ones.
     #[serde(default)]
     pub binaries: Option<String>,
+    /// Per seed with goals, the median age of the goal each action followed, in frames from
+    /// the frame the goal was made from (absent in cells stored before it was recorded).
+    #[serde(default)]
+    pub goal_age_p50: Vec<f64>,
 }
 
 impl Cell {
     /// Missed deadlines over all seeds.
     pub fn misses(&self) -> u64 {
         self.missed_deadlines.iter().sum()
+    }
+
+    /// The median over seeds of each seed's median goal age, frames; `None` without goals.
+    pub fn goal_age(&self) -> Option<f64> {
+        let mut ages = self.goal_age_p50.clone();
+        if ages.is_empty() {
+            return None;
+        }
+        ages.sort_by(f64::total_cmp);
+        let mid = ages.len() / 2;
+        Some(if ages.len() % 2 == 1 {
+            ages[mid]
+        } else {
+            (ages[mid - 1] + ages[mid]) / 2.0
+        })
     }
 }
 
@@ -549,6 +579,12 @@ pub(crate) fn task_file(
             ..ImaginatorSpec::default()
         },
     };
+    if cfg.synchronous && t.imaginator.enabled {
+        t.policy.sync_every = Some(cfg.every_of(method));
+        t.pacing = Pacing::Lockstep {
+            deadline_ms: SYNC_DEADLINE_MS,
+        };
+    }
     // DAgger rollouts without a goal still record the oracle's look-aheads: every state they
     // visit is paired with the goal the oracle would have shown there.
     t.oracle = (method == Method::Oracle || (cfg.labels && method == Method::Unconditional))
@@ -694,6 +730,11 @@ fn run_cell(
         wall_s: started.elapsed().as_secs_f64(),
         weights: weights_fingerprint(method, &opts.weights_dir)?,
         binaries: Some(binaries.to_owned()),
+        goal_age_p50: report
+            .episodes
+            .iter()
+            .filter_map(|e| e.goal_age_frames.as_ref().map(|a| a.p50))
+            .collect(),
     };
     write_json(&dir.join("cell.json"), &cell)?;
     Ok(cell)
@@ -753,6 +794,7 @@ pub fn eval(opts: &EvalOptions) -> anyhow::Result<Vec<Cell>> {
             old.labels,
             old.guard_lava,
             old.held_out,
+            old.synchronous,
         ) != (
             cfg.seeds,
             cfg.first_seed,
@@ -763,6 +805,7 @@ pub fn eval(opts: &EvalOptions) -> anyhow::Result<Vec<Cell>> {
             cfg.labels,
             cfg.guard_lava,
             cfg.held_out,
+            cfg.synchronous,
         ) {
             bail!(
                 "{} holds an evaluation with other settings; use another --out",
@@ -833,7 +876,7 @@ pub fn eval(opts: &EvalOptions) -> anyhow::Result<Vec<Cell>> {
 pub fn markdown(cfg: &EvalConfig, cells: &[Cell]) -> String {
     let mut s = format!(
         "Units gained in {} steps (explore: largest distance from spawn, tiles), mean ± 95% CI over {} seeds \
-         ({}..{}), evaluation rules; a new goal every {} frames{}, guidance {}.\n\n| method |",
+         ({}..{}), evaluation rules; a new goal every {} frames{}, {}, guidance {}.\n\n| method |",
         cfg.steps,
         cfg.seeds,
         cfg.first_seed,
@@ -844,6 +887,11 @@ pub fn markdown(cfg: &EvalConfig, cells: &[Cell]) -> String {
                 format!(" (the oracle's: every {k} frames, {k} steps ahead)")
             }
             _ => String::new(),
+        },
+        if cfg.synchronous {
+            "each made from the frame it starts at (synchronous: the policy waits for it)"
+        } else {
+            "asynchronous (the policy acts on the newest goal and never waits for one)"
         },
         cfg.guidance
     );
@@ -880,6 +928,27 @@ pub fn markdown(cfg: &EvalConfig, cells: &[Cell]) -> String {
             "\nExplore, largest distance from spawn of any seed (tiles; a {side}×{side} world, \
              whose edge no episode came within {VIEW_RADIUS} tiles of): {}.\n",
             explored.join(", ")
+        );
+    }
+    let ages: Vec<String> = cfg
+        .methods
+        .iter()
+        .filter_map(|m| {
+            let age = cfg
+                .tasks
+                .iter()
+                .filter_map(|t| by.get(&(*t, *m))?.goal_age())
+                .fold(None, |most: Option<f64>, a| {
+                    Some(most.map_or(a, |b| b.max(a)))
+                })?;
+            Some(format!("{} {age:.0}", m.name()))
+        })
+        .collect();
+    if !ages.is_empty() {
+        s += &format!(
+            "\nGoal age when acted on (frames since the goal's source frame; the median seed's \
+             median, the largest over the tasks): {}.\n",
+            ages.join(", ")
         );
     }
     let missed: Vec<String> = cells
@@ -1018,7 +1087,37 @@ mod tests {
             labels: false,
             guard_lava: false,
             held_out: false,
+            synchronous: false,
         }
+    }
+
+    #[test]
+    fn synchronous_evaluation_makes_every_goal_method_wait_and_nothing_else() {
+        let methods = vec![Method::Oracle, Method::Coi, Method::Unconditional];
+        let cfg = EvalConfig {
+            synchronous: true,
+            ..wood_config(methods, Some(2))
+        };
+        let weights = Path::new("models/weights");
+        let task = |cfg: &EvalConfig, m| task_file(cfg, EvalTask::Wood, m, weights).expect("task");
+        assert_eq!(task(&cfg, Method::Oracle).policy.sync_every, Some(2));
+        let coi = task(&cfg, Method::Coi);
+        assert_eq!(coi.policy.sync_every, Some(10));
+        // The env waits for a late goal instead of applying a noop.
+        assert!(
+            matches!(coi.pacing, Pacing::Lockstep { deadline_ms } if deadline_ms == SYNC_DEADLINE_MS)
+        );
+        let no_goal = task(&cfg, Method::Unconditional);
+        assert_eq!(no_goal.policy.sync_every, None);
+        let asynchronous = EvalConfig {
+            synchronous: false,
+            ..cfg
+        };
+        let coi = task(&asynchronous, Method::Coi);
+        assert_eq!(coi.policy.sync_every, None);
+        assert!(
+            !matches!(coi.pacing, Pacing::Lockstep { deadline_ms } if deadline_ms == SYNC_DEADLINE_MS)
+        );
     }
 
     #[test]
@@ -1074,6 +1173,7 @@ mod tests {
             wall_s: 1.0,
             weights: None,
             binaries: None,
+            goal_age_p50: Vec::new(),
         }
     }
 
@@ -1175,6 +1275,7 @@ mod tests {
             labels: false,
             guard_lava: false,
             held_out: false,
+            synchronous: false,
         };
         let cells = [
             cell(EvalTask::Explore, Method::Expert, 0),
@@ -1205,5 +1306,36 @@ mod tests {
         assert!(md.contains("expert 20.00, random 20.00"), "{md}");
         let clean = markdown(&cfg, &cells[..3]);
         assert!(!clean.contains('†'), "{clean}");
+        assert!(
+            md.contains("asynchronous (the policy acts on the newest goal"),
+            "{md}"
+        );
+        assert!(!md.contains("Goal age"), "no cell had goals: {md}");
+    }
+
+    #[test]
+    fn the_table_gives_each_goal_methods_oldest_task_median_goal_age() {
+        let cfg = EvalConfig {
+            synchronous: true,
+            ..wood_config(vec![Method::Coi, Method::Expert], None)
+        };
+        let cfg = EvalConfig {
+            tasks: vec![EvalTask::Wood, EvalTask::Stone],
+            ..cfg
+        };
+        let mut wood = cell(EvalTask::Wood, Method::Coi, 0);
+        wood.goal_age_p50 = vec![9.0, 3.0, 4.0];
+        let mut stone = cell(EvalTask::Stone, Method::Coi, 0);
+        stone.goal_age_p50 = vec![5.0, 6.0];
+        assert_eq!((wood.goal_age(), stone.goal_age()), (Some(4.0), Some(5.5)));
+        let md = markdown(
+            &cfg,
+            &[wood, stone, cell(EvalTask::Wood, Method::Expert, 0)],
+        );
+        assert!(md.contains("synchronous: the policy waits for it"), "{md}");
+        assert!(
+            md.contains("the largest over the tasks): policy-net + coi 6."),
+            "{md}"
+        );
     }
 }

@@ -232,6 +232,7 @@ fn task_config(opts: &ReportOptions, held_out: bool, methods: &[Method]) -> Eval
         labels: false,
         guard_lava: false,
         held_out,
+        synchronous: true,
     }
 }
 
@@ -337,14 +338,18 @@ fn generalization(train: &[eval::Cell], held_out: &[eval::Cell]) -> String {
 }
 
 /// A chain's task for `method`: the method's settings from `coi eval`, the chain's schedule.
+/// `synchronous`: lockstep parts wait for each goal (as `coi eval` does); real-time parts
+/// run the deployment's asynchronous goals, where a waiting policy would miss frames.
 fn chain_task(
     opts: &ReportOptions,
     chain: Chain,
     method: Method,
     seeds: u64,
+    synchronous: bool,
 ) -> anyhow::Result<TaskFile> {
     let cfg = EvalConfig {
         seeds,
+        synchronous,
         ..task_config(opts, false, &[method])
     };
     let mut task = eval::task_file(&cfg, EvalTask::Wood, method, &opts.weights_dir)?;
@@ -369,7 +374,7 @@ fn run_chains(
     let mut keys = Vec::new();
     for chain in CHAINS {
         for &method in methods {
-            let task = chain_task(opts, chain, method, seeds)?;
+            let task = chain_task(opts, chain, method, seeds, true)?;
             let name = format!("{}-{}", chain.name, method.slug());
             keys.push(((chain.name, method), name.clone()));
             planned.push(Planned { name, task, method });
@@ -453,7 +458,7 @@ fn showcase(opts: &ReportOptions, figures: &Path) -> anyhow::Result<(String, f64
     let chain = chains::longest();
     let mut planned = Vec::new();
     for method in CHAIN_METHODS {
-        let mut task = chain_task(opts, chain, method, 1)?;
+        let mut task = chain_task(opts, chain, method, 1, true)?;
         task.gif_every = Some(GIF_EVERY);
         task.strip_every = STRIP_EVERY;
         planned.push(Planned {

@@ -212,6 +212,12 @@ enum Command {
         /// Draw frames with Crafter's own render (the same frames, slower; to time it).
         #[arg(long)]
         crafter_render: bool,
+        /// Asynchronous goals: the policy acts on the newest goal and never waits for one (the
+        /// deployment's way; in lockstep the env then outruns a slow imaginator, and goals grow
+        /// old with the machine's load). Default: synchronous, each goal made from the frame
+        /// it starts at (the paper's Algorithm 2).
+        #[arg(long)]
+        asynchronous: bool,
     },
     /// DAgger rollouts: the PolicyNet (with oracle goals, and with none) on training-only
     /// world seeds through the runtime, the scripted expert's action recorded at every state
@@ -499,6 +505,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             jobs,
             weights_dir,
             crafter_render,
+            asynchronous,
         } => {
             let config = eval::EvalConfig {
                 tasks: or_default(tasks, &eval::EvalTask::ALL),
@@ -512,6 +519,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 labels: false,
                 guard_lava: false,
                 held_out: false,
+                synchronous: !asynchronous,
             };
             eval::eval(&eval::EvalOptions {
                 out: out.clone(),
@@ -558,6 +566,8 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 labels: true,
                 guard_lava,
                 held_out: false,
+                // The DAgger rounds' rollouts ran asynchronously; so they stay reproducible.
+                synchronous: false,
             };
             eval::eval(&eval::EvalOptions {
                 out: out.clone(),

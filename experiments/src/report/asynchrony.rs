@@ -13,14 +13,10 @@ use coi_world::Pacing;
 use super::age_chart::{self, Curve};
 use super::cells::{self, Planned};
 use super::{ReportOptions, mean_ci_text, task_config};
-use crate::eval::{self, EvalConfig, EvalTask, Method};
+use crate::eval::{self, EvalConfig, EvalTask, Method, SYNC_DEADLINE_MS};
 
 /// Imagination made this many times slower (`imaginator.slowdown`).
 const SLOWDOWNS: [f64; 3] = [1.0, 2.0, 5.0];
-
-/// A lockstep deadline longer than the policy's wait for a synchronous goal (5 s), so that a
-/// frame waits for its action however slow the imagination: Algorithm 2, never a noop.
-const SYNC_DEADLINE_MS: u64 = 6000;
 
 /// Runs the part one session at a time (rates and latencies measured with no other session
 /// on the cores) and returns its table and the sessions' time.

@@ -30,7 +30,7 @@ pub(super) fn faults(opts: &ReportOptions) -> anyhow::Result<(String, f64)> {
     let planned_kills = kills(p.chain_seeds, chain.episode_length(), p.kill_every);
     let mut planned = Vec::new();
     for killed in [false, true] {
-        let mut task = chain_task(opts, chain, Method::Coi, p.chain_seeds)?;
+        let mut task = chain_task(opts, chain, Method::Coi, p.chain_seeds, false)?;
         task.pacing = Pacing::RealTime { fps: FPS };
         task.nice.imaginator = IMAGINATOR_NICE;
         if killed {

@@ -54,6 +54,8 @@ fn plan(opts: &ReportOptions, refresh: Refresh) -> anyhow::Result<Vec<Planned>> 
     let cfg = EvalConfig {
         seeds: p.async_seeds,
         steps: p.async_steps,
+        // Real time: the deployment's asynchronous goals.
+        synchronous: false,
         ..task_config(opts, false, &[Method::Coi])
     };
     EvalTask::ALL
