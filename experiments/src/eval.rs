@@ -23,6 +23,7 @@ use ndarray::ArrayView2;
 use serde::{Deserialize, Serialize};
 
 use crate::workers;
+use coi_runtime::results::Spread;
 use coi_runtime::session::{self, RunOptions};
 use coi_runtime::task::{
     ExpertConfig, ImaginatorSpec, InstructionSpec, PolicyKind, PolicySpec, TaskFile,
@@ -440,19 +441,10 @@ impl Cell {
         self.missed_deadlines.iter().sum()
     }
 
-    /// The median over seeds of each seed's median goal age, frames; `None` without goals.
+    /// The median (nearest rank) over seeds of each seed's median goal age, frames; `None`
+    /// without goals.
     pub fn goal_age(&self) -> Option<f64> {
-        let mut ages = self.goal_age_p50.clone();
-        if ages.is_empty() {
-            return None;
-        }
-        ages.sort_by(f64::total_cmp);
-        let mid = ages.len() / 2;
-        Some(if ages.len() % 2 == 1 {
-            ages[mid]
-        } else {
-            (ages[mid - 1] + ages[mid]) / 2.0
-        })
+        Spread::of(self.goal_age_p50.clone()).map(|s| s.p50)
     }
 }
 
@@ -1326,15 +1318,15 @@ mod tests {
         let mut wood = cell(EvalTask::Wood, Method::Coi, 0);
         wood.goal_age_p50 = vec![9.0, 3.0, 4.0];
         let mut stone = cell(EvalTask::Stone, Method::Coi, 0);
-        stone.goal_age_p50 = vec![5.0, 6.0];
-        assert_eq!((wood.goal_age(), stone.goal_age()), (Some(4.0), Some(5.5)));
+        stone.goal_age_p50 = vec![6.0, 5.0];
+        assert_eq!((wood.goal_age(), stone.goal_age()), (Some(4.0), Some(5.0)));
         let md = markdown(
             &cfg,
             &[wood, stone, cell(EvalTask::Wood, Method::Expert, 0)],
         );
         assert!(md.contains("synchronous: the policy waits for it"), "{md}");
         assert!(
-            md.contains("the largest over the tasks): policy-net + coi 6."),
+            md.contains("the largest over the tasks): policy-net + coi 5."),
             "{md}"
         );
     }
