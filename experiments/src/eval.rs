@@ -930,9 +930,7 @@ pub fn markdown(cfg: &EvalConfig, cells: &[Cell]) -> String {
                 .tasks
                 .iter()
                 .filter_map(|t| by.get(&(*t, *m))?.goal_age())
-                .fold(None, |most: Option<f64>, a| {
-                    Some(most.map_or(a, |b| b.max(a)))
-                })?;
+                .reduce(f64::max)?;
             Some(format!("{} {age:.0}", m.name()))
         })
         .collect();
