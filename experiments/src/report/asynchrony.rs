@@ -39,13 +39,13 @@ pub(super) fn asynchrony(opts: &ReportOptions, figures: &Path) -> anyhow::Result
                 let cfg = EvalConfig {
                     seeds: p.async_seeds,
                     steps: p.async_steps,
+                    synchronous: sync,
                     ..task_config(opts, false, &[Method::Coi])
                 };
                 let mut task =
                     eval::task_file(&cfg, EvalTask::Wood, Method::Coi, &opts.weights_dir)?;
                 task.pacing = *pacing;
                 task.imaginator.slowdown = slowdown;
-                task.policy.sync_every = sync.then_some(cfg.every);
                 task.record = false;
                 let mode = if sync { "synchronous" } else { "asynchronous" };
                 let name = format!("p{pi}-x{slowdown}-{mode}");
