@@ -511,6 +511,8 @@ fn learned_task(config: BenchConfig, task: EvalTask, method: Method) -> anyhow::
         steps: config.pipeline_steps,
         every: crate::eval::EVERY,
         oracle_every: None,
+        // The pipeline it times, at one k for every producer.
+        coi_every: None,
         guidance: coi_protocol::config::DEFAULT_GUIDANCE,
         labels: false,
         guard_lava: false,

@@ -207,12 +207,16 @@ impl ExploreEpisode {
 
 /// The oracle's goal interval and look-ahead, k: the best mean share of the expert on the
 /// training seeds among k ∈ {2, 3, 5, 10} (the PolicyNet learned hindsight gaps from 2 on;
-/// `models/weights/policy_net.md`). The other goal producers keep `--every` (10; for `coi`
-/// the best of {2, 4, 10} on the same seeds).
+/// `models/weights/policy_net.md`).
 pub const ORACLE_EVERY: u64 = 2;
 
-/// Every other goal producer's interval: a new goal every 10 frames (for `coi` the best of
-/// {2, 4, 10} on the training seeds).
+/// The `coi` Imaginator's interval (both goal paths): the best mean share of the expert on the
+/// training seeds among k ∈ {10, 6, 4, 2}, with synchronous goals as the evaluation runs them
+/// (`training/goal_interval.sh`, `docs/results/goal_interval.md`).
+pub const COI_EVERY: u64 = 6;
+
+/// Every other goal producer's interval: a new goal every 10 frames (for memory the best of
+/// {10, 6, 4, 2} on the same seeds; the text prior's goal is the same at every k).
 pub const EVERY: u64 = 10;
 
 /// A lockstep deadline longer than the policy's wait for a synchronous goal (5 s), so that a
@@ -350,6 +354,10 @@ pub struct EvalConfig {
     /// `every`; absent in evaluations made before it existed, which used `every`.
     #[serde(default)]
     pub oracle_every: Option<u64>,
+    /// The `coi` Imaginator's own k (its rows: `coi`, `coi-identity`, `coi-goal-generator`),
+    /// where it is not `every`; absent in evaluations made before it existed, which used `every`.
+    #[serde(default)]
+    pub coi_every: Option<u64>,
     /// PolicyNet classifier-free guidance scale.
     pub guidance: f64,
     /// DAgger rollouts (`coi dagger`): record the expert's label at every state, on seeds of
@@ -375,10 +383,12 @@ pub struct EvalConfig {
 impl EvalConfig {
     /// The goal interval of `method`.
     pub fn every_of(&self, method: Method) -> u64 {
-        match (method, self.oracle_every) {
-            (Method::Oracle, Some(k)) => k,
-            _ => self.every,
-        }
+        let own = match method {
+            Method::Oracle => self.oracle_every,
+            Method::Coi | Method::CoiIdentity | Method::CoiGoalGenerator => self.coi_every,
+            _ => None,
+        };
+        own.unwrap_or(self.every)
     }
 }
 
@@ -782,6 +792,7 @@ pub fn eval(opts: &EvalOptions) -> anyhow::Result<Vec<Cell>> {
             old.steps,
             old.every,
             old.every_of(Method::Oracle),
+            old.every_of(Method::Coi),
             old.guidance,
             old.labels,
             old.guard_lava,
@@ -793,6 +804,7 @@ pub fn eval(opts: &EvalOptions) -> anyhow::Result<Vec<Cell>> {
             cfg.steps,
             cfg.every,
             cfg.every_of(Method::Oracle),
+            cfg.every_of(Method::Coi),
             cfg.guidance,
             cfg.labels,
             cfg.guard_lava,
@@ -864,6 +876,28 @@ pub fn eval(opts: &EvalOptions) -> anyhow::Result<Vec<Cell>> {
     Ok(cells)
 }
 
+/// The goal intervals of the table's methods that are not `every`, for its header.
+fn own_intervals(cfg: &EvalConfig) -> String {
+    let oracle = [Method::Oracle];
+    let coi = [Method::Coi, Method::CoiIdentity, Method::CoiGoalGenerator];
+    let own: Vec<String> = [(&oracle[..], "the oracle's"), (&coi[..], "coi's")]
+        .into_iter()
+        .filter(|(rows, _)| rows.iter().any(|m| cfg.methods.contains(m)))
+        .filter_map(|(rows, whose)| {
+            let k = cfg.every_of(rows[0]);
+            (k != cfg.every).then(|| match rows[0] {
+                Method::Oracle => format!("{whose}: every {k} frames, {k} steps ahead"),
+                _ => format!("{whose}: every {k} frames"),
+            })
+        })
+        .collect();
+    if own.is_empty() {
+        String::new()
+    } else {
+        format!(" ({})", own.join("; "))
+    }
+}
+
 /// The table: one row per method, one column per task, "mean ± ci".
 pub fn markdown(cfg: &EvalConfig, cells: &[Cell]) -> String {
     let mut s = format!(
@@ -874,12 +908,7 @@ pub fn markdown(cfg: &EvalConfig, cells: &[Cell]) -> String {
         cfg.first_seed,
         cfg.first_seed + cfg.seeds,
         cfg.every,
-        match cfg.oracle_every {
-            Some(k) if k != cfg.every && cfg.methods.contains(&Method::Oracle) => {
-                format!(" (the oracle's: every {k} frames, {k} steps ahead)")
-            }
-            _ => String::new(),
-        },
+        own_intervals(cfg),
         if cfg.synchronous {
             "each made from the frame it starts at (synchronous: the policy waits for it)"
         } else {
@@ -1073,6 +1102,7 @@ mod tests {
             steps: 100,
             every: 10,
             oracle_every,
+            coi_every: None,
             guidance: 1.0,
             labels: false,
             guard_lava: false,
@@ -1130,22 +1160,52 @@ mod tests {
     }
 
     #[test]
-    fn only_the_oracle_takes_its_own_goal_interval() {
-        let cfg = wood_config(vec![Method::Oracle, Method::Coi], Some(2));
+    fn the_oracle_and_the_coi_rows_take_their_own_goal_intervals() {
+        let methods = vec![
+            Method::Oracle,
+            Method::Coi,
+            Method::CoiIdentity,
+            Method::CoiGoalGenerator,
+            Method::Memory,
+            Method::LatentDiffusion,
+        ];
+        let cfg = EvalConfig {
+            coi_every: Some(6),
+            synchronous: true,
+            ..wood_config(methods.clone(), Some(2))
+        };
         let weights = Path::new("models/weights");
-        let oracle = task_file(&cfg, EvalTask::Wood, Method::Oracle, weights).expect("task");
+        let task = |cfg: &EvalConfig, m| task_file(cfg, EvalTask::Wood, m, weights).expect("task");
+        let oracle = task(&cfg, Method::Oracle);
         assert_eq!(oracle.imaginator.every, 2);
         let look = oracle.oracle.expect("the oracle row publishes look-aheads");
         assert_eq!((look.every, look.horizon), (2, 2));
-        let coi = task_file(&cfg, EvalTask::Wood, Method::Coi, weights).expect("task");
-        assert_eq!(coi.imaginator.every, 10);
-        assert!(coi.oracle.is_none());
+        for m in [Method::Coi, Method::CoiIdentity, Method::CoiGoalGenerator] {
+            let coi = task(&cfg, m);
+            assert_eq!(
+                (coi.imaginator.every, coi.policy.sync_every),
+                (6, Some(6)),
+                "{m:?}"
+            );
+            assert!(coi.oracle.is_none());
+        }
+        for m in [Method::Memory, Method::LatentDiffusion] {
+            assert_eq!(task(&cfg, m).imaginator.every, 10, "{m:?}");
+        }
+        let header = markdown(&cfg, &[]);
+        assert!(
+            header.contains("every 10 frames (the oracle's: every 2 frames, 2 steps ahead; coi's: every 6 frames)"),
+            "{header}"
+        );
         let before = EvalConfig {
             oracle_every: None,
+            coi_every: None,
             ..cfg
         };
-        let oracle = task_file(&before, EvalTask::Wood, Method::Oracle, weights).expect("task");
-        assert_eq!(oracle.imaginator.every, 10);
+        for m in methods {
+            assert_eq!(task(&before, m).imaginator.every, 10, "{m:?}");
+        }
+        assert!(markdown(&before, &[]).contains("every 10 frames, each made"));
     }
 
     fn cell(task: EvalTask, method: Method, misses: u64) -> Cell {
@@ -1261,6 +1321,7 @@ mod tests {
             steps: 1000,
             every: 10,
             oracle_every: None,
+            coi_every: None,
             guidance: 2.0,
             labels: false,
             guard_lava: false,

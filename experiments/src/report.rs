@@ -228,6 +228,7 @@ fn task_config(opts: &ReportOptions, held_out: bool, methods: &[Method]) -> Eval
         steps: opts.profile.task_steps,
         every: eval::EVERY,
         oracle_every: Some(eval::ORACLE_EVERY),
+        coi_every: Some(eval::COI_EVERY),
         guidance: DEFAULT_GUIDANCE,
         labels: false,
         guard_lava: false,

@@ -200,6 +200,10 @@ enum Command {
         /// training seeds, `models/weights/policy_net.md`).
         #[arg(long, default_value_t = eval::ORACLE_EVERY)]
         oracle_every: u64,
+        /// The `coi` Imaginator's k, both goal paths (chosen on training seeds,
+        /// `docs/results/goal_interval.md`).
+        #[arg(long, default_value_t = eval::COI_EVERY)]
+        coi_every: u64,
         /// PolicyNet classifier-free guidance scale.
         #[arg(long, default_value_t = coi_protocol::config::DEFAULT_GUIDANCE)]
         guidance: f64,
@@ -257,6 +261,11 @@ enum Command {
         /// state is labelled either way; the rollout goes on past the mistake).
         #[arg(long)]
         guard_lava: bool,
+        /// Synchronous goals, as `coi eval` gives them: to choose on training seeds what the
+        /// evaluation then runs (an Imaginator's k, its goal path). Default: asynchronous, as
+        /// the DAgger rounds' rollouts ran, so they stay reproducible.
+        #[arg(long)]
+        synchronous: bool,
         /// Sessions in parallel (default: one per core).
         #[arg(long)]
         jobs: Option<usize>,
@@ -501,6 +510,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             steps,
             every,
             oracle_every,
+            coi_every,
             guidance,
             jobs,
             weights_dir,
@@ -515,6 +525,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 steps,
                 every,
                 oracle_every: Some(oracle_every),
+                coi_every: Some(coi_every),
                 guidance,
                 labels: false,
                 guard_lava: false,
@@ -549,6 +560,7 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
             oracle_every,
             guidance,
             guard_lava,
+            synchronous,
             jobs,
         } => {
             let config = eval::EvalConfig {
@@ -562,12 +574,13 @@ fn run(cli: Cli) -> anyhow::Result<ExitCode> {
                 steps,
                 every,
                 oracle_every,
+                // `--every` is every producer's k here: the selection of `coi`'s k runs this.
+                coi_every: None,
                 guidance,
                 labels: true,
                 guard_lava,
                 held_out: false,
-                // The DAgger rounds' rollouts ran asynchronously; so they stay reproducible.
-                synchronous: false,
+                synchronous,
             };
             eval::eval(&eval::EvalOptions {
                 out: out.clone(),

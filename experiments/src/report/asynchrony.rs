@@ -40,6 +40,8 @@ pub(super) fn asynchrony(opts: &ReportOptions, figures: &Path) -> anyhow::Result
                     seeds: p.async_seeds,
                     steps: p.async_steps,
                     synchronous: sync,
+                    // This part's design: `coi` at k = `eval::EVERY`, as its table says.
+                    coi_every: None,
                     ..task_config(opts, false, &[Method::Coi])
                 };
                 let mut task =

@@ -56,6 +56,8 @@ fn plan(opts: &ReportOptions, refresh: Refresh) -> anyhow::Result<Vec<Planned>> 
         steps: p.async_steps,
         // Real time: the deployment's asynchronous goals.
         synchronous: false,
+        // Fixed against adaptive around `eval::EVERY`, the setting fixed before any run.
+        coi_every: None,
         ..task_config(opts, false, &[Method::Coi])
     };
     EvalTask::ALL
