@@ -17,9 +17,7 @@ $py -m coi_training.train_goal_generator train --design mse --steps "$mse_steps"
 $py -m coi_training.train_goal_generator train --design policy --steps "$policy_steps"
 $py -m coi_training.goal_generator_report select
 # Validation's margin is small at 200 starts; the two paths then meet in closed loop on
-# training seeds (resumable: a finished cell is kept), and the larger mean share of the
-# expert becomes the card's `chosen`.
-target/release/coi dagger --out runs/goal-path/select --methods expert,coi-goal-generator,coi-identity \
-  --seeds 20 --offset 40 --steps 500 --every 10
-$py -m coi_training.goal_generator_report closed-loop --rollouts runs/goal-path/select
+# training seeds at `coi`'s k, with synchronous goals as `coi eval` runs them (resumable: a
+# finished cell is kept), and the larger mean share of the expert becomes the card's `chosen`.
+training/goal_interval.sh
 $py -m coi_training.goal_generator_report report
