@@ -9,12 +9,13 @@ use image::{Rgb, RgbImage};
 use super::{Cell, EvalTask, Method};
 use coi_runtime::draw;
 
-const PANEL_W: u32 = 300;
+const MIN_PANEL_W: u32 = 300;
 const PANEL_H: u32 = 240;
 const BAR_W: u32 = 28;
 const TOP: u32 = 24;
 const BOTTOM: u32 = 30;
-const COLORS: [[u8; 3]; 7] = [
+const BAR_GAP: u32 = 10;
+const COLORS: [[u8; 3]; 10] = [
     [90, 90, 90],
     [46, 139, 87],
     [65, 105, 225],
@@ -22,7 +23,22 @@ const COLORS: [[u8; 3]; 7] = [
     [199, 21, 133],
     [100, 149, 237],
     [178, 34, 34],
+    [148, 103, 189],
+    [23, 190, 207],
+    [188, 189, 34],
 ];
+// One colour per method, so no two rows of the legend look alike.
+const _: () = assert!(COLORS.len() >= Method::ALL.len());
+
+/// A task's panel: wide enough for a bar per method.
+fn panel_w(methods: usize) -> u32 {
+    (24 + methods as u32 * (BAR_W + BAR_GAP)).max(MIN_PANEL_W)
+}
+
+/// The left edge of method `mi`'s bar in task `ti`'s panel.
+fn bar_x(ti: usize, mi: usize, methods: usize) -> u32 {
+    ti as u32 * panel_w(methods) + 16 + mi as u32 * (BAR_W + BAR_GAP)
+}
 
 /// Writes the chart of `cells` to `path`.
 pub fn chart(
@@ -32,14 +48,15 @@ pub fn chart(
     path: &Path,
 ) -> anyhow::Result<()> {
     let legend_h = 14 * methods.len() as u32 + 10;
+    let panel = panel_w(methods.len());
     let mut img = RgbImage::from_pixel(
-        PANEL_W * tasks.len() as u32,
+        panel * tasks.len() as u32,
         PANEL_H + legend_h,
         Rgb([255, 255, 255]),
     );
     let black = Rgb([0, 0, 0]);
     for (ti, task) in tasks.iter().enumerate() {
-        let x0 = ti as u32 * PANEL_W;
+        let x0 = ti as u32 * panel;
         draw::text(&mut img, x0 + 8, 6, task.name(), black, 36);
         let of_task: Vec<&Cell> = cells.iter().filter(|c| c.task == *task).collect();
         let top = of_task
@@ -49,12 +66,12 @@ pub fn chart(
             .max(1e-9);
         let plot_h = (PANEL_H - TOP - BOTTOM) as f64;
         let base = PANEL_H - BOTTOM;
-        draw::fill(&mut img, x0 + 8, base, PANEL_W - 16, 1, black);
+        draw::fill(&mut img, x0 + 8, base, panel - 16, 1, black);
         for (mi, method) in methods.iter().enumerate() {
             let Some(c) = of_task.iter().find(|c| c.method == *method) else {
                 continue;
             };
-            let bx = x0 + 16 + mi as u32 * (BAR_W + 10);
+            let bx = bar_x(ti, mi, methods.len());
             let h = (c.mean / top * plot_h).round().max(0.0) as u32;
             draw::fill(
                 &mut img,
@@ -92,4 +109,25 @@ pub fn chart(
     }
     img.save(path)
         .with_context(|| format!("writing {}", path.display()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn every_methods_bar_and_label_stay_inside_its_tasks_panel() {
+        for n in [1, 7, Method::ALL.len()] {
+            for ti in 0..5 {
+                let last = bar_x(ti, n - 1, n);
+                assert!(bar_x(ti, 0, n) >= ti as u32 * panel_w(n), "{n} methods");
+                // The label under a bar is 4 characters of 8 px.
+                let right = last + BAR_W.max(4 * 8);
+                assert!(
+                    right <= (ti as u32 + 1) * panel_w(n),
+                    "{n} methods, task {ti}"
+                );
+            }
+        }
+    }
 }
