@@ -271,6 +271,9 @@ impl Method {
         Self::Random,
     ];
 
+    /// The rows of the `coi` Imaginator: the chosen goal path and each path forced.
+    pub const COI_ROWS: [Method; 3] = [Self::Coi, Self::CoiIdentity, Self::CoiGoalGenerator];
+
     /// Its name in files and tables.
     pub fn name(self) -> &'static str {
         match self {
@@ -385,7 +388,7 @@ impl EvalConfig {
     pub fn every_of(&self, method: Method) -> u64 {
         let own = match method {
             Method::Oracle => self.oracle_every,
-            Method::Coi | Method::CoiIdentity | Method::CoiGoalGenerator => self.coi_every,
+            m if Method::COI_ROWS.contains(&m) => self.coi_every,
             _ => None,
         };
         own.unwrap_or(self.every)
@@ -879,18 +882,20 @@ pub fn eval(opts: &EvalOptions) -> anyhow::Result<Vec<Cell>> {
 /// The goal intervals of the table's methods that are not `every`, for its header.
 fn own_intervals(cfg: &EvalConfig) -> String {
     let oracle = [Method::Oracle];
-    let coi = [Method::Coi, Method::CoiIdentity, Method::CoiGoalGenerator];
-    let own: Vec<String> = [(&oracle[..], "the oracle's"), (&coi[..], "coi's")]
-        .into_iter()
-        .filter(|(rows, _)| rows.iter().any(|m| cfg.methods.contains(m)))
-        .filter_map(|(rows, whose)| {
-            let k = cfg.every_of(rows[0]);
-            (k != cfg.every).then(|| match rows[0] {
-                Method::Oracle => format!("{whose}: every {k} frames, {k} steps ahead"),
-                _ => format!("{whose}: every {k} frames"),
-            })
+    let own: Vec<String> = [
+        (&oracle[..], "the oracle's"),
+        (&Method::COI_ROWS[..], "coi's"),
+    ]
+    .into_iter()
+    .filter(|(rows, _)| rows.iter().any(|m| cfg.methods.contains(m)))
+    .filter_map(|(rows, whose)| {
+        let k = cfg.every_of(rows[0]);
+        (k != cfg.every).then(|| match rows[0] {
+            Method::Oracle => format!("{whose}: every {k} frames, {k} steps ahead"),
+            _ => format!("{whose}: every {k} frames"),
         })
-        .collect();
+    })
+    .collect();
     if own.is_empty() {
         String::new()
     } else {
