@@ -151,7 +151,7 @@ def quality(tok: Tokenizer, trip: Triplets, world: np.ndarray, shift: np.ndarray
     event_rows: dict[str, np.ndarray] = {}
     for e in np.unique(trip.event):
         event_rows[event_names[e]] = np.flatnonzero(trip.event == e)
-    pooled = {"changed": [], "unchanged": []}
+    pooled = {"changed": [], "unchanged": [], "detected": []}
     for name, rows in sorted(event_rows.items()):
         r: dict = {"triplets": int(len(rows)),
                    "shift_accuracy": float((shift[rows] == np.clip(trip.shift[rows], -8, 8)).all(1).mean()),
@@ -161,16 +161,21 @@ def quality(tok: Tokenizer, trip: Triplets, world: np.ndarray, shift: np.ndarray
             i = ITEMS.index(item)
             ok = (read[rows, i] == true_read[rows, i]) & (read[rows, i] >= 0)  # unreadable is wrong
             changed = true_read[rows, i] != cur_read[rows, i]
+            # Some change imagined, whatever the count: what a change detector would be credited with.
+            moved = (read[rows, i] != cur_read[rows, i]) & (read[rows, i] >= 0)
             r["next_event"] = float(ok.mean())
             r["next_event_changed"] = float(ok[changed].mean()) if changed.any() else None
+            r["next_event_changed_detected"] = float(moved[changed].mean()) if changed.any() else None
             r["next_event_unchanged"] = float(ok[~changed].mean()) if (~changed).any() else None
             r["changed_share"] = float(changed.mean())
             pooled["changed"].append(ok[changed])
             pooled["unchanged"].append(ok[~changed])
+            pooled["detected"].append(moved[changed])
         out["events"][name] = r
     ch, un = np.concatenate(pooled["changed"]), np.concatenate(pooled["unchanged"])
     out["next_event_changed"] = float(ch.mean())
     out["next_event_unchanged"] = float(un.mean())
+    out["next_event_changed_detected"] = float(np.concatenate(pooled["detected"]).mean())
     out["next_event"] = float(np.concatenate([ch, un]).mean())
     out["shift_accuracy"] = float((shift == np.clip(trip.shift, -8, 8)).all(1).mean())
     out["tile_accuracy"] = float(tile_ok.sum() / max(both.sum(), 1))

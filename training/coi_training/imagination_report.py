@@ -2,11 +2,14 @@
 
     python -m coi_training.imagination_report select   # validation: decoding → imaginator.json
     python -m coi_training.imagination_report report   # test: docs/results/imagination.{md,json,png}
+    python -m coi_training.imagination_report card     # imaginator.md again from imagination.json
 
 ``select`` tries text guidance and the count-change threshold on the validation split and writes
 the best (mean of the changed / unchanged next-event accuracies) into the card as ``decoding``;
 ``report`` measures that decoding on the test split, with train and held-out phrasings, next to
 copying the current frame, and draws a contact sheet (frame | imagination | true sub-goal).
+``card`` rewrites ``imagination.md`` and the model card from the report's JSON and the ceilings'
+(`coi_training.next_event_ceiling`, which reads the report: run it between ``report`` and ``card``).
 """
 
 from __future__ import annotations
@@ -187,7 +190,7 @@ def report(args) -> None:
     pick = np.array(pick)
     contact_sheet(tok, test.take(pick), imagined[pick], [phr.texts[j] for j in text_rows[pick]],
                   dest / "imagination.png")
-    (dest / "imagination.md").write_text(markdown(out, card, data.event_names))
+    (dest / "imagination.md").write_text(markdown(out))
     write_card(weights, card, out, dest)
     print((dest / "imagination.md").read_text())
 
@@ -199,15 +202,18 @@ def ceiling_bullet(results: Path, q: dict) -> str:
         return ""
     priv, frame = (json.loads(f.read_text())["test"] for f in files)
     unchanged = q["next_event_unchanged"]
-    at = frame["all"].get("best TPR at coi's TNR")
-    room = (f" At this Imaginator's own unchanged accuracy ({unchanged:.3f}) the frame-only classifier finds "
-            f"{at:.3f} of the changes against its {q['next_event_changed']:.3f}." if at is not None else "")
+    exact = "best TPR at TNR >= 0.9 (exact count)"
+    at, at_exact = frame["all"].get("best TPR at coi's TNR"), frame["all"].get("best TPR at coi's TNR (exact count)")
+    room = (f" At this Imaginator's own unchanged accuracy ({unchanged:.3f}) the frame-only classifier detects "
+            f"{at:.3f} of the changes and calls {at_exact:.3f} with the right count, against its "
+            f"{q['next_event_changed_detected']:.3f} and {q['next_event_changed']:.3f}."
+            if at_exact is not None and "next_event_changed_detected" in q else "")
     return f"""- **What the metric allows** (`python -m coi_training.next_event_ceiling`, with and without
   `--frame-only`; `docs/results/next_event_ceiling.md`, `next_event_frame_only.md`): a classifier
-  of "the instructed item's count changes within k", trained on the train split and chosen on
-  validation, reaches on the test split at most {priv['all']['best TPR at TNR >= 0.9']:.3f} of the changes at 0.9 of the unchanged
-  (privileged: the semantic map 12 tiles around, the exact inventory, the instruction really in
-  force; instructed triplets {priv['instructed']['best TPR at TNR >= 0.9']:.3f}), and {frame['all']['best TPR at TNR >= 0.9']:.3f} from what a frame shows: ≥ 0.8 / ≥ 0.9
+  of "the instructed item's count changes within k, and to what", trained on the train split and chosen on
+  validation, detects on the test split at most {priv['all']['best TPR at TNR >= 0.9']:.3f} of the changes at 0.9 of the unchanged,
+  {priv['all'][exact]:.3f} with the right count (privileged: the semantic map 12 tiles around, the exact inventory, the instruction really in
+  force; instructed triplets {priv['instructed']['best TPR at TNR >= 0.9']:.3f} / {priv['instructed'][exact]:.3f}), and {frame['all']['best TPR at TNR >= 0.9']:.3f} / {frame['all'][exact]:.3f} from what a frame shows: ≥ 0.8 / ≥ 0.9
   at once is out of reach of any imagination of these triplets.{room}
 """
 
@@ -217,8 +223,11 @@ def write_card(weights: Path, card: dict, out: dict, results: Path) -> None:
     c, q, cp = card["config"], out["coi"], out["copy"]
     qi, ci = out["instructed"]["coi"], out["instructed"]["copy"]
     latency = card.get("latency_ms")
-    lat = (f"p50 {latency['p50']:.1f} ms, p99 {latency['p99']:.1f} ms per imagination + φ on one core "
-           f"(`{latency['command']}`)" if latency else "not measured yet")
+    # ``latency_ms`` is the imagination_latency example's output, entered into imaginator.json after a run.
+    lat = (f"p50 {latency['p50']:.1f} ms, p99 {latency['p99']:.1f} ms per imagination (tokenize + imagine + decode + φ, "
+           f"batch 1, one core, the decoding above; the first, with the instruction's MiniLM embedding, "
+           f"{latency['first']:.1f} ms; {latency['measured']}: `{latency['command']}`): the second core could imagine "
+           f"~{1000 / latency['p50']:.0f} times a second (target ≤ 150 ms)" if latency else "not measured yet")
     text = f"""# `coi` Imaginator (`imaginator.safetensors`)
 
 Absorbing-state discrete diffusion over Crafter's tile tokens (`tiles.safetensors`, `tiles.md`): given
@@ -256,7 +265,7 @@ chose on validation (imaginator-proc's `coi` producer). The figures below are th
     (weights / "imaginator.md").write_text(text)
 
 
-def markdown(out: dict, card: dict, names) -> str:
+def markdown(out: dict) -> str:
     def cell(v):
         return "—" if v is None else f"{v:.3f}"
 
@@ -267,23 +276,28 @@ def markdown(out: dict, card: dict, names) -> str:
             "inventory tiles) equals the true sub-goal's. *changed*: triplets where the true count differs "
             "from the current frame's (copying scores 0 there); *unchanged*: where it does not (copying "
             "scores 1). Shift: the imagined displacement of the view equals the true one. Tiles: world tiles "
-            "visible in both frames (the player's own tile excluded) that equal the true sub-goal's.", "",
+            "visible in both frames (the player's own tile excluded) that equal the true sub-goal's. *Some change*: "
+            "where the count changes, the share whose imagined count differs from the current one, right or not "
+            "(what a detector of \"the count changes\" is credited with; `coi_training.next_event_ceiling`).", "",
             f"*Instructed*: the {out['instructed_triplets']:,} triplets whose observation the expert made while following "
             "the triplet's instruction. In the others the event came about while it followed another one (wood "
             "on the way to a pickaxe, water when thirsty), so the frame and the instruction cannot tell when it "
             "happens. Every imagination is made as instructed, as in the runtime.", "",
-            "| triplets | | next event, changed | unchanged | all | shift | tiles |", "|---|---|---|---|---|---|---|"]
+            "| triplets | | next event, changed | changed: some change | unchanged | all | shift | tiles |",
+            "|---|---|---|---|---|---|---|---|"]
     for subset, src in (("all", out), ("instructed", out["instructed"])):
         for name in ("coi", "coi_held_out_phrasings", "copy"):
             q = src[name]
-            rows.append(f"| {subset} | {name} | {cell(q['next_event_changed'])} | {cell(q['next_event_unchanged'])} | "
+            rows.append(f"| {subset} | {name} | {cell(q['next_event_changed'])} | {cell(q.get('next_event_changed_detected'))} | "
+                        f"{cell(q['next_event_unchanged'])} | "
                         f"{cell(q['next_event'])} | {cell(q['shift_accuracy'])} | {cell(q['tile_accuracy'])} |")
     rows += ["", "Per event, all triplets (coi with train phrasings | copy):", "",
-             "| event | triplets | changed share | changed | unchanged | shift | tiles | copy tiles |",
-             "|---|---|---|---|---|---|---|---|"]
+             "| event | triplets | changed share | changed | some change | unchanged | shift | tiles | copy tiles |",
+             "|---|---|---|---|---|---|---|---|---|"]
     for ev, q in out["coi"]["events"].items():
         c = out["copy"]["events"][ev]
         rows.append(f"| {ev} | {q['triplets']} | {cell(q.get('changed_share'))} | {cell(q.get('next_event_changed'))} | "
+                    f"{cell(q.get('next_event_changed_detected'))} | "
                     f"{cell(q.get('next_event_unchanged'))} | {cell(q['shift_accuracy'])} | {cell(q['tile_accuracy'])} | "
                     f"{cell(c['tile_accuracy'])} |")
     g = out["goal_reaching"]
@@ -314,10 +328,18 @@ def report_parser(doc: str, size: int | None, size_help: str | None, starts: int
     return ap
 
 
+def card_only(args) -> None:
+    weights, results = Path(args.weights), Path(args.out)
+    card, out = json.loads((weights / "imaginator.json").read_text()), json.loads((results / "imagination.json").read_text())
+    (results / "imagination.md").write_text(markdown(out))
+    write_card(weights, card, out, results)
+    print((weights / "imaginator.md").read_text())
+
+
 def main() -> None:
-    args = report_parser(__doc__, 3000, "select: validation triplets", 200).parse_args()
+    args = report_parser(__doc__, 3000, "select: validation triplets", 200, modes=("select", "report", "card")).parse_args()
     torch.set_num_threads(args.threads)
-    select(args) if args.mode == "select" else report(args)
+    {"select": select, "report": report, "card": card_only}[args.mode](args)
 
 
 if __name__ == "__main__":
