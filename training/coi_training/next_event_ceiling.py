@@ -145,8 +145,9 @@ def roc(p: np.ndarray, label: np.ndarray, exact: np.ndarray | None = None) -> tu
 
 def operating_points(p: np.ndarray, label: np.ndarray, exact: np.ndarray, coi_tnr: float | None = None) -> dict:
     """The ROC's best points for the done-when, detecting a change and with its exact count:
-    TNR at TPR ≥ 0.8, TPR at TNR ≥ 0.9, whether one threshold gives both, and (with
-    ``coi_tnr``) the best TPR at the Imaginator's own TNR."""
+    TNR at TPR ≥ 0.8 (0 where no threshold reaches that TPR: the exact count's TPR stops at
+    the share of changes whose count the classifier names), TPR at TNR ≥ 0.9, whether one
+    threshold gives both, and (with ``coi_tnr``) the best TPR at the Imaginator's own TNR."""
     out = {"n": int(len(label)), "changed share": float(label.mean()), "auc": auc(p, label),
            "exact count share of the changes": float(exact[label == 1].mean())}
     for name, ex in (("", None), (" (exact count)", exact)):
