@@ -2,7 +2,7 @@
 
     python -m coi_training.imagination_report select   # validation: decoding → imaginator.json
     python -m coi_training.imagination_report report   # test: docs/results/imagination.{md,json,png}
-    python -m coi_training.imagination_report card     # imaginator.md again from imagination.json
+    python -m coi_training.imagination_report card     # imagination.md and imaginator.md again from the JSONs
 
 ``select`` tries text guidance and the count-change threshold on the validation split and writes
 the best (mean of the changed / unchanged next-event accuracies) into the card as ``decoding``;

@@ -208,9 +208,9 @@ def markdown(result: dict) -> str:
     rows = [(part, result["test"][part]) for part in ("all", "instructed")]
     rows += [(e, r) for e, r in result["test per event"].items()]
     coi = result.get("coi", {})
+    yes = lambda b: "yes" if b else "no"  # noqa: E731
     for name, r in rows:
         c = coi.get(name)
-        yes = lambda b: "yes" if b else "no"  # noqa: E731
         cp = (f"{c['TPR']:.3f} / {c['detected']:.3f}, {c['TNR']:.3f}" if c and "detected" in c
               else f"{c['TPR']:.3f} / –, {c['TNR']:.3f}" if c else "–")
         at = f"{r[AT_COI + ' (exact count)']:.3f} / {r[AT_COI]:.3f}" if AT_COI in r else "–"
